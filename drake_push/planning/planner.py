@@ -1,0 +1,339 @@
+"""The global planner: grid C-space, A* navigation from the goal, segments.
+
+:class:`GridPlanner` holds one grid level: its C-space and a resumable search
+from the goal, so that :meth:`GridPlanner.plan_from` any other pose costs a
+walk along parent pointers (or resumes the search). :func:`plan` runs the
+coarse-to-fine schedule of a scenario's ``planner.levels``: the first level
+that finds a path answers; if the finest level's search exhausts its open
+list, no path exists at that resolution.
+
+The path metric is translation plus ``rotation_weight`` (m/rad) times the
+absolute rotation. Paths are the search's cell path shortened by straight
+shortcuts that an exact voxel traversal proves free; each straight run is a
+:class:`~drake_push.planning.types.Segment`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drake_push.planning import search
+from drake_push.planning.cspace import CSpace, Grid, build_cspace, make_grid
+from drake_push.planning.types import Segment
+from drake_push.scenario import Scenario
+
+
+def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
+    """Angle wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planned path, or the reason there is none.
+
+    Attributes:
+        feasible: whether a path was found.
+        path: (K, 3) configurations ``[x, y, theta]``, start first, goal last;
+            theta unwrapped along the path (the last equals the goal's theta
+            up to a multiple of 2 pi). Straight lines between them are
+            collision-free.
+        segments: the straight runs between consecutive path configurations.
+        cell_path: (L, 3) centres of the grid cells the search went through.
+        cell_size, theta_slices: the grid level that answered.
+        rotation_weight: the metric's weight on rotation, m/rad.
+        build_cspace_s, search_s: wall time over all levels tried.
+        expansions: cells the search closed.
+        message: why there is no path, or a summary.
+        levels: one record per level tried.
+    """
+
+    feasible: bool
+    path: np.ndarray
+    segments: tuple[Segment, ...]
+    cell_path: np.ndarray
+    cell_size: float
+    theta_slices: int
+    rotation_weight: float
+    build_cspace_s: float
+    search_s: float
+    expansions: int
+    message: str
+    levels: tuple[dict, ...] = field(default=())
+
+    @property
+    def translation(self) -> float:
+        d = np.diff(self.path, axis=0)
+        return float(np.hypot(d[:, 0], d[:, 1]).sum()) if len(d) else 0.0
+
+    @property
+    def rotation(self) -> float:
+        d = np.diff(self.path, axis=0)
+        return float(np.abs(d[:, 2]).sum()) if len(d) else 0.0
+
+    @property
+    def length(self) -> float:
+        return self.translation + self.rotation_weight * self.rotation
+
+    def to_dict(self) -> dict:
+        return {
+            "feasible": self.feasible,
+            "message": self.message,
+            "path": self.path.tolist(),
+            "segments": [s.to_dict() for s in self.segments],
+            "cell_path": self.cell_path.tolist(),
+            "length": self.length if self.feasible else None,
+            "translation_m": self.translation if self.feasible else None,
+            "rotation_rad": self.rotation if self.feasible else None,
+            "rotation_weight": self.rotation_weight,
+            "grid": {"cell_size": self.cell_size, "theta_slices": self.theta_slices},
+            "expansions": self.expansions,
+            "timings": {
+                "build_cspace_s": self.build_cspace_s,
+                "search_s": self.search_s,
+                "total_s": self.build_cspace_s + self.search_s,
+            },
+            "levels": list(self.levels),
+        }
+
+
+class GridPlanner:
+    """One grid level: the C-space and a resumable search from the goal.
+
+    Args:
+        scenario: the task (part, obstacles, bounds, goal).
+        cell_size: grid cell edge, m.
+        theta_slices: number of slices over the full turn.
+        rotation_weight: metric weight on rotation, m/rad (default: the
+            scenario's).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        cell_size: float,
+        theta_slices: int,
+        rotation_weight: float | None = None,
+    ):
+        self.scenario = scenario
+        self.rotation_weight = (
+            scenario.rotation_weight() if rotation_weight is None else float(rotation_weight)
+        )
+        grid = make_grid(scenario.bounds, cell_size, theta_slices, scenario.goal)
+        self.cspace: CSpace = build_cspace(
+            scenario.part, [o.polygon for o in scenario.obstacles], scenario.bounds, grid
+        )
+        self.search_s = 0.0
+        n = grid.size
+        self._free = self.cspace.free.reshape(-1)
+        self._shape = np.array(grid.shape, dtype=np.int64)
+        self._offsets, self._cost = search.neighbour_offsets(
+            grid.cell_size, grid.dtheta, self.rotation_weight
+        )
+        # Only `state` needs initialising (calloc'd pages cost nothing until
+        # touched); the others are read only for cells the search has seen.
+        self._state = np.zeros(n, dtype=np.int8)
+        self._g = np.empty(n)
+        self._key = np.empty(n)
+        self._parent = np.empty(n, dtype=np.int64)
+        self._heap = np.empty(n, dtype=np.int64)
+        self._pos = np.empty(n, dtype=np.int64)
+        self._heap_size = np.zeros(1, dtype=np.int64)
+        self._counters = np.zeros(1, dtype=np.int64)
+        self._target = -1
+        goal_cell = grid.cell_of(scenario.goal)
+        self.goal_free = goal_cell is not None and bool(self.cspace.free[goal_cell])
+        if self.goal_free:
+            search.seed(
+                grid.flat(goal_cell), self._g, self._key, self._parent, self._state,
+                self._heap, self._pos, self._heap_size,
+            )  # fmt: skip
+
+    @property
+    def grid(self) -> Grid:
+        return self.cspace.grid
+
+    @property
+    def expansions(self) -> int:
+        return int(self._counters[0])
+
+    def distance_to_goal(self, pose: Sequence[float]) -> float:
+        """Grid distance from the pose's cell to the goal (inf if none)."""
+        cell = self._reach(pose)
+        return float(self._g[cell]) if cell is not None else np.inf
+
+    def _reach(self, pose: Sequence[float]) -> int | None:
+        """Closes the pose's cell in the search; its flat index, or None when
+        the cell is blocked or cannot reach the goal."""
+        cell = self.grid.cell_of(pose)
+        if cell is None or not self.goal_free or not self.cspace.free[cell]:
+            return None
+        target = self.grid.flat(cell)
+        if self._state[target] != search.CLOSED:
+            started = time.perf_counter()
+            g = self.grid
+            wd = self.rotation_weight * g.dtheta
+            if target != self._target:
+                search.rekey(
+                    self._heap, self._pos, self._key, self._g, self._heap_size, target,
+                    g.shape[1], g.shape[2], g.cell_size, wd,
+                )  # fmt: skip
+                self._target = target
+            search.run(
+                self._free, self._shape, self._offsets, self._cost, target, self._g,
+                self._key, self._parent, self._state, self._heap, self._pos,
+                self._heap_size, g.cell_size, wd, self._counters,
+            )  # fmt: skip
+            self.search_s += time.perf_counter() - started
+        return target if self._state[target] == search.CLOSED else None
+
+    def plan_from(self, pose: Sequence[float]) -> PlanResult:
+        """The path from ``pose`` to the goal on this grid.
+
+        The first call explores from the goal until the pose's cell is
+        reached; later calls reuse that work (a parent walk when the cell is
+        already explored).
+        """
+        pose = np.asarray(pose, dtype=np.float64)
+        g = self.grid
+        search_before = self.search_s
+        cell = g.cell_of(pose)
+        if not self.goal_free:
+            return self._none("the goal's cell is blocked at this resolution", search_before)
+        if cell is None or not self.cspace.free[cell]:
+            return self._none("the start's cell is blocked at this resolution", search_before)
+        target = self._reach(pose)
+        if target is None:
+            return self._none(
+                "no collision-free path at this resolution: the search from the goal "
+                f"exhausted its {self.expansions} reachable cells",
+                search_before,
+            )
+        started = time.perf_counter()
+        cells = np.empty(search.path_cells(self._parent, target), dtype=np.int64)
+        count = search.walk_parents(self._parent, target, cells)
+        ny, nk = g.shape[1], g.shape[2]
+        i, j, k = cells // (ny * nk), (cells // nk) % ny, cells % nk
+        centres = np.stack(
+            [g.x0 + i * g.cell_size, g.y0 + j * g.cell_size, g.theta0 + k * g.dtheta], 1
+        )
+        # Unwrap theta along the path, starting from the pose's own angle.
+        dk = np.diff(k)
+        dk = (dk + nk // 2) % nk - nk // 2 if nk > 2 else dk
+        theta = np.empty(count + 1)
+        theta[0] = pose[2]
+        theta[1] = pose[2] + wrap_angle(centres[0, 2] - pose[2])
+        theta[2:] = theta[1] + np.cumsum(dk) * g.dtheta
+        points = np.concatenate([pose[None, :2], centres[:, :2]])
+        points = np.column_stack([points, theta])
+        keep = np.zeros(len(points), dtype=np.bool_)
+        search.shortcut(
+            self._free, self._shape, g.x0, g.y0, g.theta0, g.cell_size, g.dtheta, points, keep
+        )
+        path = points[keep]
+        if len(path) > 1 and np.allclose(path[0], path[1]):
+            path = path[1:]
+        self.search_s += time.perf_counter() - started
+        segments = tuple(
+            Segment(tuple(map(float, a)), tuple(map(float, b))) for a, b in zip(path[:-1], path[1:])
+        )
+        return PlanResult(
+            feasible=True,
+            path=path,
+            segments=segments,
+            cell_path=np.column_stack([centres[:, :2], theta[1:]]),
+            cell_size=g.cell_size,
+            theta_slices=g.shape[2],
+            rotation_weight=self.rotation_weight,
+            build_cspace_s=self.cspace.build_time_s,
+            search_s=self.search_s - search_before,
+            expansions=self.expansions,
+            message=f"path of {len(segments)} segments on a {g.cell_size * 1000:g} mm / "
+            f"{g.shape[2]}-slice grid",
+        )
+
+    def _none(self, message: str, search_before: float) -> PlanResult:
+        g = self.grid
+        return PlanResult(
+            feasible=False,
+            path=np.zeros((0, 3)),
+            segments=(),
+            cell_path=np.zeros((0, 3)),
+            cell_size=g.cell_size,
+            theta_slices=g.shape[2],
+            rotation_weight=self.rotation_weight,
+            build_cspace_s=self.cspace.build_time_s,
+            search_s=self.search_s - search_before,
+            expansions=self.expansions,
+            message=message,
+        )
+
+
+def plan(
+    scenario: Scenario,
+    levels: Sequence[tuple[float, int]] | None = None,
+    rotation_weight: float | None = None,
+    start: Sequence[float] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[PlanResult, GridPlanner]:
+    """Plans from ``start`` (default: the scenario's) to the goal, coarse to fine.
+
+    Args:
+        scenario: the task.
+        levels: (cell size, theta slices) per level, coarse first; default
+            the scenario's ``planner.levels``.
+        rotation_weight: m/rad; default the scenario's.
+        start: plan from here instead of the scenario's start.
+        progress: called with a line of text per level tried.
+
+    Returns:
+        The result (feasible or not, with timings summed over the levels
+        tried) and the planner of the level that answered, for re-planning.
+    """
+    levels = tuple(levels or scenario.planner.levels)
+    start = scenario.start if start is None else np.asarray(start, dtype=np.float64)
+    records = []
+    build_total = search_total = 0.0
+    result = planner = None
+    for cell_size, slices in levels:
+        planner = GridPlanner(scenario, cell_size, slices, rotation_weight)
+        result = planner.plan_from(start)
+        build_total += result.build_cspace_s
+        search_total += result.search_s
+        record = {
+            "cell_size": cell_size,
+            "theta_slices": slices,
+            "cells": planner.grid.size,
+            "free_fraction": float(planner.cspace.free.mean()),
+            "build_cspace_s": result.build_cspace_s,
+            "search_s": result.search_s,
+            "expansions": result.expansions,
+            "feasible": result.feasible,
+            "message": result.message,
+        }
+        records.append(record)
+        if progress is not None:
+            progress(
+                f"level {cell_size * 1000:g} mm / {slices} slices: {result.message} "
+                f"(C-space {result.build_cspace_s * 1000:.1f} ms, search {result.search_s * 1000:.1f} ms)"
+            )
+        if result.feasible:
+            break
+    assert result is not None and planner is not None
+    message = result.message
+    if not result.feasible:
+        message = f"no path found at the finest resolution tried ({levels[-1][0] * 1000:g} mm, {levels[-1][1]} slices): {result.message}"
+    result = PlanResult(
+        **{
+            **result.__dict__,
+            "build_cspace_s": build_total,
+            "search_s": search_total,
+            "message": message,
+            "levels": tuple(records),
+        }
+    )
+    return result, planner

@@ -1,0 +1,351 @@
+"""Scenario files (``../shared/scenario-format.md``) loaded into typed values.
+
+A scenario is a YAML file: the table's bounds, fixed polygonal obstacles, the
+pushed object, its start and goal poses. :func:`load_scenario` checks every
+key and refuses bad input with one :class:`ScenarioError` that names the file
+and the key (and, for a polygon, the vertex or edge) at fault.
+
+Optional keys added by this project (all with defaults):
+
+``planner``
+    ``cell_size`` (m) and ``theta_slices`` for one fixed grid, or ``levels``
+    (a list of ``[cell_size, theta_slices]``, coarse first) for the
+    coarse-to-fine schedule; ``rotation_weight`` (m/rad) in the path metric.
+
+This module is pure numpy; it imports no pydrake.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from drake_push.polygon import Polygon, PolygonError, convex_separation, transform_points
+from drake_push.shapes import SHAPES
+
+#: Coarse-to-fine grid schedule: (cell size in m, theta slices). The planner
+#: stops at the first level that finds a path; the last level decides
+#: infeasibility. See ``../shared/planning-notes.md`` for the coarsest grids
+#: that solved each kind of task.
+DEFAULT_LEVELS: tuple[tuple[float, int], ...] = (
+    (0.02, 16),
+    (0.01, 32),
+    (0.005, 64),
+    (0.0025, 128),
+)
+
+
+class ScenarioError(ValueError):
+    """A scenario file (or dict) is not valid; the message names file and key."""
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A fixed obstacle: a polygon in the world frame."""
+
+    name: str
+    polygon: Polygon
+
+
+@dataclass(frozen=True)
+class PushedObject:
+    """The pushed part: a polygon in its own frame, extruded to ``height``."""
+
+    polygon: Polygon
+    shape: str | None = None
+    height: float = 0.03
+    mass: float = 0.2
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    position: float = 0.01
+    angle: float = 0.1
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Grid resolution schedule and the path metric's rotation weight.
+
+    Attributes:
+        levels: (cell size m, theta slices) per level, coarse to fine.
+        rotation_weight: metres of translation that one radian of rotation
+            costs; ``None`` means the part's radius of gyration (so rotating
+            costs about the distance the part's area moves).
+    """
+
+    levels: tuple[tuple[float, int], ...] = DEFAULT_LEVELS
+    rotation_weight: float | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One pushing task. Poses are ``[x, y, theta]`` arrays (m, m, rad)."""
+
+    name: str
+    bounds: tuple[float, float, float, float]
+    object: PushedObject
+    start: np.ndarray
+    goal: np.ndarray
+    obstacles: tuple[Obstacle, ...] = ()
+    tolerance: Tolerance = field(default_factory=Tolerance)
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    description: str = ""
+    source: str = "<dict>"
+
+    @property
+    def part(self) -> Polygon:
+        return self.object.polygon
+
+    def rotation_weight(self) -> float:
+        if self.planner.rotation_weight is not None:
+            return self.planner.rotation_weight
+        return self.part.radius_of_gyration
+
+
+_TOP_KEYS = {
+    "name": True,
+    "bounds": True,
+    "object": True,
+    "start": True,
+    "goal": True,
+    "description": False,
+    "obstacles": False,
+    "tolerance": False,
+    "planner": False,
+}
+
+
+class _Reader:
+    """Checks values, raising ScenarioError with the file and key path."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, message: str) -> None:
+        where = f"{self.source}: {key}: " if key else f"{self.source}: "
+        raise ScenarioError(where + message)
+
+    def mapping(self, key: str, value: Any, known: dict[str, bool]) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a mapping, got {type(value).__name__}")
+        for k in value:
+            if k not in known:
+                hint = difflib.get_close_matches(str(k), list(known), n=1)
+                self.fail(
+                    f"{key}.{k}" if key else str(k),
+                    "unknown key"
+                    + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                    + f"; known keys: {', '.join(known)}",
+                )
+        for k, required in known.items():
+            if required and k not in value:
+                self.fail(f"{key}.{k}" if key else k, "required key is missing")
+        return value
+
+    def number(self, key: str, value: Any, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(key, f"must be a number, got {value!r}")
+        if not math.isfinite(value):
+            self.fail(key, f"must be finite, got {value!r}")
+        if positive and value <= 0:
+            self.fail(key, f"must be positive, got {value!r}")
+        return float(value)
+
+    def integer(self, key: str, value: Any, minimum: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            self.fail(key, f"must be an integer >= {minimum}, got {value!r}")
+        return int(value)
+
+    def vector(self, key: str, value: Any, length: int) -> np.ndarray:
+        if not isinstance(value, (list, tuple)) or len(value) != length:
+            self.fail(key, f"must be a list of {length} numbers, got {value!r}")
+        return np.array([self.number(f"{key}[{i}]", v) for i, v in enumerate(value)])
+
+    def polygon(self, key: str, value: Any) -> Polygon:
+        if not isinstance(value, (list, tuple)):
+            self.fail(key, f"must be a list of [x, y] vertices, got {value!r}")
+        for i, vertex in enumerate(value):
+            self.vector(f"{key}[{i}]", vertex, 2)
+        try:
+            return Polygon(value)
+        except PolygonError as error:
+            self.fail(key, str(error))
+        raise AssertionError  # unreachable
+
+
+def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
+    """Builds a :class:`Scenario` from parsed YAML, checking every key.
+
+    Raises:
+        ScenarioError: naming ``source`` and the key at fault.
+    """
+    r = _Reader(source)
+    if data is None:
+        r.fail("", "the file is empty")
+    r.mapping("", data, _TOP_KEYS)
+
+    name = data["name"]
+    if not isinstance(name, str) or not re.fullmatch(r"[a-z0-9_]+", name):
+        r.fail("name", f"must match [a-z0-9_]+, got {name!r}")
+    description = data.get("description", "") or ""
+    if not isinstance(description, str):
+        r.fail("description", "must be text")
+
+    b = r.vector("bounds", data["bounds"], 4)
+    if not (b[0] < b[2] and b[1] < b[3]):
+        r.fail(
+            "bounds",
+            f"must be [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, got {b.tolist()}",
+        )
+    bounds = tuple(float(v) for v in b)
+
+    o = r.mapping(
+        "object", data["object"], {"polygon": False, "shape": False, "height": False, "mass": False}
+    )
+    if ("polygon" in o) == ("shape" in o):
+        r.fail("object", "give exactly one of 'polygon' and 'shape'")
+    if "shape" in o:
+        shape_name = o["shape"]
+        if not isinstance(shape_name, str) or shape_name not in SHAPES:
+            r.fail(
+                "object.shape",
+                f"unknown shape {shape_name!r}; known shapes: {', '.join(sorted(SHAPES))}",
+            )
+        polygon = SHAPES[shape_name]
+    else:
+        shape_name = None
+        polygon = r.polygon("object.polygon", o["polygon"])
+    pushed = PushedObject(
+        polygon=polygon,
+        shape=shape_name,
+        height=r.number("object.height", o.get("height", 0.03), positive=True),
+        mass=r.number("object.mass", o.get("mass", 0.2), positive=True),
+    )
+
+    raw_obstacles = data.get("obstacles") or []
+    if not isinstance(raw_obstacles, list):
+        r.fail("obstacles", "must be a list of {name, polygon} mappings")
+    obstacles = []
+    for i, entry in enumerate(raw_obstacles):
+        key = f"obstacles[{i}]"
+        r.mapping(key, entry, {"name": False, "polygon": True})
+        obstacle_name = entry.get("name", f"obstacle_{i}")
+        if not isinstance(obstacle_name, str):
+            r.fail(f"{key}.name", "must be text")
+        obstacles.append(Obstacle(obstacle_name, r.polygon(f"{key}.polygon", entry["polygon"])))
+
+    t = r.mapping("tolerance", data.get("tolerance") or {}, {"position": False, "angle": False})
+    tolerance = Tolerance(
+        position=r.number("tolerance.position", t.get("position", 0.01), positive=True),
+        angle=r.number("tolerance.angle", t.get("angle", 0.1), positive=True),
+    )
+
+    planner = _planner_settings(r, data.get("planner") or {})
+
+    scenario = Scenario(
+        name=name,
+        bounds=bounds,
+        object=pushed,
+        start=r.vector("start", data["start"], 3),
+        goal=r.vector("goal", data["goal"], 3),
+        obstacles=tuple(obstacles),
+        tolerance=tolerance,
+        planner=planner,
+        description=description,
+        source=source,
+    )
+    for key in ("start", "goal"):
+        problem = pose_problem(scenario, getattr(scenario, key))
+        if problem:
+            r.fail(key, problem)
+    return scenario
+
+
+def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
+    r.mapping(
+        "planner",
+        p,
+        {"cell_size": False, "theta_slices": False, "levels": False, "rotation_weight": False},
+    )
+    if "levels" in p and ("cell_size" in p or "theta_slices" in p):
+        r.fail("planner", "give either 'levels' or 'cell_size' and 'theta_slices', not both")
+    levels = DEFAULT_LEVELS
+    if "levels" in p:
+        if not isinstance(p["levels"], list) or not p["levels"]:
+            r.fail("planner.levels", "must be a non-empty list of [cell_size, theta_slices]")
+        levels = []
+        for i, level in enumerate(p["levels"]):
+            key = f"planner.levels[{i}]"
+            if not isinstance(level, (list, tuple)) or len(level) != 2:
+                r.fail(key, f"must be [cell_size, theta_slices], got {level!r}")
+            levels.append(
+                (
+                    r.number(key + "[0]", level[0], positive=True),
+                    r.integer(key + "[1]", level[1], 4),
+                )
+            )
+        levels = tuple(levels)
+    elif "cell_size" in p or "theta_slices" in p:
+        cell = r.number("planner.cell_size", p.get("cell_size", 0.005), positive=True)
+        slices = r.integer("planner.theta_slices", p.get("theta_slices", 64), 4)
+        levels = ((cell, slices),)
+    weight = p.get("rotation_weight")
+    if weight is not None:
+        weight = r.number("planner.rotation_weight", weight)
+        if weight < 0:
+            r.fail("planner.rotation_weight", f"must be >= 0, got {weight!r}")
+    return PlannerSettings(levels=levels, rotation_weight=weight)
+
+
+def pose_problem(scenario: Scenario, pose: np.ndarray) -> str | None:
+    """Why the part cannot stand at ``pose`` (off the table, or overlapping an
+    obstacle), or ``None`` if it can. Touching is allowed."""
+    placed = transform_points(scenario.part.vertices, pose)
+    xmin, ymin, xmax, ymax = scenario.bounds
+    tol = 1e-9
+    outside = (
+        (placed[:, 0] < xmin - tol)
+        | (placed[:, 0] > xmax + tol)
+        | (placed[:, 1] < ymin - tol)
+        | (placed[:, 1] > ymax + tol)
+    )
+    if outside.any():
+        i = int(np.flatnonzero(outside)[0])
+        return (
+            f"pose {np.round(pose, 6).tolist()} puts the object off the table: its vertex {i} "
+            f"lands at {np.round(placed[i], 6).tolist()}, outside bounds {list(scenario.bounds)}"
+        )
+    pieces = [transform_points(p, pose) for p in scenario.part.convex_pieces]
+    for obstacle in scenario.obstacles:
+        for piece in obstacle.polygon.convex_pieces:
+            for part_piece in pieces:
+                if convex_separation(part_piece, piece) < -tol:
+                    return f"pose {np.round(pose, 6).tolist()} puts the object in collision with obstacle {obstacle.name!r}"
+    return None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Reads and checks a scenario YAML file.
+
+    Raises:
+        ScenarioError: for a missing file, bad YAML, or any bad key; the
+            message names the file and the key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ScenarioError(f"{path}: cannot read the file: {error.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ScenarioError(f"{path}: not valid YAML: {error}") from None
+    return scenario_from_dict(data, source=str(path))
