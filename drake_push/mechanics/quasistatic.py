@@ -1,0 +1,674 @@
+"""Quasi-static pushing of a part resting on point supports: the minimum-power
+principle.
+
+A part rests on supports ``r_i`` carrying normal loads ``N_i``. Moving with the
+twist ``xi = (vx, vy, omega)`` (velocity of the part frame's origin and the
+counter-clockwise angular rate, in the part frame), support ``i`` slides at
+``v_i = (vx - omega * y_i, vy + omega * x_i)`` and dissipates
+``mu_s * N_i * |v_i|``. Quasi-statically, the part moves with the twist that
+minimises this frictional power among the twists the pusher allows (Mason 1982,
+"Manipulator grasping and pushing operations"; Peshkin & Sanderson 1988, "The
+motion of a pushed, sliding workpiece"). The power ``D(xi)`` is convex and
+positively homogeneous, and its gradient is the wrench the pusher supplies, so
+the motion depends on neither ``mu_s`` nor a common scale of the loads
+(Goyal, Ruina & Papadopoulos 1991: ``D``'s level set is the limit surface).
+
+The point contact with the pusher has three modes (Mason 1986; Lynch, Maekawa
+& Tanie 1992):
+
+* *stick*: minimise ``D`` with the contact point moving with the pusher; the
+  multiplier is the pusher force, consistent iff it lies inside the friction
+  cone ``|f . t| <= mu_c f . n``;
+* *slide* on a cone edge ``n + sigma mu_c t``: minimise ``D`` with the pusher
+  force along that edge (one linear constraint), scale the motion so the
+  contact's normal velocity matches the pusher's, consistent iff the contact
+  slips the way that makes the friction point along that edge;
+* a separating push (``n . v_pusher <= 0``) moves nothing.
+
+``D`` has a kink wherever the centre of rotation sits exactly on a support (a
+flat facet of the limit surface). Each support is tested exactly as the centre
+of rotation (the support's friction may take any value of magnitude at most
+``mu_s N_i``: the subgradient condition is solved in closed form), pure
+translation is tested exactly (force line through the centre of friction), and
+otherwise the smooth minimum is found by damped Newton iteration in twist space
+(where pure translation is an ordinary smooth point) started from the
+ellipsoidal limit-surface approximation of Lynch et al. 1992.
+
+The kernels are compiled with numba: one problem is a few dozen branches and
+small loops (mode selection, kink tests, a line search), which numpy cannot
+vectorise without doing every branch for every problem; compiled, one
+prediction with three supports takes about a microsecond.
+
+This module is pure numpy/numba; it imports no pydrake.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+#: Kink acceptance: a support is the centre of rotation if the friction it must
+#: supply is at most (1 + this) times its limit.
+KINK_TOLERANCE = 1e-9
+#: A force line closer than this to the centre of friction (relative to the
+#: support region's size) gives pure translation.
+TRANSLATION_TOLERANCE = 1e-12
+#: mu_contact above this is treated as this (an infinitely rough pusher).
+MU_CAP = 1e6
+
+
+@numba.njit(cache=True, fastmath=False)
+def _power(rx, ry, w, tx, ty, om):
+    d = 0.0
+    for i in range(rx.shape[0]):
+        ux = tx - om * ry[i]
+        uy = ty + om * rx[i]
+        d += w[i] * math.sqrt(ux * ux + uy * uy)
+    return d
+
+
+@numba.njit(cache=True)
+def _grad_hess(rx, ry, w, tx, ty, om, g, h):
+    """Power, gradient (g, 3) and Hessian (h, 3x3) of D at (tx, ty, om)."""
+    d = 0.0
+    for a in range(3):
+        g[a] = 0.0
+        for b in range(3):
+            h[a, b] = 0.0
+    for i in range(rx.shape[0]):
+        ux = tx - om * ry[i]
+        uy = ty + om * rx[i]
+        s = math.sqrt(ux * ux + uy * uy)
+        d += w[i] * s
+        if s <= 0.0:
+            continue
+        hx = ux / s
+        hy = uy / s
+        g[0] += w[i] * hx
+        g[1] += w[i] * hy
+        g[2] += w[i] * (rx[i] * hy - ry[i] * hx)
+        # Hessian of |J_i xi| is (J_i^T q)(J_i^T q)^T / |v_i|, q = v_i turned 90 deg.
+        q0 = -hy
+        q1 = hx
+        q2 = rx[i] * hx + ry[i] * hy
+        c = w[i] / s
+        h[0, 0] += c * q0 * q0
+        h[0, 1] += c * q0 * q1
+        h[0, 2] += c * q0 * q2
+        h[1, 1] += c * q1 * q1
+        h[1, 2] += c * q1 * q2
+        h[2, 2] += c * q2 * q2
+    h[1, 0] = h[0, 1]
+    h[2, 0] = h[0, 2]
+    h[2, 1] = h[1, 2]
+    return d
+
+
+@numba.njit(cache=True)
+def _other_gradient(rx, ry, w, k, tx, ty, om):
+    """Gradient of D without support k's term."""
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    for i in range(rx.shape[0]):
+        if i == k:
+            continue
+        ux = tx - om * ry[i]
+        uy = ty + om * rx[i]
+        s = math.sqrt(ux * ux + uy * uy)
+        if s <= 0.0:
+            continue
+        hx = ux / s
+        hy = uy / s
+        g0 += w[i] * hx
+        g1 += w[i] * hy
+        g2 += w[i] * (rx[i] * hy - ry[i] * hx)
+    return g0, g1, g2
+
+
+@numba.njit(cache=True)
+def _kink_on_plane(rx, ry, w, a0, a1, a2):
+    """The support (index) that is the centre of rotation for the force line
+    with wrench a, or -1. Exact: support k sticks with friction u (|u| <= 1,
+    in units of its load) and the rest slide; the moment balance about r_k
+    gives the pusher force magnitude, the force balance gives u."""
+    n = rx.shape[0]
+    for k in range(n):
+        if w[k] <= 0.0:
+            continue
+        denom = a0 * ry[k] - a1 * rx[k] + a2  # = a . e_k = moment arm of the line about r_k
+        if denom == 0.0:
+            continue
+        om = 1.0 / denom
+        g0, g1, g2 = _other_gradient(rx, ry, w, k, om * ry[k], -om * rx[k], om)
+        lam = (g2 - (rx[k] * g1 - ry[k] * g0)) / denom
+        u0 = (lam * a0 - g0) / w[k]
+        u1 = (lam * a1 - g1) / w[k]
+        if u0 * u0 + u1 * u1 <= (1.0 + KINK_TOLERANCE) ** 2 and lam > 0.0:
+            return k
+    return -1
+
+
+@numba.njit(cache=True)
+def _min_power_on_plane(rx, ry, w, c_mean, a0, a1, a2):
+    """Minimises D(xi) subject to a . xi = 1 (a force line with wrench a).
+
+    Supports are in coordinates centred on the centre of friction, weights sum
+    to one. Returns the twist (tx, ty, om) and a status: 0 smooth minimum,
+    1 kink (a support is the centre of rotation), 2 pure translation,
+    3 stalled: no representable decrease of D but the gradient is above
+    tolerance (the minimum lies within ~1e-8 of a kink; accurate to ~1e-7).
+    """
+    n = rx.shape[0]
+    # Pure translation: force line through the centre of friction.
+    fn = math.sqrt(a0 * a0 + a1 * a1)
+    if abs(a2) <= TRANSLATION_TOLERANCE * fn:
+        return a0 / (fn * fn), a1 / (fn * fn), 0.0, 2
+    # Smooth minimum: Newton on the plane a . xi = 1, xi = xi0 + B z.
+    an2 = a0 * a0 + a1 * a1 + a2 * a2
+    basis = np.empty((3, 3))  # rows: xi0, b, c
+    basis[0, 0] = a0 / an2
+    basis[0, 1] = a1 / an2
+    basis[0, 2] = a2 / an2
+    # Orthonormal basis (b, c) of a's orthogonal complement.
+    an = math.sqrt(an2)
+    e0 = a0 / an
+    e1 = a1 / an
+    e2 = a2 / an
+    if abs(e0) < 0.9:
+        p0, p1, p2 = 1.0, 0.0, 0.0
+    else:
+        p0, p1, p2 = 0.0, 1.0, 0.0
+    dot = p0 * e0 + p1 * e1 + p2 * e2
+    b0 = p0 - dot * e0
+    b1 = p1 - dot * e1
+    b2 = p2 - dot * e2
+    bn = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    basis[1, 0] = b0 / bn
+    basis[1, 1] = b1 / bn
+    basis[1, 2] = b2 / bn
+    basis[2, 0] = e1 * basis[1, 2] - e2 * basis[1, 1]
+    basis[2, 1] = e2 * basis[1, 0] - e0 * basis[1, 2]
+    basis[2, 2] = e0 * basis[1, 1] - e1 * basis[1, 0]
+    # Start: the ellipsoidal limit surface, xi ~ (f, m / c^2) (Lynch et al. 1992).
+    s0 = a0
+    s1 = a1
+    s2 = a2 / (c_mean * c_mean)
+    sa = s0 * a0 + s1 * a1 + s2 * a2
+    z = np.empty(2)
+    for j in range(2):
+        z[j] = (
+            (s0 / sa - basis[0, 0]) * basis[j + 1, 0]
+            + (s1 / sa - basis[0, 1]) * basis[j + 1, 1]
+            + (s2 / sa - basis[0, 2]) * basis[j + 1, 2]
+        )
+    z_start0 = z[0]
+    z_start1 = z[1]
+    # A stationary point where D is smooth is the global minimum (D is
+    # convex), so the kinks need testing only when Newton does not reach one.
+    # With few supports the kink test is cheaper than a failed Newton run and
+    # goes first; with many (N^2 work) it goes after.
+    kinks_first = n <= 16
+    if kinks_first:
+        k = _kink_on_plane(rx, ry, w, a0, a1, a2)
+        if k >= 0:
+            om = 1.0 / (a0 * ry[k] - a1 * rx[k] + a2)
+            return om * ry[k], -om * rx[k], om, 1
+    converged = _newton_on_plane(rx, ry, w, basis, z, 0.0, 40)
+    if not converged and not kinks_first:
+        k = _kink_on_plane(rx, ry, w, a0, a1, a2)
+        if k >= 0:
+            om = 1.0 / (a0 * ry[k] - a1 * rx[k] + a2)
+            return om * ry[k], -om * rx[k], om, 1
+    if not converged:
+        # Near a support's kink plain Newton crawls (the curvature there is
+        # unbounded). Continuation on a smoothed power sqrt(|v|^2 + eps^2)
+        # with eps -> 0 reaches the smooth minimum from any side.
+        z[0] = z_start0
+        z[1] = z_start1
+        for eps in (1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10, 1e-12):
+            _newton_on_plane(rx, ry, w, basis, z, eps, 30)
+        converged = _newton_on_plane(rx, ry, w, basis, z, 0.0, 40)
+    tx = basis[0, 0] + z[0] * basis[1, 0] + z[1] * basis[2, 0]
+    ty = basis[0, 1] + z[0] * basis[1, 1] + z[1] * basis[2, 1]
+    om = basis[0, 2] + z[0] * basis[1, 2] + z[1] * basis[2, 2]
+    return tx, ty, om, 0 if converged else 3
+
+
+@numba.njit(cache=True)
+def _smoothed(rx, ry, w, tx, ty, om, eps, g, h, want):
+    """sqrt(|v_i|^2 + eps^2)-smoothed power, gradient and (if want) Hessian."""
+    d = 0.0
+    for a in range(3):
+        g[a] = 0.0
+        for b in range(3):
+            h[a, b] = 0.0
+    e2 = eps * eps
+    for i in range(rx.shape[0]):
+        ux = tx - om * ry[i]
+        uy = ty + om * rx[i]
+        s = math.sqrt(ux * ux + uy * uy + e2)
+        d += w[i] * s
+        if s <= 0.0:
+            continue
+        hx = ux / s
+        hy = uy / s
+        g[0] += w[i] * hx
+        g[1] += w[i] * hy
+        g[2] += w[i] * (rx[i] * hy - ry[i] * hx)
+        if not want:
+            continue
+        # Hessian of sqrt(|J xi|^2 + eps^2) is J^T (I - u u^T / s^2) J / s.
+        m00 = (1.0 - hx * hx) / s
+        m01 = -hx * hy / s
+        m11 = (1.0 - hy * hy) / s
+        # J = [[1, 0, -y], [0, 1, x]]
+        j2x = -ry[i]
+        j2y = rx[i]
+        c = w[i]
+        h[0, 0] += c * m00
+        h[0, 1] += c * m01
+        h[1, 1] += c * m11
+        h[0, 2] += c * (m00 * j2x + m01 * j2y)
+        h[1, 2] += c * (m01 * j2x + m11 * j2y)
+        h[2, 2] += c * (j2x * (m00 * j2x + m01 * j2y) + j2y * (m01 * j2x + m11 * j2y))
+    h[1, 0] = h[0, 1]
+    h[2, 0] = h[0, 2]
+    h[2, 1] = h[1, 2]
+    return d
+
+
+@numba.njit(cache=True)
+def _newton_on_plane(rx, ry, w, basis, z, eps, max_iter):
+    """Damped Newton for the (smoothed) power on xi = xi0 + z0 b + z1 c.
+
+    Updates z in place; True when the reduced gradient reached tolerance.
+    """
+    g = np.empty(3)
+    h = np.empty((3, 3))
+    gtmp = np.empty(3)
+    htmp = np.empty((3, 3))
+    for _ in range(max_iter):
+        tx = basis[0, 0] + z[0] * basis[1, 0] + z[1] * basis[2, 0]
+        ty = basis[0, 1] + z[0] * basis[1, 1] + z[1] * basis[2, 1]
+        om = basis[0, 2] + z[0] * basis[1, 2] + z[1] * basis[2, 2]
+        d = _smoothed(rx, ry, w, tx, ty, om, eps, g, h, True)
+        gz0 = g[0] * basis[1, 0] + g[1] * basis[1, 1] + g[2] * basis[1, 2]
+        gz1 = g[0] * basis[2, 0] + g[1] * basis[2, 1] + g[2] * basis[2, 2]
+        gnorm = math.sqrt(gz0 * gz0 + gz1 * gz1)
+        if gnorm <= 1e-13 * (1.0 + d):
+            return True
+        hr = np.zeros((2, 2))
+        for j in range(2):
+            for k in range(2):
+                acc = 0.0
+                for a in range(3):
+                    for b in range(3):
+                        acc += basis[j + 1, a] * h[a, b] * basis[k + 1, b]
+                hr[j, k] = acc
+        det = hr[0, 0] * hr[1, 1] - hr[0, 1] * hr[1, 0]
+        if det > 1e-300 and hr[0, 0] > 0.0:
+            dz0 = -(hr[1, 1] * gz0 - hr[0, 1] * gz1) / det
+            dz1 = -(-hr[1, 0] * gz0 + hr[0, 0] * gz1) / det
+        else:
+            dz0 = -gz0
+            dz1 = -gz1
+        slope = gz0 * dz0 + gz1 * dz1
+        if slope >= 0.0:  # not a descent direction: fall back to the gradient
+            dz0 = -gz0
+            dz1 = -gz1
+            slope = -gnorm * gnorm
+        step = 1.0
+        accepted = False
+        for _ in range(60):
+            n0 = z[0] + step * dz0
+            n1 = z[1] + step * dz1
+            dn = _smoothed(
+                rx,
+                ry,
+                w,
+                basis[0, 0] + n0 * basis[1, 0] + n1 * basis[2, 0],
+                basis[0, 1] + n0 * basis[1, 1] + n1 * basis[2, 1],
+                basis[0, 2] + n0 * basis[1, 2] + n1 * basis[2, 2],
+                eps,
+                gtmp,
+                htmp,
+                False,
+            )
+            if dn <= d + 1e-4 * step * slope:
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            # No decrease representable: at the minimum to machine precision
+            # unless the gradient is still large (a kink nearby).
+            return gnorm <= 1e-9 * (1.0 + d)
+        z[0] = n0
+        z[1] = n1
+    return False
+
+
+@numba.njit(cache=True)
+def _stick(rx, ry, w, px, py, vx, vy):
+    """Minimises D with the contact point p moving at (vx, vy) (unit speed).
+
+    The feasible twists are xi(s) = (vx, vy, 0) + s (py, -px, 1): a 1-D convex
+    problem, solved by safeguarded Newton on D'(s) with a bracket (kinks, where
+    the centre of rotation crosses a support, are handled exactly). Returns
+    the twist and the pusher force (f0, f1) (the multiplier).
+    """
+    n = rx.shape[0]
+    g = np.empty(3)
+    h = np.empty((3, 3))
+    e0 = py
+    e1 = -px
+    # Exact kinks: support k at zero velocity needs (r_k - p) . v = 0.
+    for k in range(n):
+        if w[k] <= 0.0:
+            continue
+        dx = rx[k] - px
+        dy = ry[k] - py
+        r2 = dx * dx + dy * dy
+        if r2 == 0.0 or abs(dx * vx + dy * vy) > 1e-14 * math.sqrt(r2):
+            continue
+        # v + s z x (r_k - p) = 0  ->  s = (v . (z x d)) / -|d|^2 with z x d = (-dy, dx).
+        s = -(vx * -dy + vy * dx) / r2
+        tx = vx + s * e0
+        ty = vy + s * e1
+        g0, g1, g2 = _other_gradient(rx, ry, w, k, tx, ty, s)
+        dprime = g0 * e0 + g1 * e1 + g2
+        if abs(dprime) <= w[k] * math.sqrt(r2) * (1.0 + KINK_TOLERANCE):
+            # The support's friction u (|u| <= 1) along its would-be velocity
+            # direction cancels D'; its other component is undetermined (zero).
+            jx = -dy
+            jy = dx
+            coef = -dprime / r2
+            return tx, ty, s, g0 + coef * jx, g1 + coef * jy
+    lo = -1.0
+    hi = 1.0
+
+    def dprime_at(s):
+        _grad_hess(rx, ry, w, vx + s * e0, vy + s * e1, s, g, h)
+        return g[0] * e0 + g[1] * e1 + g[2]
+
+    while dprime_at(lo) > 0.0 and lo > -1e12:
+        lo *= 4.0
+    while dprime_at(hi) < 0.0 and hi < 1e12:
+        hi *= 4.0
+    s = 0.0
+    for _ in range(200):
+        _grad_hess(rx, ry, w, vx + s * e0, vy + s * e1, s, g, h)
+        dp = g[0] * e0 + g[1] * e1 + g[2]
+        if dp > 0.0:
+            hi = s
+        else:
+            lo = s
+        d2 = (
+            e0 * (h[0, 0] * e0 + h[0, 1] * e1 + h[0, 2])
+            + e1 * (h[1, 0] * e0 + h[1, 1] * e1 + h[1, 2])
+            + (h[2, 0] * e0 + h[2, 1] * e1 + h[2, 2])
+        )
+        if abs(dp) <= 1e-14:
+            break
+        if d2 > 0.0:
+            sn = s - dp / d2
+        else:
+            sn = 0.5 * (lo + hi)
+        if not (lo < sn < hi):
+            sn = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * (1.0 + abs(s)):
+            break
+        s = sn
+    _grad_hess(rx, ry, w, vx + s * e0, vy + s * e1, s, g, h)
+    return vx + s * e0, vy + s * e1, s, g[0], g[1]
+
+
+@numba.njit(cache=True)
+def _solve_normalised(rx, ry, w, c_mean, px, py, nx, ny, vx, vy, mu):
+    """One prediction in normalised coordinates (centre of friction at the
+    origin, unit support scale, unit pusher speed). Returns the twist of the
+    origin and the mode: 0 stick, 1 slide with force n + mu t, -1 slide with
+    n - mu t, 2 separating, plus the inner solver status."""
+    vn = nx * vx + ny * vy
+    if vn <= 0.0:
+        return 0.0, 0.0, 0.0, 2, 0
+    tnx = -ny
+    tny = nx
+    if mu > 0.0:
+        sx, sy, so, f0, f1 = _stick(rx, ry, w, px, py, vx, vy)
+        fn = f0 * nx + f1 * ny
+        ft = f0 * tnx + f1 * tny
+        if fn > 0.0 and abs(ft) <= mu * fn * (1.0 + 1e-12):
+            return sx, sy, so, 0, 0
+    best_violation = np.inf
+    bx = 0.0
+    by = 0.0
+    bo = 0.0
+    bmode = 1
+    bstatus = 0
+    for sigma in (1.0, -1.0):
+        if mu == 0.0 and sigma < 0.0:
+            break
+        norm = math.sqrt(1.0 + mu * mu)
+        fx = (nx + sigma * mu * tnx) / norm
+        fy = (ny + sigma * mu * tny) / norm
+        tx, ty, om, status = _min_power_on_plane(rx, ry, w, c_mean, fx, fy, px * fy - py * fx)
+        cvx = tx - om * py
+        cvy = ty + om * px
+        cn = cvx * nx + cvy * ny
+        if cn <= 0.0:
+            violation = 1e300
+            scale = 0.0
+        else:
+            scale = vn / cn
+            slip = (scale * cvx - vx) * tnx + (scale * cvy - vy) * tny
+            violation = max(0.0, sigma * slip) if mu > 0.0 else 0.0
+        if violation < best_violation:
+            best_violation = violation
+            bx = scale * tx
+            by = scale * ty
+            bo = scale * om
+            bmode = int(sigma)
+            bstatus = status
+        if violation <= 1e-12:
+            break
+    return bx, by, bo, bmode, bstatus
+
+
+@numba.njit(cache=True)
+def _solve_batch(points, loads, dist_index, contact, normal, velocity, mu, out, mode, status):
+    """Loops over a flat batch. points (S, N, 2), loads (S, N); the rest (B, ...)."""
+    s_count = points.shape[0]
+    n = points.shape[1]
+    # Normalise each distribution once.
+    cx = np.empty(s_count)
+    cy = np.empty(s_count)
+    scale = np.empty(s_count)
+    cmean = np.empty(s_count)
+    rxs = np.empty((s_count, n))
+    rys = np.empty((s_count, n))
+    ws = np.empty((s_count, n))
+    for s in range(s_count):
+        total = 0.0
+        mx = 0.0
+        my = 0.0
+        for i in range(n):
+            total += loads[s, i]
+            mx += loads[s, i] * points[s, i, 0]
+            my += loads[s, i] * points[s, i, 1]
+        mx /= total
+        my /= total
+        cx[s] = mx
+        cy[s] = my
+        big = 0.0
+        for i in range(n):
+            d = math.hypot(points[s, i, 0] - mx, points[s, i, 1] - my)
+            if d > big:
+                big = d
+        scale[s] = big
+        cm = 0.0
+        for i in range(n):
+            rxs[s, i] = (points[s, i, 0] - mx) / big
+            rys[s, i] = (points[s, i, 1] - my) / big
+            ws[s, i] = loads[s, i] / total
+            cm += ws[s, i] * math.hypot(rxs[s, i], rys[s, i])
+        cmean[s] = cm
+    for b in range(contact.shape[0]):
+        s = dist_index[b]
+        vx = velocity[b, 0]
+        vy = velocity[b, 1]
+        speed = math.hypot(vx, vy)
+        nx = normal[b, 0]
+        ny = normal[b, 1]
+        nn = math.hypot(nx, ny)
+        if speed == 0.0 or nn == 0.0:
+            out[b, 0] = 0.0
+            out[b, 1] = 0.0
+            out[b, 2] = 0.0
+            mode[b] = 2
+            status[b] = 0
+            continue
+        L = scale[s]
+        tx, ty, om, m, st = _solve_normalised(
+            rxs[s],
+            rys[s],
+            ws[s],
+            cmean[s],
+            (contact[b, 0] - cx[s]) / L,
+            (contact[b, 1] - cy[s]) / L,
+            nx / nn,
+            ny / nn,
+            vx / speed,
+            vy / speed,
+            min(mu[b], MU_CAP),
+        )
+        # Back to physical units: velocity of the centre of friction, then of the origin.
+        vcx = tx * speed
+        vcy = ty * speed
+        w_rate = om * speed / L
+        out[b, 0] = vcx + w_rate * cy[s]
+        out[b, 1] = vcy - w_rate * cx[s]
+        out[b, 2] = w_rate
+        mode[b] = m
+        status[b] = st
+
+
+def _broadcast_problem(
+    support_points, support_loads, contact_point, contact_normal, pusher_velocity, mu_contact
+):
+    points = np.asarray(support_points, dtype=np.float64)
+    loads = np.asarray(support_loads, dtype=np.float64)
+    if points.ndim < 2 or points.shape[-1] != 2:
+        raise ValueError(f"support_points must be (..., N, 2), got shape {points.shape}")
+    if loads.shape != points.shape[:-1]:
+        raise ValueError(
+            f"support_loads must be (..., N) matching support_points {points.shape}, got {loads.shape}"
+        )
+    if np.any(loads < 0) or np.any(loads.sum(axis=-1) <= 0):
+        raise ValueError("support loads must be non-negative with a positive sum")
+    contact = np.asarray(contact_point, dtype=np.float64)
+    normal = np.asarray(contact_normal, dtype=np.float64)
+    velocity = np.asarray(pusher_velocity, dtype=np.float64)
+    mu = np.asarray(mu_contact, dtype=np.float64)
+    for name, arr in (
+        ("contact_point", contact),
+        ("contact_normal", normal),
+        ("pusher_velocity", velocity),
+    ):
+        if arr.ndim < 1 or arr.shape[-1] != 2:
+            raise ValueError(f"{name} must be (..., 2), got shape {arr.shape}")
+    if np.any(mu < 0) or np.any(np.isnan(mu)):
+        raise ValueError("mu_contact must be non-negative")
+    dist_shape = points.shape[:-2]
+    lead = np.broadcast_shapes(
+        contact.shape[:-1], normal.shape[:-1], velocity.shape[:-1], mu.shape, dist_shape
+    )
+    size = int(np.prod(lead, dtype=np.int64))
+    flat_points = np.ascontiguousarray(points.reshape(-1, points.shape[-2], 2))
+    flat_loads = np.ascontiguousarray(loads.reshape(-1, loads.shape[-1]))
+    index = np.broadcast_to(np.arange(flat_points.shape[0]).reshape(dist_shape), lead).reshape(size)
+    flat = [
+        np.ascontiguousarray(np.broadcast_to(a, lead + (2,)).reshape(size, 2))
+        for a in (contact, normal, velocity)
+    ]
+    flat_mu = np.ascontiguousarray(np.broadcast_to(mu, lead).reshape(size))
+    return lead, flat_points, flat_loads, np.ascontiguousarray(index), flat, flat_mu
+
+
+def solve_quasistatic(
+    support_points: npt.ArrayLike,
+    support_loads: npt.ArrayLike,
+    contact_point: npt.ArrayLike,
+    contact_normal: npt.ArrayLike,
+    pusher_velocity: npt.ArrayLike,
+    mu_contact: npt.ArrayLike,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`quasistatic_twist` plus the contact mode and solver status.
+
+    Returns:
+        ``(twist, mode, status)``: twist ``(..., 3)``; mode ``(...,)`` int,
+        0 stick, +1 slide with the pusher force along ``n + mu t``, -1 along
+        ``n - mu t`` (``t`` is ``n`` turned 90 degrees counter-clockwise), 2 no
+        motion (separating or zero push); status ``(...,)`` int, 0 smooth
+        minimum (or stick), 1 a support is the centre of rotation, 2 pure
+        translation, 3 stalled at floating-point precision next to a kink
+        (relative error about 1e-7 against an independent minimiser).
+    """
+    lead, points, loads, index, (contact, normal, velocity), mu = _broadcast_problem(
+        support_points, support_loads, contact_point, contact_normal, pusher_velocity, mu_contact
+    )
+    size = contact.shape[0]
+    out = np.empty((size, 3))
+    mode = np.empty(size, dtype=np.int64)
+    status = np.empty(size, dtype=np.int64)
+    _solve_batch(points, loads, index, contact, normal, velocity, mu, out, mode, status)
+    return out.reshape(lead + (3,)), mode.reshape(lead), status.reshape(lead)
+
+
+def quasistatic_twist(
+    support_points: npt.ArrayLike,
+    support_loads: npt.ArrayLike,
+    contact_point: npt.ArrayLike,
+    contact_normal: npt.ArrayLike,
+    pusher_velocity: npt.ArrayLike,
+    mu_contact: npt.ArrayLike,
+) -> np.ndarray:
+    """The part's instantaneous motion under a point push, by minimum power.
+
+    Implements the minimum-power principle of Mason 1982 and Peshkin &
+    Sanderson 1988 with the stick/slide contact modes of Mason 1986 and Lynch,
+    Maekawa & Tanie 1992; see the module docstring for the method. Everything
+    is in the part frame. Table friction is uniform, so its coefficient does
+    not change the motion and is not an argument.
+
+    Args:
+        support_points: ``(N, 2)`` support positions (or ``(..., N, 2)``, one
+            distribution per leading index, broadcast with the contact
+            arguments). At least three non-collinear supports with positive
+            load make the motion determinate.
+        support_loads: ``(N,)`` non-negative normal loads (any common scale).
+        contact_point: ``(..., 2)`` contact point on the part's boundary.
+        contact_normal: ``(..., 2)`` contact normal pointing into the part
+            (any length).
+        pusher_velocity: ``(..., 2)`` velocity of the pusher's contact point.
+        mu_contact: ``(...)`` pusher-part friction coefficient; 0 is a
+            frictionless pusher, ``inf`` an infinitely rough one.
+
+    Returns:
+        ``(..., 3)`` twist ``(vx, vy, omega)``: the velocity of the part
+        frame's origin and the counter-clockwise angular rate. Zero for a
+        separating push (``n . v <= 0``).
+
+    Example:
+        >>> import numpy as np
+        >>> square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * 0.05
+        >>> twist = quasistatic_twist(square, np.ones(4), [0.0, -0.05], [0, 1], [0, 0.01], 0.3)
+        >>> np.round(twist, 6).tolist()  # a push through the centre translates
+        [0.0, 0.01, 0.0]
+    """
+    return solve_quasistatic(
+        support_points, support_loads, contact_point, contact_normal, pusher_velocity, mu_contact
+    )[0]

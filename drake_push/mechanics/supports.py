@@ -1,0 +1,171 @@
+"""Pressure distributions: where the part rests on the table and how hard.
+
+The paper's model of an uncertain support is a randomly varying three-point
+pressure distribution. Sampled here physically consistently: three points in
+the part's footprint whose loads are positive, sum to the weight and balance
+about the centre of mass, so the loads are the centre of mass's barycentric
+weights in their triangle (the only balanced loads on three points; the same
+load shares three stiff feet under a rigid part take, see the project's Drake
+notes). A uniform distribution (a fine grid of equal supports) is offered for
+comparison with published experiments on uniform parts (Yu et al. 2016).
+
+This module is pure numpy; it imports no pydrake.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from drake_push.polygon import Polygon
+
+#: Rejection rule for degenerate triangles: a sample is kept only if every
+#: barycentric weight of the centre of mass is at least this (no support
+#: carries less than this share of the weight, so the triangle is neither
+#: thin around the centre of mass nor has a nearly idle support) ...
+MIN_LOAD_SHARE = 0.05
+#: ... and the triangle's area is at least this fraction of the footprint's.
+MIN_AREA_FRACTION = 0.02
+
+
+@dataclass(frozen=True)
+class SupportDistribution:
+    """Point supports and their normal loads, in the part frame.
+
+    Attributes:
+        points: ``(..., N, 2)`` support positions.
+        loads: ``(..., N)`` normal loads (newtons, or any common scale).
+    """
+
+    points: np.ndarray
+    loads: np.ndarray
+
+    @property
+    def centre_of_friction(self) -> np.ndarray:
+        """``(..., 2)`` load-weighted mean of the supports."""
+        w = self.loads / self.loads.sum(axis=-1, keepdims=True)
+        return np.einsum("...n,...nd->...d", w, self.points)
+
+    def __len__(self) -> int:
+        return 1 if self.points.ndim == 2 else int(np.prod(self.points.shape[:-2]))
+
+
+def barycentric(points: np.ndarray, target: npt.ArrayLike) -> np.ndarray:
+    """Barycentric coordinates of ``target`` (2,) in triangles ``points`` (..., 3, 2)."""
+    p = np.asarray(points, dtype=np.float64)
+    q = np.asarray(target, dtype=np.float64)
+    a, b, c = p[..., 0, :], p[..., 1, :], p[..., 2, :]
+    det = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (c[..., 0] - a[..., 0]) * (
+        b[..., 1] - a[..., 1]
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        l1 = (
+            (q[0] - a[..., 0]) * (c[..., 1] - a[..., 1])
+            - (c[..., 0] - a[..., 0]) * (q[1] - a[..., 1])
+        ) / det
+        l2 = (
+            (b[..., 0] - a[..., 0]) * (q[1] - a[..., 1])
+            - (q[0] - a[..., 0]) * (b[..., 1] - a[..., 1])
+        ) / det
+    return np.stack([1.0 - l1 - l2, l1, l2], axis=-1)
+
+
+def sample_points_in(polygon: Polygon, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` points uniform over the polygon (rejection from its bounding box)."""
+    lo = polygon.vertices.min(axis=0)
+    hi = polygon.vertices.max(axis=0)
+    out = np.empty((0, 2))
+    while len(out) < count:
+        need = count - len(out)
+        candidates = lo + (hi - lo) * rng.random((2 * need + 16, 2))
+        out = np.concatenate([out, candidates[polygon.contains(candidates)]])
+    return out[:count]
+
+
+def sample_three_point_supports(
+    polygon: Polygon,
+    count: int,
+    rng: np.random.Generator,
+    weight: float = 1.0,
+    centre_of_mass: npt.ArrayLike | None = None,
+    min_load_share: float = MIN_LOAD_SHARE,
+    min_area_fraction: float = MIN_AREA_FRACTION,
+) -> SupportDistribution:
+    """Random balanced three-point pressure distributions.
+
+    Each sample draws three points uniformly over the footprint and takes as
+    loads ``weight`` times the centre of mass's barycentric coordinates in
+    their triangle, so the loads are positive, sum to the weight and balance
+    about the centre of mass. Samples whose triangle does not contain the
+    centre of mass with every barycentric weight at least ``min_load_share``,
+    or whose area is under ``min_area_fraction`` of the footprint, are
+    rejected and redrawn (degenerate, nearly collinear supports make the
+    motion indeterminate).
+
+    Args:
+        polygon: the part's footprint, part frame.
+        count: number of distributions.
+        rng: the random generator (seed it for reproducible draws).
+        weight: total normal load.
+        centre_of_mass: defaults to the polygon's area centroid.
+        min_load_share: rejection threshold on the smallest load share.
+        min_area_fraction: rejection threshold on the triangle's area.
+
+    Returns:
+        ``points (count, 3, 2)`` and ``loads (count, 3)``.
+
+    Example:
+        >>> from drake_push.shapes import shape
+        >>> d = sample_three_point_supports(shape("L"), 5, np.random.default_rng(0))
+        >>> bool(np.allclose(d.centre_of_friction, shape("L").centroid))
+        True
+    """
+    com = polygon.centroid if centre_of_mass is None else np.asarray(centre_of_mass, float)
+    if min_load_share >= 1.0 / 3.0:
+        raise ValueError("min_load_share must be below 1/3")
+    points = np.empty((0, 3, 2))
+    loads = np.empty((0, 3))
+    attempts = 0
+    while len(points) < count:
+        attempts += 1
+        if attempts > 1000:
+            raise RuntimeError(
+                "could not sample balanced three-point supports: is the centre of mass "
+                "inside the footprint's convex hull?"
+            )
+        need = count - len(points)
+        trial = sample_points_in(polygon, 3 * (8 * need + 32), rng).reshape(-1, 3, 2)
+        lam = barycentric(trial, com)
+        e1 = trial[:, 1] - trial[:, 0]
+        e2 = trial[:, 2] - trial[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        ok = np.all(lam >= min_load_share, axis=1) & (area >= min_area_fraction * polygon.area)
+        points = np.concatenate([points, trial[ok]])
+        loads = np.concatenate([loads, weight * lam[ok]])
+    return SupportDistribution(points[:count], loads[:count])
+
+
+def uniform_supports(
+    polygon: Polygon, resolution: int = 20, weight: float = 1.0
+) -> SupportDistribution:
+    """Uniform pressure: equal supports at the centres of a square grid's
+    cells inside the footprint.
+
+    Args:
+        polygon: the part's footprint, part frame.
+        resolution: grid cells along the footprint's longer side.
+        weight: total normal load, shared equally.
+
+    Returns:
+        ``points (N, 2)`` and ``loads (N,)``.
+    """
+    lo = polygon.vertices.min(axis=0)
+    hi = polygon.vertices.max(axis=0)
+    h = float((hi - lo).max()) / resolution
+    xs = np.arange(lo[0] + h / 2, hi[0], h)
+    ys = np.arange(lo[1] + h / 2, hi[1], h)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    grid = grid[polygon.contains(grid)]
+    return SupportDistribution(grid, np.full(len(grid), weight / len(grid)))
