@@ -137,34 +137,74 @@ class CSpace:
 
 
 def _slice_sweeps(piece: np.ndarray, grid: Grid):
-    """Vertices of the piece at both ends of each slice, (K, 2n, 2), their
-    facet normals (K, 2n, 2), and eps for the arc between them."""
+    """A convex part piece swept over each theta slice.
+
+    Returns:
+        vertices (K, 2n, 2) of the piece at both ends of each slice, the
+        outward facet normals of their convex hull (K, m, 2; padded by
+        repeating a normal), and ``eps``, how far the arc between the ends
+        strays outside the hull.
+    """
     lo = grid.thetas() - grid.dtheta / 2
     hi = grid.thetas() + grid.dtheta / 2
     rotated = []
-    normals = []
     for angle in (lo, hi):
         c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
         x, y = piece[None, :, 0], piece[None, :, 1]
         rotated.append(np.stack([c * x - s * y, s * x + c * y], -1))
-        n = edge_normals(piece)
-        normals.append(
-            np.stack(
-                [c * n[None, :, 0] - s * n[None, :, 1], s * n[None, :, 0] + c * n[None, :, 1]], -1
-            )
-        )
-    r_max = float(np.linalg.norm(piece, axis=1).max())
-    eps = r_max * (1.0 - np.cos(grid.dtheta / 2))
-    return np.concatenate(rotated, 1), np.concatenate(normals, 1), eps
+    ends = np.concatenate(rotated, 1)
+    # The hull's facets are edges of either copy or "bridges" between them
+    # (not always joining a vertex to its own rotated copy), so take them
+    # from the hull itself.
+    order = np.lexsort((ends[..., 1], ends[..., 0]), axis=-1)
+    normals = _hull_normals(np.take_along_axis(ends, order[..., None], axis=1))
+    eps = float(np.linalg.norm(piece, axis=1).max()) * (1.0 - np.cos(grid.dtheta / 2))
+    return ends, normals, eps
 
 
-def _wall_mask(part_pieces: list[np.ndarray], bounds: Sequence[float], grid: Grid) -> np.ndarray:
+@numba.njit(cache=True)
+def _hull_normals(points):
+    """Outward unit facet normals of the convex hull of each row of
+    ``points`` (K, n, 2), each row sorted by x then y, by Andrew's monotone
+    chain; (K, n, 2), each row padded by repeating its last normal."""
+    K, n = points.shape[0], points.shape[1]
+    out = np.empty((K, n, 2))
+    hull = np.empty((2 * n + 1, 2))
+    for k in range(K):
+        p = points[k]
+        m = 0
+        for sweep in range(2):
+            start = m
+            for t in range(n):
+                q = p[t] if sweep == 0 else p[n - 1 - t]
+                while m >= start + 2:
+                    o, a = hull[m - 2], hull[m - 1]
+                    if (a[0] - o[0]) * (q[1] - o[1]) - (a[1] - o[1]) * (q[0] - o[0]) > 1e-15:
+                        break
+                    m -= 1
+                hull[m] = q
+                m += 1
+            m -= 1  # the last point starts the other chain
+        count = 0
+        for t in range(m):
+            a, b = hull[t], hull[(t + 1) % m]
+            ex, ey = b[0] - a[0], b[1] - a[1]
+            length = np.sqrt(ex * ex + ey * ey)
+            if length > 0:
+                out[k, count, 0] = ey / length
+                out[k, count, 1] = -ex / length
+                count += 1
+        for t in range(count, n):
+            out[k, t] = out[k, count - 1]
+    return out
+
+
+def _wall_mask(sweeps, bounds: Sequence[float], grid: Grid) -> np.ndarray:
     """(nx, ny, K) True where the part, swept over the cell, stays on the table."""
     half = grid.cell_size / 2
     K = grid.shape[2]
     reach = np.full((K, 4), -np.inf)  # max of +x, -x, +y, -y extents per slice
-    for piece in part_pieces:
-        sweep, _, eps = _slice_sweeps(piece, grid)
+    for sweep, _, eps in sweeps:
         ext = np.stack(
             [
                 sweep[..., 0].max(1),
@@ -187,16 +227,18 @@ def _wall_mask(part_pieces: list[np.ndarray], bounds: Sequence[float], grid: Gri
 
 
 def cobstacle_halfplanes(
-    obstacle_piece: np.ndarray, part_piece: np.ndarray, grid: Grid
+    obstacle_piece: np.ndarray, part_piece: np.ndarray, grid: Grid, sweep=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Supporting half-planes of each slice's cell-grown C-obstacle.
+
+    ``sweep`` is ``_slice_sweeps(part_piece, grid)``, if already computed.
 
     Returns:
         normals (K, M, 2) and offsets (K, M): the cell centre ``c`` is blocked
         in slice ``k`` when ``normals[k] @ c <= offsets[k]`` for every row.
     """
     K = grid.shape[2]
-    sweep, sweep_normals, eps = _slice_sweeps(part_piece, grid)
+    sweep, sweep_normals, eps = _slice_sweeps(part_piece, grid) if sweep is None else sweep
     fan = np.arange(EXTRA_DIRECTIONS) * 2 * np.pi / EXTRA_DIRECTIONS + np.pi / EXTRA_DIRECTIONS
     fixed = np.concatenate(
         [
@@ -263,14 +305,15 @@ def build_cspace(
     """
     started = time.perf_counter()
     part_pieces = [np.asarray(p) for p in part.convex_pieces]
-    free = _wall_mask(part_pieces, bounds, grid)
+    sweeps = [_slice_sweeps(piece, grid) for piece in part_pieces]
+    free = _wall_mask(sweeps, bounds, grid)
     free = np.ascontiguousarray(free)
     all_normals, all_offsets, all_k = [], [], []
     K = grid.shape[2]
     for obstacle in obstacles:
         for obstacle_piece in obstacle.convex_pieces:
-            for part_piece in part_pieces:
-                n, h = cobstacle_halfplanes(np.asarray(obstacle_piece), part_piece, grid)
+            for part_piece, sweep in zip(part_pieces, sweeps):
+                n, h = cobstacle_halfplanes(np.asarray(obstacle_piece), part_piece, grid, sweep)
                 all_normals.append(n)
                 all_offsets.append(h)
                 all_k.append(np.arange(K))

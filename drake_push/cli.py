@@ -1,0 +1,185 @@
+"""The ``drake-push`` command.
+
+    drake-push plan SCENARIO [--json OUT.json] [--plot OUT.png]
+                    [--cell-size M --theta-slices N] [--rotation-weight W]
+
+SCENARIO is a scenario file, or the name of one in ``scenarios/``.
+
+Exit status: 0 when a path is found, 1 when there is none, 2 for bad input
+(a scenario file that breaks the format, a bad option, an output file that
+cannot be written). Outputs are written whole or not at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from drake_push.scenario import Scenario, ScenarioError, load_scenario
+
+EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad command-line input; reported in one line with exit status 2."""
+
+
+def scenario_directories() -> list[Path]:
+    """Where bare scenario names are looked up: ./scenarios, then the
+    project's own scenarios folder."""
+    return [Path.cwd() / "scenarios", Path(__file__).resolve().parent.parent / "scenarios"]
+
+
+def resolve_scenario(argument: str) -> Path:
+    path = Path(argument)
+    if path.exists() or path.suffix in (".yaml", ".yml") or os.sep in argument:
+        return path
+    for directory in scenario_directories():
+        candidate = directory / f"{argument}.yaml"
+        if candidate.exists():
+            return candidate
+    known = sorted({p.stem for d in scenario_directories() if d.is_dir() for p in d.glob("*.yaml")})
+    raise UsageError(
+        f"{argument}: no such scenario file or built-in scenario"
+        + (f"; built-in scenarios: {', '.join(known)}" if known else "")
+    )
+
+
+def check_writable(path: Path | None, option: str) -> None:
+    if path is not None and not path.resolve().parent.is_dir():
+        raise UsageError(f"{option} {path}: the folder {path.resolve().parent} does not exist")
+
+
+def write_atomically(path: Path, write) -> None:
+    """Writes through a temporary file in the same folder, then renames, so
+    a failure leaves no half-written file."""
+    handle, temporary = tempfile.mkstemp(
+        dir=path.resolve().parent, prefix=f".{path.name}.", suffix=path.suffix
+    )
+    os.close(handle)
+    try:
+        write(temporary)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def _levels(args, scenario: Scenario):
+    if args.cell_size is None and args.theta_slices is None:
+        return None
+    if args.cell_size is None or args.theta_slices is None:
+        raise UsageError("--cell-size and --theta-slices go together")
+    if not (args.cell_size > 0):
+        raise UsageError(f"--cell-size must be positive, got {args.cell_size}")
+    if args.theta_slices < 4:
+        raise UsageError(f"--theta-slices must be at least 4, got {args.theta_slices}")
+    return ((args.cell_size, args.theta_slices),)
+
+
+def command_plan(args) -> int:
+    from drake_push.planning.planner import plan
+
+    path = resolve_scenario(args.scenario)
+    json_out = Path(args.json) if args.json else None
+    plot_out = Path(args.plot) if args.plot else None
+    check_writable(json_out, "--json")
+    check_writable(plot_out, "--plot")
+    if args.rotation_weight is not None and not args.rotation_weight >= 0:
+        raise UsageError(f"--rotation-weight must be >= 0, got {args.rotation_weight}")
+    scenario = load_scenario(path)
+    levels = _levels(args, scenario)
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            print(f"[{scenario.name}] {line}", file=sys.stderr, flush=True)
+
+    started = time.perf_counter()
+    result, planner = plan(
+        scenario, levels=levels, rotation_weight=args.rotation_weight, progress=progress
+    )
+    wall = time.perf_counter() - started
+
+    if result.feasible:
+        print(
+            f"{scenario.name}: path found: {len(result.segments)} segments, length {result.length:.3f} "
+            f"(translation {result.translation:.3f} m, rotation {result.rotation:.3f} rad, "
+            f"weight {result.rotation_weight:.4f} m/rad) on a {result.cell_size * 1000:g} mm / "
+            f"{result.theta_slices}-slice grid; C-space {result.build_cspace_s * 1000:.1f} ms, "
+            f"search {result.search_s * 1000:.1f} ms"
+        )
+    else:
+        print(f"{scenario.name}: no path: {result.message}")
+
+    if json_out is not None:
+        document = {"scenario": scenario.name, "source": str(path), **result.to_dict()}
+        document["timings"]["wall_s"] = wall
+
+        def write_json(target: str) -> None:
+            with open(target, "w") as stream:
+                json.dump(document, stream, indent=1)
+                stream.write("\n")
+
+        write_atomically(json_out, write_json)
+        progress(f"wrote {json_out}")
+    if plot_out is not None:
+        from drake_push.planning.plots import plan_figure
+
+        figure = plan_figure(scenario, result, planner)
+        write_atomically(
+            plot_out,
+            lambda target: figure.savefig(
+                target, dpi=120, format=plot_out.suffix.lstrip(".") or "png"
+            ),
+        )
+        progress(f"wrote {plot_out}")
+    return EXIT_OK if result.feasible else EXIT_NO_PATH
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="drake-push",
+        description="Push a polygonal part to a goal among obstacles: plan, run, compare.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    p = commands.add_parser(
+        "plan",
+        help="plan a collision-free path on the grid C-space",
+        description="Plan the part's path from start to goal. Exit 0: path found; 1: no path; 2: bad input.",
+    )
+    p.add_argument("scenario", help="a scenario YAML file, or the name of a built-in scenario")
+    p.add_argument(
+        "--json", metavar="OUT.json", help="write the plan (path, segments, timings) as JSON"
+    )
+    p.add_argument("--plot", metavar="OUT.png", help="write a picture of the C-space and the path")
+    p.add_argument(
+        "--cell-size",
+        type=float,
+        help="one grid level with this cell size, m (with --theta-slices)",
+    )
+    p.add_argument("--theta-slices", type=int, help="number of theta slices of that level")
+    p.add_argument(
+        "--rotation-weight", type=float, help="metres of path length per radian of rotation"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(handler=command_plan)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except (ScenarioError, UsageError) as error:
+        print(f"drake-push {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

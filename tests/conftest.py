@@ -1,0 +1,29 @@
+"""Shared fixtures: the project's scenarios and small random generators."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_push.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO_FILES = sorted((ROOT / "scenarios").glob("*.yaml"))
+#: Scenarios with no collision-free path (by construction).
+INFEASIBLE = {"no_path"}
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261213)
+
+
+def scenario_ids(files=SCENARIO_FILES):
+    return [f.stem for f in files]
+
+
+@pytest.fixture(params=SCENARIO_FILES, ids=scenario_ids())
+def any_scenario(request):
+    return load_scenario(request.param)
