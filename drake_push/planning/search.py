@@ -128,8 +128,8 @@ def run(
         pos[c] = -1
         state[c] = CLOSED
         counters[0] += 1
-        if c == target:
-            return True
+        # Expand even the target before stopping: a resumed search relies on
+        # every closed cell having relaxed its neighbours.
         ci, cj, ck = c // (ny * nk), (c // nk) % ny, c % nk
         gc = g[c]
         for m in range(offsets.shape[0]):
@@ -158,6 +158,8 @@ def run(
                 pos[d] = p
                 heap_size[0] = p + 1
                 _sift_up(heap, pos, key, p)
+        if c == target:
+            return True
     return False
 
 
