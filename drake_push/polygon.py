@@ -178,8 +178,10 @@ def triangulate(vertices: Points) -> list[tuple[int, int, int]]:
             if any(
                 _point_in_triangle(vertices[j], a, b, c)
                 for j in index
-                if j not in (i0, i1, i2) and not np.all(vertices[j] == a)
-                and not np.all(vertices[j] == b) and not np.all(vertices[j] == c)
+                if j not in (i0, i1, i2)
+                and not np.all(vertices[j] == a)
+                and not np.all(vertices[j] == b)
+                and not np.all(vertices[j] == c)
             ):
                 continue
             triangles.append((i0, i1, i2))

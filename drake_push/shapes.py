@@ -60,7 +60,9 @@ def shape(name: str) -> Polygon:
     try:
         return SHAPES[name]
     except KeyError:
-        raise KeyError(f"unknown shape {name!r}; known shapes: {', '.join(sorted(SHAPES))}") from None
+        raise KeyError(
+            f"unknown shape {name!r}; known shapes: {', '.join(sorted(SHAPES))}"
+        ) from None
 
 
 def register_shape(name: str, vertices) -> Polygon:

@@ -14,7 +14,7 @@ from drake_push.planning.collision import CollisionChecker, densify
 from drake_push.planning.planner import GridPlanner, plan, wrap_angle
 from drake_push.scenario import load_scenario
 
-from .conftest import INFEASIBLE, ROOT, SCENARIO_FILES, scenario_ids
+from .conftest import INFEASIBLE, ROOT, SCENARIO_FILES
 
 FEASIBLE_FILES = [f for f in SCENARIO_FILES if f.stem not in INFEASIBLE]
 
