@@ -47,6 +47,8 @@ class PlanResult:
         cell_size, theta_slices: the grid level that answered.
         rotation_weight: the metric's weight on rotation, m/rad.
         build_cspace_s, search_s: wall time over all levels tried.
+        jit_load_s: time spent loading the compiled code before planning
+            (once per process; not part of the plan).
         expansions: cells the search closed.
         message: why there is no path, or a summary.
         levels: one record per level tried.
@@ -64,6 +66,7 @@ class PlanResult:
     expansions: int
     message: str
     levels: tuple[dict, ...] = field(default=())
+    jit_load_s: float = 0.0
 
     @property
     def translation(self) -> float:
@@ -96,6 +99,7 @@ class PlanResult:
                 "build_cspace_s": self.build_cspace_s,
                 "search_s": self.search_s,
                 "total_s": self.build_cspace_s + self.search_s,
+                "jit_load_s": self.jit_load_s,
             },
             "levels": list(self.levels),
         }
@@ -137,11 +141,12 @@ class GridPlanner:
         # Only `state` needs initialising (calloc'd pages cost nothing until
         # touched); the others are read only for cells the search has seen.
         self._state = np.zeros(n, dtype=np.int8)
+        index = np.int32 if n < 2**31 else np.int64
         self._g = np.empty(n)
         self._key = np.empty(n)
-        self._parent = np.empty(n, dtype=np.int64)
-        self._heap = np.empty(n, dtype=np.int64)
-        self._pos = np.empty(n, dtype=np.int64)
+        self._parent = np.empty(n, dtype=index)
+        self._heap = np.empty(n, dtype=index)
+        self._pos = np.empty(n, dtype=index)
         self._heap_size = np.zeros(1, dtype=np.int64)
         self._counters = np.zeros(1, dtype=np.int64)
         self._target = -1
@@ -160,6 +165,31 @@ class GridPlanner:
     @property
     def expansions(self) -> int:
         return int(self._counters[0])
+
+    def complete(self) -> None:
+        """Runs the search over every cell that can reach the goal, so that
+        every later :meth:`plan_from` is a walk along parent pointers."""
+        if not self.goal_free:
+            return
+        started = time.perf_counter()
+        g = self.grid
+        wd = self.rotation_weight * g.dtheta
+        search.rekey(
+            self._heap, self._pos, self._key, self._g, self._heap_size, -1,
+            g.shape[1], g.shape[2], g.cell_size, wd,
+        )  # fmt: skip
+        self._target = -1
+        search.run(
+            self._free, self._shape, self._offsets, self._cost, -1, self._g,
+            self._key, self._parent, self._state, self._heap, self._pos,
+            self._heap_size, g.cell_size, wd, self._counters,
+        )  # fmt: skip
+        self.search_s += time.perf_counter() - started
+
+    @property
+    def explored_fraction(self) -> float:
+        """Fraction of the free cells whose distance to the goal is known."""
+        return float((self._state == search.CLOSED).sum() / max(1, self._free.sum()))
 
     def distance_to_goal(self, pose: Sequence[float]) -> float:
         """Grid distance from the pose's cell to the goal (inf if none)."""
@@ -230,11 +260,7 @@ class GridPlanner:
         theta[2:] = theta[1] + np.cumsum(dk) * g.dtheta
         points = np.concatenate([pose[None, :2], centres[:, :2]])
         points = np.column_stack([points, theta])
-        keep = np.zeros(len(points), dtype=np.bool_)
-        search.shortcut(
-            self._free, self._shape, g.x0, g.y0, g.theta0, g.cell_size, g.dtheta, points, keep
-        )
-        path = points[keep]
+        path = self._shorten(points)
         if len(path) > 1 and np.allclose(path[0], path[1]):
             path = path[1:]
         self.search_s += time.perf_counter() - started
@@ -256,6 +282,41 @@ class GridPlanner:
             f"{g.shape[2]}-slice grid",
         )
 
+    def _shorten(self, points: np.ndarray, passes: int = 4) -> np.ndarray:
+        """String pulling, repeated on the path resampled at about a cell's
+        spacing, so that shortcuts may start and end part-way along a run
+        (a staircase of corners gets cut, not only skipped). Each pass keeps
+        a subset of points of a path whose straight runs are proven free, so
+        the result is free and never longer than the cell path."""
+        g = self.grid
+        args = (self._free, self._shape, g.x0, g.y0, g.theta0, g.cell_size, g.dtheta)
+        keep = np.zeros(len(points), dtype=np.bool_)
+        search.shortcut(*args, points, keep)
+        path = points[keep]
+        length = _metric_length(path, self.rotation_weight)
+        for _ in range(passes):
+            d = np.diff(path, axis=0)
+            pieces = np.maximum(
+                1,
+                np.ceil(
+                    np.maximum(np.hypot(d[:, 0], d[:, 1]) / g.cell_size, np.abs(d[:, 2]) / g.dtheta)
+                ),
+            ).astype(int)
+            dense = np.concatenate(
+                [path[i] + np.arange(n)[:, None] / n * d[i] for i, n in enumerate(pieces)]
+                + [path[-1:]]
+            )
+            keep = np.zeros(len(dense), dtype=np.bool_)
+            search.shortcut(*args, dense, keep)
+            shorter = dense[keep]
+            new_length = _metric_length(shorter, self.rotation_weight)
+            if new_length >= length - 1e-9:
+                if len(shorter) < len(path) and new_length <= length + 1e-12:
+                    path = shorter
+                break
+            path, length = shorter, new_length
+        return path
+
     def _none(self, message: str, search_before: float) -> PlanResult:
         g = self.grid
         return PlanResult(
@@ -271,6 +332,43 @@ class GridPlanner:
             expansions=self.expansions,
             message=message,
         )
+
+
+_WARM = False
+
+
+def warm_up() -> float:
+    """Loads (or, the first time on a machine, compiles and caches) the
+    compiled search and raster code by planning a tiny task, so that the
+    timings of a real plan measure the plan. Returns the seconds it took;
+    0 after the first call in a process."""
+    global _WARM
+    if _WARM:
+        return 0.0
+    from drake_push.scenario import scenario_from_dict
+
+    started = time.perf_counter()
+    tiny = scenario_from_dict(
+        {
+            "name": "warm_up",
+            "bounds": [0.0, 0.0, 0.4, 0.3],
+            "object": {"shape": "square"},
+            "obstacles": [{"polygon": [[0.14, 0.0], [0.16, 0.0], [0.16, 0.15], [0.14, 0.15]]}],
+            "start": [0.06, 0.06, 0.0],
+            "goal": [0.30, 0.08, 0.5],
+        },
+        source="<warm-up>",
+    )
+    planner = GridPlanner(tiny, 0.02, 8)
+    planner.plan_from(tiny.start)
+    planner.complete()
+    _WARM = True
+    return time.perf_counter() - started
+
+
+def _metric_length(path: np.ndarray, rotation_weight: float) -> float:
+    d = np.diff(path, axis=0)
+    return float(np.hypot(d[:, 0], d[:, 1]).sum() + rotation_weight * np.abs(d[:, 2]).sum())
 
 
 def plan(
@@ -296,6 +394,7 @@ def plan(
     """
     levels = tuple(levels or scenario.planner.levels)
     start = scenario.start if start is None else np.asarray(start, dtype=np.float64)
+    jit_load_s = warm_up()
     records = []
     build_total = search_total = 0.0
     result = planner = None
@@ -334,6 +433,7 @@ def plan(
             "search_s": search_total,
             "message": message,
             "levels": tuple(records),
+            "jit_load_s": jit_load_s,
         }
     )
     return result, planner

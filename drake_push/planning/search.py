@@ -47,6 +47,8 @@ def neighbour_offsets(cell_size: float, dtheta: float, rotation_weight: float):
 
 @numba.njit(cache=True)
 def _heuristic(c, target, ny, nk, s, wd):
+    if target < 0:
+        return 0.0  # no target: plain Dijkstra order
     ci, cj, ck = c // (ny * nk), (c // nk) % ny, c % nk
     ti, tj, tk = target // (ny * nk), (target // nk) % ny, target % nk
     dk = abs(ck - tk)
@@ -113,9 +115,10 @@ def run(
     free, shape, offsets, cost, target, g, key, parent, state, heap, pos, heap_size, s, wd, counters
 ):
     """Expands cells until ``target`` is closed (returns True) or the open list
-    is empty (False). ``counters[0]`` accumulates the expansions."""
+    is empty (False); ``target = -1`` explores everything reachable.
+    ``counters[0]`` accumulates the expansions."""
     nx, ny, nk = shape[0], shape[1], shape[2]
-    if state[target] == CLOSED:
+    if target >= 0 and state[target] == CLOSED:
         return True
     while heap_size[0] > 0:
         c = heap[0]
@@ -249,8 +252,10 @@ def segment_free(free, shape, x0, y0, theta0, s, dtheta, a, b):
 @numba.njit(cache=True)
 def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
     """Greedy string pulling: from each kept waypoint, jump to the furthest
-    later waypoint reachable in a straight free line (scanning forward until
-    the first blocked one). Marks ``keep``; returns the number kept."""
+    later waypoint it sees in a straight free line. Visibility along a
+    grid path is nearly monotone, so the furthest one is found by galloping
+    (1, 2, 4, ... ahead) and then bisecting: O(log n) traversals per kept
+    waypoint instead of O(n). Marks ``keep``; returns the number kept."""
     n = points.shape[0]
     keep[:] = False
     keep[0] = True
@@ -258,13 +263,24 @@ def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
     count = 1
     i = 0
     while i < n - 1:
-        best = i + 1
-        for j in range(i + 2, n):
+        good = i + 1  # a neighbouring cell centre is always reachable
+        bad = n
+        step = 1
+        while good + step < n:
+            j = good + step
             if segment_free(free, shape, x0, y0, theta0, s, dtheta, points[i], points[j]):
-                best = j
+                good = j
+                step *= 2
             else:
+                bad = j
                 break
-        keep[best] = True
+        while bad - good > 1:
+            j = (good + bad) // 2
+            if segment_free(free, shape, x0, y0, theta0, s, dtheta, points[i], points[j]):
+                good = j
+            else:
+                bad = j
+        keep[good] = True
         count += 1
-        i = best
+        i = good
     return count
