@@ -6,7 +6,7 @@ origin, so a pose places the centre of mass.
 
 Example:
     >>> from drake_push.shapes import shape
-    >>> abs(shape("L").centroid).max() < 1e-12
+    >>> bool(abs(shape("L").centroid).max() < 1e-12)
     True
     >>> sorted(SHAPES)[:3]
     ['L', 'T', 'U']

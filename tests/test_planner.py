@@ -206,3 +206,18 @@ def test_rotation_weight_trades_rotation_for_translation():
     assert dear.rotation == pytest.approx(
         abs(wrap_angle(scenario.goal[2] - scenario.start[2])), abs=1e-9
     )
+
+
+def test_complete_makes_every_replan_a_parent_walk(rng):
+    scenario = load_scenario(ROOT / "scenarios" / "clutter_t.yaml")
+    planner = GridPlanner(scenario, 0.01, 32)
+    planner.plan_from(scenario.start)
+    partial = planner.explored_fraction
+    planner.complete()
+    assert planner.explored_fraction > partial
+    expansions = planner.expansions
+    for pose in _free_poses(planner, rng, 30):
+        result = planner.plan_from(pose)
+        if result.feasible:
+            _assert_valid_path(scenario, result.path)
+    assert planner.expansions == expansions  # nothing left to search
