@@ -60,51 +60,52 @@ TRANSLATION_TOLERANCE = 1e-12
 MU_CAP = 1e6
 
 
-@numba.njit(cache=True, fastmath=False)
-def _power(rx, ry, w, tx, ty, om):
-    d = 0.0
-    for i in range(rx.shape[0]):
-        ux = tx - om * ry[i]
-        uy = ty + om * rx[i]
-        d += w[i] * math.sqrt(ux * ux + uy * uy)
-    return d
-
-
 @numba.njit(cache=True)
-def _grad_hess(rx, ry, w, tx, ty, om, g, h):
-    """Power, gradient (g, 3) and Hessian (h, 3x3) of D at (tx, ty, om)."""
+def _smoothed(rx, ry, w, tx, ty, om, eps, want):
+    """Power D = sum w_i sqrt(|v_i|^2 + eps^2) (eps = 0: the exact power), its
+    gradient and, if ``want``, its Hessian's upper triangle, as scalars
+    (d, g0, g1, g2, h00, h01, h02, h11, h12, h22). Scalars, not arrays: heap
+    allocation would cost more than the arithmetic."""
     d = 0.0
-    for a in range(3):
-        g[a] = 0.0
-        for b in range(3):
-            h[a, b] = 0.0
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    h00 = 0.0
+    h01 = 0.0
+    h02 = 0.0
+    h11 = 0.0
+    h12 = 0.0
+    h22 = 0.0
+    e2 = eps * eps
     for i in range(rx.shape[0]):
         ux = tx - om * ry[i]
         uy = ty + om * rx[i]
-        s = math.sqrt(ux * ux + uy * uy)
+        s = math.sqrt(ux * ux + uy * uy + e2)
         d += w[i] * s
         if s <= 0.0:
             continue
         hx = ux / s
         hy = uy / s
-        g[0] += w[i] * hx
-        g[1] += w[i] * hy
-        g[2] += w[i] * (rx[i] * hy - ry[i] * hx)
-        # Hessian of |J_i xi| is (J_i^T q)(J_i^T q)^T / |v_i|, q = v_i turned 90 deg.
-        q0 = -hy
-        q1 = hx
-        q2 = rx[i] * hx + ry[i] * hy
+        g0 += w[i] * hx
+        g1 += w[i] * hy
+        g2 += w[i] * (rx[i] * hy - ry[i] * hx)
+        if not want:
+            continue
+        # Hessian of sqrt(|J xi|^2 + eps^2) is J^T (I - u u^T / s^2) J / s,
+        # J = [[1, 0, -y], [0, 1, x]].
         c = w[i] / s
-        h[0, 0] += c * q0 * q0
-        h[0, 1] += c * q0 * q1
-        h[0, 2] += c * q0 * q2
-        h[1, 1] += c * q1 * q1
-        h[1, 2] += c * q1 * q2
-        h[2, 2] += c * q2 * q2
-    h[1, 0] = h[0, 1]
-    h[2, 0] = h[0, 2]
-    h[2, 1] = h[1, 2]
-    return d
+        m00 = c * (1.0 - hx * hx)
+        m01 = -c * hx * hy
+        m11 = c * (1.0 - hy * hy)
+        jx = -ry[i]
+        jy = rx[i]
+        h00 += m00
+        h01 += m01
+        h11 += m11
+        h02 += m00 * jx + m01 * jy
+        h12 += m01 * jx + m11 * jy
+        h22 += jx * (m00 * jx + m01 * jy) + jy * (m01 * jx + m11 * jy)
+    return d, g0, g1, g2, h00, h01, h02, h11, h12, h22
 
 
 @numba.njit(cache=True)
@@ -153,12 +154,84 @@ def _kink_on_plane(rx, ry, w, a0, a1, a2):
 
 
 @numba.njit(cache=True)
-def _min_power_on_plane(rx, ry, w, c_mean, a0, a1, a2):
+def _newton_on_plane(rx, ry, w, basis, z0, z1, eps, max_iter):
+    """Damped Newton for the (smoothed) power on xi = xi0 + z0 b + z1 c.
+
+    ``basis`` is the tuple (xi0, b, c) flattened to nine scalars. Returns
+    (z0, z1, converged): converged when the reduced gradient reached
+    tolerance, or when D admits no representable decrease and the gradient
+    is small.
+    """
+    x0, x1, x2, b0, b1, b2, c0, c1, c2 = basis
+    for _ in range(max_iter):
+        tx = x0 + z0 * b0 + z1 * c0
+        ty = x1 + z0 * b1 + z1 * c1
+        om = x2 + z0 * b2 + z1 * c2
+        d, g0, g1, g2, h00, h01, h02, h11, h12, h22 = _smoothed(rx, ry, w, tx, ty, om, eps, True)
+        gz0 = g0 * b0 + g1 * b1 + g2 * b2
+        gz1 = g0 * c0 + g1 * c1 + g2 * c2
+        gnorm = math.sqrt(gz0 * gz0 + gz1 * gz1)
+        if gnorm <= 1e-13 * (1.0 + d):
+            return z0, z1, True
+        hb0 = h00 * b0 + h01 * b1 + h02 * b2
+        hb1 = h01 * b0 + h11 * b1 + h12 * b2
+        hb2 = h02 * b0 + h12 * b1 + h22 * b2
+        hc0 = h00 * c0 + h01 * c1 + h02 * c2
+        hc1 = h01 * c0 + h11 * c1 + h12 * c2
+        hc2 = h02 * c0 + h12 * c1 + h22 * c2
+        r00 = b0 * hb0 + b1 * hb1 + b2 * hb2
+        r01 = b0 * hc0 + b1 * hc1 + b2 * hc2
+        r11 = c0 * hc0 + c1 * hc1 + c2 * hc2
+        det = r00 * r11 - r01 * r01
+        if det > 1e-300 and r00 > 0.0:
+            dz0 = -(r11 * gz0 - r01 * gz1) / det
+            dz1 = -(-r01 * gz0 + r00 * gz1) / det
+        else:
+            dz0 = -gz0
+            dz1 = -gz1
+        slope = gz0 * dz0 + gz1 * dz1
+        if slope >= 0.0:  # not a descent direction: fall back to the gradient
+            dz0 = -gz0
+            dz1 = -gz1
+            slope = -gnorm * gnorm
+        step = 1.0
+        accepted = False
+        n0 = z0
+        n1 = z1
+        for _ in range(60):
+            n0 = z0 + step * dz0
+            n1 = z1 + step * dz1
+            dn = _smoothed(
+                rx,
+                ry,
+                w,
+                x0 + n0 * b0 + n1 * c0,
+                x1 + n0 * b1 + n1 * c1,
+                x2 + n0 * b2 + n1 * c2,
+                eps,
+                False,
+            )[0]
+            if dn <= d + 1e-4 * step * slope:
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            # No decrease representable: at the minimum to machine precision
+            # unless the gradient is still large (a kink nearby).
+            return z0, z1, gnorm <= 1e-9 * (1.0 + d)
+        z0 = n0
+        z1 = n1
+    return z0, z1, False
+
+
+@numba.njit(cache=True)
+def _min_power_on_plane(rx, ry, w, c_mean, a0, a1, a2, h0, h1, h2):
     """Minimises D(xi) subject to a . xi = 1 (a force line with wrench a).
 
     Supports are in coordinates centred on the centre of friction, weights sum
-    to one. Returns the twist (tx, ty, om) and a status: 0 smooth minimum,
-    1 kink (a support is the centre of rotation), 2 pure translation,
+    to one; (h0, h1, h2) is a warm start (any positive multiple of a guess,
+    or zeros for none). Returns the twist (tx, ty, om) and a status: 0 smooth
+    minimum, 1 kink (a support is the centre of rotation), 2 pure translation,
     3 stalled: no representable decrease of D but the gradient is above
     tolerance (the minimum lies within ~1e-8 of a kink; accurate to ~1e-7).
     """
@@ -167,13 +240,18 @@ def _min_power_on_plane(rx, ry, w, c_mean, a0, a1, a2):
     fn = math.sqrt(a0 * a0 + a1 * a1)
     if abs(a2) <= TRANSLATION_TOLERANCE * fn:
         return a0 / (fn * fn), a1 / (fn * fn), 0.0, 2
-    # Smooth minimum: Newton on the plane a . xi = 1, xi = xi0 + B z.
+    # A stationary point where D is smooth is the global minimum (D is
+    # convex), so the kinks need testing only when Newton does not reach one.
+    # With few supports the exact kink test is cheaper than a failed Newton
+    # run and goes first; with many (N^2 work) it goes after.
+    kinks_first = n <= 16
+    if kinks_first:
+        k = _kink_on_plane(rx, ry, w, a0, a1, a2)
+        if k >= 0:
+            om = 1.0 / (a0 * ry[k] - a1 * rx[k] + a2)
+            return om * ry[k], -om * rx[k], om, 1
+    # The plane a . xi = 1 as xi0 + z0 b + z1 c, (b, c) orthonormal, normal to a.
     an2 = a0 * a0 + a1 * a1 + a2 * a2
-    basis = np.empty((3, 3))  # rows: xi0, b, c
-    basis[0, 0] = a0 / an2
-    basis[0, 1] = a1 / an2
-    basis[0, 2] = a2 / an2
-    # Orthonormal basis (b, c) of a's orthogonal complement.
     an = math.sqrt(an2)
     e0 = a0 / an
     e1 = a1 / an
@@ -187,37 +265,32 @@ def _min_power_on_plane(rx, ry, w, c_mean, a0, a1, a2):
     b1 = p1 - dot * e1
     b2 = p2 - dot * e2
     bn = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    basis[1, 0] = b0 / bn
-    basis[1, 1] = b1 / bn
-    basis[1, 2] = b2 / bn
-    basis[2, 0] = e1 * basis[1, 2] - e2 * basis[1, 1]
-    basis[2, 1] = e2 * basis[1, 0] - e0 * basis[1, 2]
-    basis[2, 2] = e0 * basis[1, 1] - e1 * basis[1, 0]
-    # Start: the ellipsoidal limit surface, xi ~ (f, m / c^2) (Lynch et al. 1992).
+    b0 /= bn
+    b1 /= bn
+    b2 /= bn
+    c0 = e1 * b2 - e2 * b1
+    c1 = e2 * b0 - e0 * b2
+    c2 = e0 * b1 - e1 * b0
+    x0 = a0 / an2
+    x1 = a1 / an2
+    x2 = a2 / an2
+    basis = (x0, x1, x2, b0, b1, b2, c0, c1, c2)
+    # Start: the warm start, or the ellipsoidal limit surface, xi ~ (f, m / c^2)
+    # (Lynch et al. 1992).
     s0 = a0
     s1 = a1
     s2 = a2 / (c_mean * c_mean)
+    if h0 * a0 + h1 * a1 + h2 * a2 > 0.0:
+        s0 = h0
+        s1 = h1
+        s2 = h2
     sa = s0 * a0 + s1 * a1 + s2 * a2
-    z = np.empty(2)
-    for j in range(2):
-        z[j] = (
-            (s0 / sa - basis[0, 0]) * basis[j + 1, 0]
-            + (s1 / sa - basis[0, 1]) * basis[j + 1, 1]
-            + (s2 / sa - basis[0, 2]) * basis[j + 1, 2]
-        )
-    z_start0 = z[0]
-    z_start1 = z[1]
-    # A stationary point where D is smooth is the global minimum (D is
-    # convex), so the kinks need testing only when Newton does not reach one.
-    # With few supports the kink test is cheaper than a failed Newton run and
-    # goes first; with many (N^2 work) it goes after.
-    kinks_first = n <= 16
-    if kinks_first:
-        k = _kink_on_plane(rx, ry, w, a0, a1, a2)
-        if k >= 0:
-            om = 1.0 / (a0 * ry[k] - a1 * rx[k] + a2)
-            return om * ry[k], -om * rx[k], om, 1
-    converged = _newton_on_plane(rx, ry, w, basis, z, 0.0, 40)
+    s0 = s0 / sa - x0
+    s1 = s1 / sa - x1
+    s2 = s2 / sa - x2
+    start0 = s0 * b0 + s1 * b1 + s2 * b2
+    start1 = s0 * c0 + s1 * c1 + s2 * c2
+    z0, z1, converged = _newton_on_plane(rx, ry, w, basis, start0, start1, 0.0, 40)
     if not converged and not kinks_first:
         k = _kink_on_plane(rx, ry, w, a0, a1, a2)
         if k >= 0:
@@ -227,142 +300,28 @@ def _min_power_on_plane(rx, ry, w, c_mean, a0, a1, a2):
         # Near a support's kink plain Newton crawls (the curvature there is
         # unbounded). Continuation on a smoothed power sqrt(|v|^2 + eps^2)
         # with eps -> 0 reaches the smooth minimum from any side.
-        z[0] = z_start0
-        z[1] = z_start1
+        z0 = start0
+        z1 = start1
         for eps in (1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-10, 1e-12):
-            _newton_on_plane(rx, ry, w, basis, z, eps, 30)
-        converged = _newton_on_plane(rx, ry, w, basis, z, 0.0, 40)
-    tx = basis[0, 0] + z[0] * basis[1, 0] + z[1] * basis[2, 0]
-    ty = basis[0, 1] + z[0] * basis[1, 1] + z[1] * basis[2, 1]
-    om = basis[0, 2] + z[0] * basis[1, 2] + z[1] * basis[2, 2]
+            z0, z1, _ = _newton_on_plane(rx, ry, w, basis, z0, z1, eps, 30)
+        z0, z1, converged = _newton_on_plane(rx, ry, w, basis, z0, z1, 0.0, 40)
+    tx = x0 + z0 * b0 + z1 * c0
+    ty = x1 + z0 * b1 + z1 * c1
+    om = x2 + z0 * b2 + z1 * c2
     return tx, ty, om, 0 if converged else 3
 
 
 @numba.njit(cache=True)
-def _smoothed(rx, ry, w, tx, ty, om, eps, g, h, want):
-    """sqrt(|v_i|^2 + eps^2)-smoothed power, gradient and (if want) Hessian."""
-    d = 0.0
-    for a in range(3):
-        g[a] = 0.0
-        for b in range(3):
-            h[a, b] = 0.0
-    e2 = eps * eps
-    for i in range(rx.shape[0]):
-        ux = tx - om * ry[i]
-        uy = ty + om * rx[i]
-        s = math.sqrt(ux * ux + uy * uy + e2)
-        d += w[i] * s
-        if s <= 0.0:
-            continue
-        hx = ux / s
-        hy = uy / s
-        g[0] += w[i] * hx
-        g[1] += w[i] * hy
-        g[2] += w[i] * (rx[i] * hy - ry[i] * hx)
-        if not want:
-            continue
-        # Hessian of sqrt(|J xi|^2 + eps^2) is J^T (I - u u^T / s^2) J / s.
-        m00 = (1.0 - hx * hx) / s
-        m01 = -hx * hy / s
-        m11 = (1.0 - hy * hy) / s
-        # J = [[1, 0, -y], [0, 1, x]]
-        j2x = -ry[i]
-        j2y = rx[i]
-        c = w[i]
-        h[0, 0] += c * m00
-        h[0, 1] += c * m01
-        h[1, 1] += c * m11
-        h[0, 2] += c * (m00 * j2x + m01 * j2y)
-        h[1, 2] += c * (m01 * j2x + m11 * j2y)
-        h[2, 2] += c * (j2x * (m00 * j2x + m01 * j2y) + j2y * (m01 * j2x + m11 * j2y))
-    h[1, 0] = h[0, 1]
-    h[2, 0] = h[0, 2]
-    h[2, 1] = h[1, 2]
-    return d
-
-
-@numba.njit(cache=True)
-def _newton_on_plane(rx, ry, w, basis, z, eps, max_iter):
-    """Damped Newton for the (smoothed) power on xi = xi0 + z0 b + z1 c.
-
-    Updates z in place; True when the reduced gradient reached tolerance.
-    """
-    g = np.empty(3)
-    h = np.empty((3, 3))
-    gtmp = np.empty(3)
-    htmp = np.empty((3, 3))
-    for _ in range(max_iter):
-        tx = basis[0, 0] + z[0] * basis[1, 0] + z[1] * basis[2, 0]
-        ty = basis[0, 1] + z[0] * basis[1, 1] + z[1] * basis[2, 1]
-        om = basis[0, 2] + z[0] * basis[1, 2] + z[1] * basis[2, 2]
-        d = _smoothed(rx, ry, w, tx, ty, om, eps, g, h, True)
-        gz0 = g[0] * basis[1, 0] + g[1] * basis[1, 1] + g[2] * basis[1, 2]
-        gz1 = g[0] * basis[2, 0] + g[1] * basis[2, 1] + g[2] * basis[2, 2]
-        gnorm = math.sqrt(gz0 * gz0 + gz1 * gz1)
-        if gnorm <= 1e-13 * (1.0 + d):
-            return True
-        hr = np.zeros((2, 2))
-        for j in range(2):
-            for k in range(2):
-                acc = 0.0
-                for a in range(3):
-                    for b in range(3):
-                        acc += basis[j + 1, a] * h[a, b] * basis[k + 1, b]
-                hr[j, k] = acc
-        det = hr[0, 0] * hr[1, 1] - hr[0, 1] * hr[1, 0]
-        if det > 1e-300 and hr[0, 0] > 0.0:
-            dz0 = -(hr[1, 1] * gz0 - hr[0, 1] * gz1) / det
-            dz1 = -(-hr[1, 0] * gz0 + hr[0, 0] * gz1) / det
-        else:
-            dz0 = -gz0
-            dz1 = -gz1
-        slope = gz0 * dz0 + gz1 * dz1
-        if slope >= 0.0:  # not a descent direction: fall back to the gradient
-            dz0 = -gz0
-            dz1 = -gz1
-            slope = -gnorm * gnorm
-        step = 1.0
-        accepted = False
-        for _ in range(60):
-            n0 = z[0] + step * dz0
-            n1 = z[1] + step * dz1
-            dn = _smoothed(
-                rx,
-                ry,
-                w,
-                basis[0, 0] + n0 * basis[1, 0] + n1 * basis[2, 0],
-                basis[0, 1] + n0 * basis[1, 1] + n1 * basis[2, 1],
-                basis[0, 2] + n0 * basis[1, 2] + n1 * basis[2, 2],
-                eps,
-                gtmp,
-                htmp,
-                False,
-            )
-            if dn <= d + 1e-4 * step * slope:
-                accepted = True
-                break
-            step *= 0.5
-        if not accepted:
-            # No decrease representable: at the minimum to machine precision
-            # unless the gradient is still large (a kink nearby).
-            return gnorm <= 1e-9 * (1.0 + d)
-        z[0] = n0
-        z[1] = n1
-    return False
-
-
-@numba.njit(cache=True)
-def _stick(rx, ry, w, px, py, vx, vy):
+def _stick(rx, ry, w, px, py, vx, vy, s_start):
     """Minimises D with the contact point p moving at (vx, vy) (unit speed).
 
     The feasible twists are xi(s) = (vx, vy, 0) + s (py, -px, 1): a 1-D convex
     problem, solved by safeguarded Newton on D'(s) with a bracket (kinks, where
-    the centre of rotation crosses a support, are handled exactly). Returns
+    the centre of rotation crosses a support, are handled exactly), from
+    ``s_start`` (a warm start for the angular rate) if it is in the bracket. Returns
     the twist and the pusher force (f0, f1) (the multiplier).
     """
     n = rx.shape[0]
-    g = np.empty(3)
-    h = np.empty((3, 3))
     e0 = py
     e1 = -px
     # Exact kinks: support k at zero velocity needs (r_k - p) . v = 0.
@@ -390,26 +349,30 @@ def _stick(rx, ry, w, px, py, vx, vy):
     lo = -1.0
     hi = 1.0
 
-    def dprime_at(s):
-        _grad_hess(rx, ry, w, vx + s * e0, vy + s * e1, s, g, h)
-        return g[0] * e0 + g[1] * e1 + g[2]
-
-    while dprime_at(lo) > 0.0 and lo > -1e12:
+    while lo > -1e12:
+        r = _smoothed(rx, ry, w, vx + lo * e0, vy + lo * e1, lo, 0.0, False)
+        if r[1] * e0 + r[2] * e1 + r[3] <= 0.0:
+            break
         lo *= 4.0
-    while dprime_at(hi) < 0.0 and hi < 1e12:
+    while hi < 1e12:
+        r = _smoothed(rx, ry, w, vx + hi * e0, vy + hi * e1, hi, 0.0, False)
+        if r[1] * e0 + r[2] * e1 + r[3] >= 0.0:
+            break
         hi *= 4.0
-    s = 0.0
+    s = s_start if lo < s_start < hi else 0.0
     for _ in range(200):
-        _grad_hess(rx, ry, w, vx + s * e0, vy + s * e1, s, g, h)
-        dp = g[0] * e0 + g[1] * e1 + g[2]
+        _, g0, g1, g2, h00, h01, h02, h11, h12, h22 = _smoothed(
+            rx, ry, w, vx + s * e0, vy + s * e1, s, 0.0, True
+        )
+        dp = g0 * e0 + g1 * e1 + g2
         if dp > 0.0:
             hi = s
         else:
             lo = s
         d2 = (
-            e0 * (h[0, 0] * e0 + h[0, 1] * e1 + h[0, 2])
-            + e1 * (h[1, 0] * e0 + h[1, 1] * e1 + h[1, 2])
-            + (h[2, 0] * e0 + h[2, 1] * e1 + h[2, 2])
+            e0 * (h00 * e0 + h01 * e1 + h02)
+            + e1 * (h01 * e0 + h11 * e1 + h12)
+            + (h02 * e0 + h12 * e1 + h22)
         )
         if abs(dp) <= 1e-14:
             break
@@ -422,12 +385,12 @@ def _stick(rx, ry, w, px, py, vx, vy):
         if hi - lo <= 1e-15 * (1.0 + abs(s)):
             break
         s = sn
-    _grad_hess(rx, ry, w, vx + s * e0, vy + s * e1, s, g, h)
-    return vx + s * e0, vy + s * e1, s, g[0], g[1]
+    r = _smoothed(rx, ry, w, vx + s * e0, vy + s * e1, s, 0.0, False)
+    return vx + s * e0, vy + s * e1, s, r[1], r[2]
 
 
 @numba.njit(cache=True)
-def _solve_normalised(rx, ry, w, c_mean, px, py, nx, ny, vx, vy, mu):
+def _solve_normalised(rx, ry, w, c_mean, px, py, nx, ny, vx, vy, mu, h0, h1, h2):
     """One prediction in normalised coordinates (centre of friction at the
     origin, unit support scale, unit pusher speed). Returns the twist of the
     origin and the mode: 0 stick, 1 slide with force n + mu t, -1 slide with
@@ -437,25 +400,33 @@ def _solve_normalised(rx, ry, w, c_mean, px, py, nx, ny, vx, vy, mu):
         return 0.0, 0.0, 0.0, 2, 0
     tnx = -ny
     tny = nx
+    first = 1.0
     if mu > 0.0:
-        sx, sy, so, f0, f1 = _stick(rx, ry, w, px, py, vx, vy)
+        sx, sy, so, f0, f1 = _stick(rx, ry, w, px, py, vx, vy, h2)
         fn = f0 * nx + f1 * ny
         ft = f0 * tnx + f1 * tny
         if fn > 0.0 and abs(ft) <= mu * fn * (1.0 + 1e-12):
             return sx, sy, so, 0, 0
+        # The sticking force leaves the cone past one edge: that edge's slide
+        # is usually the consistent one, so it is tried first.
+        if ft < 0.0:
+            first = -1.0
     best_violation = np.inf
     bx = 0.0
     by = 0.0
     bo = 0.0
     bmode = 1
     bstatus = 0
-    for sigma in (1.0, -1.0):
-        if mu == 0.0 and sigma < 0.0:
+    for attempt in range(2):
+        if mu == 0.0 and attempt > 0:
             break
+        sigma = first if attempt == 0 else -first
         norm = math.sqrt(1.0 + mu * mu)
         fx = (nx + sigma * mu * tnx) / norm
         fy = (ny + sigma * mu * tny) / norm
-        tx, ty, om, status = _min_power_on_plane(rx, ry, w, c_mean, fx, fy, px * fy - py * fx)
+        tx, ty, om, status = _min_power_on_plane(
+            rx, ry, w, c_mean, fx, fy, px * fy - py * fx, h0, h1, h2
+        )
         cvx = tx - om * py
         cvy = ty + om * px
         cn = cvx * nx + cvy * ny
@@ -479,11 +450,16 @@ def _solve_normalised(rx, ry, w, c_mean, px, py, nx, ny, vx, vy, mu):
 
 
 @numba.njit(cache=True)
-def _solve_batch(points, loads, dist_index, contact, normal, velocity, mu, out, mode, status):
-    """Loops over a flat batch. points (S, N, 2), loads (S, N); the rest (B, ...)."""
+def normalise_supports(points, loads):
+    """Per distribution: the centre of friction (cx, cy), the support scale L
+    (largest distance from it), supports in units of L about it, load shares,
+    and the mean support distance (the ellipsoid's c, in units of L).
+
+    Args:
+        points: (S, N, 2); loads: (S, N).
+    """
     s_count = points.shape[0]
     n = points.shape[1]
-    # Normalise each distribution once.
     cx = np.empty(s_count)
     cy = np.empty(s_count)
     scale = np.empty(s_count)
@@ -516,42 +492,67 @@ def _solve_batch(points, loads, dist_index, contact, normal, velocity, mu, out, 
             ws[s, i] = loads[s, i] / total
             cm += ws[s, i] * math.hypot(rxs[s, i], rys[s, i])
         cmean[s] = cm
+    return cx, cy, scale, cmean, rxs, rys, ws
+
+
+@numba.njit(cache=True)
+def twist_one(rx, ry, w, cmean, cx, cy, L, px, py, nx, ny, vx, vy, mu, hx=0.0, hy=0.0, ho=0.0):
+    """One prediction in physical units for a normalised distribution.
+
+    (hx, hy, ho) is an optional warm start: a guess of the twist of the
+    origin (the previous step's, during a push). Returns (vx, vy, omega) of
+    the part origin, the mode and the status.
+    """
+    speed = math.hypot(vx, vy)
+    nn = math.hypot(nx, ny)
+    if speed == 0.0 or nn == 0.0:
+        return 0.0, 0.0, 0.0, 2, 0
+    tx, ty, om, m, st = _solve_normalised(
+        rx,
+        ry,
+        w,
+        cmean,
+        (px - cx) / L,
+        (py - cy) / L,
+        nx / nn,
+        ny / nn,
+        vx / speed,
+        vy / speed,
+        min(mu, MU_CAP),
+        (hx - ho * cy) / speed,
+        (hy + ho * cx) / speed,
+        ho * L / speed,
+    )
+    # Back to physical units: velocity of the centre of friction, then of the origin.
+    w_rate = om * speed / L
+    return tx * speed + w_rate * cy, ty * speed - w_rate * cx, w_rate, m, st
+
+
+@numba.njit(cache=True)
+def _solve_batch(points, loads, dist_index, contact, normal, velocity, mu, out, mode, status):
+    """Loops over a flat batch. points (S, N, 2), loads (S, N); the rest (B, ...)."""
+    cx, cy, scale, cmean, rxs, rys, ws = normalise_supports(points, loads)
     for b in range(contact.shape[0]):
         s = dist_index[b]
-        vx = velocity[b, 0]
-        vy = velocity[b, 1]
-        speed = math.hypot(vx, vy)
-        nx = normal[b, 0]
-        ny = normal[b, 1]
-        nn = math.hypot(nx, ny)
-        if speed == 0.0 or nn == 0.0:
-            out[b, 0] = 0.0
-            out[b, 1] = 0.0
-            out[b, 2] = 0.0
-            mode[b] = 2
-            status[b] = 0
-            continue
-        L = scale[s]
-        tx, ty, om, m, st = _solve_normalised(
+        tx, ty, om, m, st = twist_one(
             rxs[s],
             rys[s],
             ws[s],
             cmean[s],
-            (contact[b, 0] - cx[s]) / L,
-            (contact[b, 1] - cy[s]) / L,
-            nx / nn,
-            ny / nn,
-            vx / speed,
-            vy / speed,
-            min(mu[b], MU_CAP),
+            cx[s],
+            cy[s],
+            scale[s],
+            contact[b, 0],
+            contact[b, 1],
+            normal[b, 0],
+            normal[b, 1],
+            velocity[b, 0],
+            velocity[b, 1],
+            mu[b],
         )
-        # Back to physical units: velocity of the centre of friction, then of the origin.
-        vcx = tx * speed
-        vcy = ty * speed
-        w_rate = om * speed / L
-        out[b, 0] = vcx + w_rate * cy[s]
-        out[b, 1] = vcy - w_rate * cx[s]
-        out[b, 2] = w_rate
+        out[b, 0] = tx
+        out[b, 1] = ty
+        out[b, 2] = om
         mode[b] = m
         status[b] = st
 
