@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from drake_push.planning.planner import GridTooLargeError
 from drake_push.scenario import Scenario, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
@@ -176,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.handler(args)
-    except (ScenarioError, UsageError) as error:
+    except (ScenarioError, UsageError, GridTooLargeError) as error:
         print(f"drake-push {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -27,6 +27,14 @@ from drake_push.planning.types import Segment
 from drake_push.scenario import Scenario
 
 
+#: The largest grid a level may have (about 40 bytes of memory a cell).
+MAX_CELLS = 60_000_000
+
+
+class GridTooLargeError(ValueError):
+    """The requested resolution would need more cells than :data:`MAX_CELLS`."""
+
+
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Angle wrapped to [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
@@ -128,6 +136,12 @@ class GridPlanner:
             scenario.rotation_weight() if rotation_weight is None else float(rotation_weight)
         )
         grid = make_grid(scenario.bounds, cell_size, theta_slices, scenario.goal)
+        if grid.size > MAX_CELLS:
+            raise GridTooLargeError(
+                f"a {cell_size * 1000:g} mm / {theta_slices}-slice grid over this table has "
+                f"{grid.size:,} cells, more than the {MAX_CELLS:,} this planner allows "
+                "(about 40 bytes a cell); use a coarser cell size or fewer slices"
+            )
         self.cspace: CSpace = build_cspace(
             scenario.part, [o.polygon for o in scenario.obstacles], scenario.bounds, grid
         )
