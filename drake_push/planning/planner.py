@@ -26,7 +26,6 @@ from drake_push.planning.cspace import CSpace, Grid, build_cspace, make_grid
 from drake_push.planning.types import Segment
 from drake_push.scenario import Scenario
 
-
 #: The largest grid a level may have (about 40 bytes of memory a cell).
 MAX_CELLS = 60_000_000
 
