@@ -11,5 +11,30 @@ from drake_push.control.actions import (
     build_forward_table,
     generate_actions,
 )
+from drake_push.control.controllers import (
+    Controller,
+    GeometricController,
+    HandCodedController,
+    LearnedController,
+    segment_progress,
+    wanted_motion,
+)
+from drake_push.control.rollout import NO_NOISE, Noise, Rollout, rollout
 
-__all__ = ["Action", "ActionSet", "ForwardTable", "build_forward_table", "generate_actions"]
+__all__ = [
+    "NO_NOISE",
+    "Action",
+    "ActionSet",
+    "Controller",
+    "ForwardTable",
+    "GeometricController",
+    "HandCodedController",
+    "LearnedController",
+    "Noise",
+    "Rollout",
+    "build_forward_table",
+    "generate_actions",
+    "rollout",
+    "segment_progress",
+    "wanted_motion",
+]

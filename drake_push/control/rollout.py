@@ -1,0 +1,188 @@
+"""A quasi-static rollout in free space: a controller pushing the part along
+segments with the paper's noise, so controllers can be compared without Drake.
+
+Every push: a fresh three-point pressure distribution is drawn (the part's
+support varies from push to push); the controller sees the true pose plus a
+position error uniform in a ball (1 cm in the paper) and picks an action;
+the pusher touches the true part at the action's point (a local contact,
+independent of the pose error) and moves along the action's direction
+turned by an error uniform in +/- 10 degrees; the push is integrated with
+:func:`drake_push.mechanics.push.simulate_push`. The run switches to the next
+segment when the estimate's projection reaches a segment's end, and
+succeeds when the *true* pose is within the goal tolerance of the last
+segment's end.
+
+This module is pure numpy; it imports no pydrake.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_push.control.actions import Action
+from drake_push.control.controllers import Controller, segment_progress
+from drake_push.mechanics.push import PUSHER_RADIUS, pusher_start, simulate_push
+from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
+from drake_push.planning.types import Segment
+from drake_push.polygon import Polygon, rotation
+
+
+@dataclass(frozen=True)
+class Noise:
+    """The paper's execution and sensing noise.
+
+    Attributes:
+        direction: push direction error, uniform in ``[-direction, direction]`` (rad).
+        position: position sensing error, uniform in a disc of this radius (m).
+        angle: orientation sensing error, uniform in ``[-angle, angle]`` (rad);
+            not in the paper, zero by default.
+    """
+
+    direction: float = np.radians(10.0)
+    position: float = 0.01
+    angle: float = 0.0
+
+
+#: No noise at all.
+NO_NOISE = Noise(0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """The course of a run.
+
+    Attributes:
+        poses: ``(K + 1, 3)`` true poses, the start first.
+        estimates: ``(K, 3)`` the pose estimates the controller acted on.
+        actions: the ``K`` actions taken (as commanded, part frame).
+        segment_index: ``(K,)`` the segment each push followed.
+        success: the true pose reached the goal tolerance.
+        goal: the goal pose.
+    """
+
+    poses: np.ndarray
+    estimates: np.ndarray
+    actions: tuple[Action, ...]
+    segment_index: np.ndarray
+    success: bool
+    goal: np.ndarray
+
+    @property
+    def pushes(self) -> int:
+        return len(self.actions)
+
+    @property
+    def final_error(self) -> tuple[float, float]:
+        """Position (m) and absolute angle (rad) error of the last pose."""
+        return pose_error(self.poses[-1], self.goal)
+
+    @property
+    def path_length(self) -> float:
+        return float(np.linalg.norm(np.diff(self.poses[:, :2], axis=0), axis=1).sum())
+
+
+def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
+    """Angle(s) wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle), 2 * np.pi)
+
+
+def pose_error(pose: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
+    """Position distance and absolute wrapped angle difference."""
+    return (
+        float(np.hypot(pose[0] - goal[0], pose[1] - goal[1])),
+        float(abs(wrap_angle(pose[2] - goal[2]))),
+    )
+
+
+def compose(pose: np.ndarray, displacement: np.ndarray) -> np.ndarray:
+    """The pose reached from ``pose`` by a displacement in its own frame."""
+    xy = np.asarray(pose[:2]) + rotation(pose[2]) @ np.asarray(displacement[:2])
+    return np.array([xy[0], xy[1], pose[2] + displacement[2]])
+
+
+def execute_push(
+    polygon: Polygon,
+    supports: SupportDistribution,
+    action: Action,
+    direction_error: float,
+    mu_contact: float,
+    pusher_radius: float = PUSHER_RADIUS,
+    steps: int = 10,
+) -> np.ndarray:
+    """The displacement ``(dx, dy, dtheta)`` (part's starting frame) of one
+    action with its direction turned by ``direction_error``."""
+    vector = rotation(direction_error) @ action.vector
+    start = pusher_start(polygon, action.point, pusher_radius)
+    return simulate_push(
+        polygon, supports, start, vector, mu_contact, pusher_radius, steps
+    ).displacement
+
+
+def rollout(
+    polygon: Polygon,
+    controller: Controller,
+    segments: Sequence[Segment],
+    rng: np.random.Generator,
+    noise: Noise = Noise(),
+    mu_contact: float = 0.3,
+    pusher_radius: float = PUSHER_RADIUS,
+    tolerance: tuple[float, float] = (0.01, 0.1),
+    max_pushes: int = 200,
+    steps: int = 10,
+) -> Rollout:
+    """Runs ``controller`` along ``segments`` from the first segment's start.
+
+    Args:
+        polygon: the part, centred on its centre of mass.
+        controller: anything with ``act(pose_estimate, segment, rng)``.
+        segments: consecutive C-space runs (world frame).
+        rng: the only source of randomness (supports, noise, controller).
+        noise: execution and sensing noise.
+        mu_contact: pusher-part friction of the simulated world.
+        pusher_radius: the disc's radius.
+        tolerance: goal tolerance (position m, angle rad).
+        max_pushes: give up after this many pushes.
+        steps: integration steps per push.
+    """
+    if not segments:
+        raise ValueError("rollout needs at least one segment")
+    goal = np.asarray(segments[-1].end, dtype=np.float64)
+    pose = np.asarray(segments[0].start, dtype=np.float64)
+    poses, estimates, actions, index = [pose], [], [], []
+    current = 0
+    weight = polygon.radius_of_gyration
+    success = False
+    for _ in range(max_pushes):
+        offset = rng.normal(size=2)
+        offset *= noise.position * np.sqrt(rng.random()) / max(np.linalg.norm(offset), 1e-300)
+        estimate = pose + np.array([offset[0], offset[1], noise.angle * rng.uniform(-1, 1)])
+        while current < len(segments) - 1 and (
+            segment_progress(estimate, segments[current], weight) >= 1.0
+        ):
+            current += 1
+        action = controller.act(estimate, segments[current], rng)
+        supports = sample_three_point_supports(polygon, 1, rng)
+        supports = SupportDistribution(supports.points[0], supports.loads[0])
+        error = noise.direction * rng.uniform(-1.0, 1.0)
+        pose = compose(
+            pose, execute_push(polygon, supports, action, error, mu_contact, pusher_radius, steps)
+        )
+        poses.append(pose)
+        estimates.append(estimate)
+        actions.append(action)
+        index.append(current)
+        distance, angle = pose_error(pose, goal)
+        if distance <= tolerance[0] and angle <= tolerance[1]:
+            success = True
+            break
+    return Rollout(
+        np.array(poses),
+        np.array(estimates).reshape(-1, 3),
+        tuple(actions),
+        np.array(index, dtype=int),
+        success,
+        goal,
+    )
