@@ -104,6 +104,11 @@ def _ray_exit(polygon: Polygon, origin: np.ndarray, direction: np.ndarray) -> tu
     return best_edge, best_t
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z-component of the cross product of 2-vectors, broadcast."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
 def _inward_normals(polygon: Polygon) -> np.ndarray:
     e = polygon.edges[:, 1] - polygon.edges[:, 0]
     n = np.stack([-e[:, 1], e[:, 0]], axis=-1)
@@ -182,7 +187,7 @@ class HandCodedController:
         normals = acts.vectors / acts.push_length[:, None]
         sense = rotation_sense(acts.points, normals, normals, self.mu_contact, centre)
         wanted_sense = CCW if kind == ROTATE_CCW else CW
-        arm = np.abs(np.cross(acts.points - centre, normals))
+        arm = np.abs(_cross(acts.points - centre, normals))
         ok = (sense == wanted_sense) & (arm >= 0.5 * arm[sense == wanted_sense].max(initial=0))
         if not ok.any():
             return _translation_push(self.polygon, centre, direction, self.push_length)
@@ -228,7 +233,7 @@ class GeometricController:
         fractions = (np.arange(self.points_per_edge) + 0.5) / self.points_per_edge
         points = a + fractions[:, None] * (b - a)
         # Clip the push direction into the allowed fan about the normal.
-        angle = np.arctan2(np.cross(inward, direction), inward @ direction)
+        angle = np.arctan2(_cross(inward, direction), inward @ direction)
         angle = float(np.clip(angle, -self.max_angle, self.max_angle))
         c, s = np.cos(angle), np.sin(angle)
         push = np.array([c * inward[0] - s * inward[1], s * inward[0] + c * inward[1]])
@@ -259,7 +264,7 @@ class GeometricController:
             ok = sense == wanted_sense
             if not ok.any():
                 continue
-            arm = np.abs(np.cross(points - centre, pushes))
+            arm = np.abs(_cross(points - centre, pushes))
             pick = np.where(ok, arm if large else -arm, -np.inf).argmax()
             p, u = points[pick], pushes[pick] * length
             return Action(float(p[0]), float(p[1]), float(u[0]), float(u[1]))

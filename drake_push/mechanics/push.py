@@ -11,8 +11,9 @@ moves on alone until it touches again) as the mechanics say. The part's
 twist comes from :func:`~drake_push.mechanics.quasistatic.quasistatic_twist`
 (minimum power: Mason 1982; Peshkin & Sanderson 1988; contact modes after
 Lynch, Maekawa & Tanie 1992); it is integrated with the explicit midpoint
-rule and the SE(2) exponential, and any residual interpenetration from the
-discretisation is removed along the contact normal after each step.
+rule and the SE(2) exponential, and the discretisation's residual overlap or
+gap at a pushing contact is removed along the contact normal after each step
+(quasi-statically the contact keeps the pusher's normal velocity).
 
 Quasi-static motion is rate-independent, so a push is described by the
 pusher's travel, not its speed.
@@ -111,16 +112,23 @@ def _contact_twist(
 
 
 @numba.njit(cache=True)
-def _depenetrate(vx, vy, x, y, th, px, py, radius):
-    """Moves the part out of the disc along the contact normal, if overlapping."""
+def _project_contact(vx, vy, x, y, th, px, py, radius, pushing):
+    """Puts the part back on the contact constraint after a step.
+
+    An overlap with the disc is always removed along the contact normal. A gap
+    is closed too when the step was a push (quasi-statically the contact's
+    normal velocity equals the pusher's, so a gap there is discretisation
+    error, not separation; the pusher separates only when the mechanics give
+    no motion, and then nothing is closed).
+    """
     c = math.cos(th)
     s = math.sin(th)
     qx = c * (px - x) + s * (py - y)
     qy = -s * (px - x) + c * (py - y)
     bx, by, dist, inside = _closest_on_boundary(vx, vy, qx, qy)
-    if inside or dist >= radius or dist == 0.0:
+    if inside or dist == 0.0 or (dist > radius and not pushing):
         return x, y
-    depth = radius - dist
+    depth = radius - dist  # negative: a gap, closed by moving the part towards the disc
     # World direction from the disc centre to the contact.
     wx = c * (bx - qx) - s * (by - qy)
     wy = s * (bx - qx) + c * (by - qy)
@@ -189,7 +197,8 @@ def _run_push(vx, vy, rx, ry, w, cm, cx, cy, L, sx, sy, ux, uy, length, radius, 
             x, y, th = _exp_step(x, y, th, t2x, t2y, o2, h)
         px += h * ux
         py += h * uy
-        x, y = _depenetrate(vx, vy, x, y, th, px, py, radius)
+        pushing = touching and (t1x != 0.0 or t1y != 0.0 or o1 != 0.0)
+        x, y = _project_contact(vx, vy, x, y, th, px, py, radius, pushing)
         trail[k + 1, 0] = x
         trail[k + 1, 1] = y
         trail[k + 1, 2] = th
