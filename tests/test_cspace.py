@@ -133,3 +133,46 @@ def test_compiled_hull_normals_match_the_reference_hull():
         got = np.unique(np.round(normals[k], 9), axis=0)
         expected = np.unique(np.round(edge_normals(convex_hull(points[k])), 9), axis=0)
         np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("name, cell, slices", CASES)
+def test_surely_blocked_cells_hold_only_colliding_poses(name, cell, slices):
+    """The inner C-space used to prove infeasibility: every pose in a cell it
+    marks blocked collides (corners and faces of the cells included)."""
+    from drake_push.planning.cspace import build_surely_blocked
+
+    scenario, cspace = _cspace(name, cell, slices)
+    grid = cspace.grid
+    blocked = build_surely_blocked(
+        scenario.part, [o.polygon for o in scenario.obstacles], scenario.bounds, grid
+    )
+    assert blocked.any() and not blocked.all()
+    assert not (blocked & cspace.free).any()  # inner inside outer
+    rng = np.random.default_rng(11)
+    cells = np.argwhere(blocked)
+    cells = cells[rng.integers(0, len(cells), 40_000)]
+    offsets = rng.uniform(-1, 1, (len(cells), 3))
+    offsets[: len(cells) // 4] = np.sign(offsets[: len(cells) // 4])
+    half = np.array([grid.cell_size / 2, grid.cell_size / 2, grid.dtheta / 2])
+    centres = np.stack(
+        [
+            grid.x0 + cells[:, 0] * grid.cell_size,
+            grid.y0 + cells[:, 1] * grid.cell_size,
+            grid.theta0 + cells[:, 2] * grid.dtheta,
+        ],
+        1,
+    )
+    clearance = CollisionChecker.from_scenario(scenario).clearance(centres + offsets * half)
+    assert clearance.max() < 0, (
+        f"a pose in a surely blocked cell is free (clearance {clearance.max():.2e})"
+    )
+
+
+def test_erosion_of_a_square():
+    from drake_push.planning.cspace import erode_convex
+
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    np.testing.assert_allclose(
+        np.sort(erode_convex(square, 0.1), axis=0), np.sort(square * 0.8 + 0.1, axis=0)
+    )
+    assert erode_convex(square, 0.5) is None

@@ -91,11 +91,31 @@ def test_infeasible_scenario_is_reported_infeasible():
     scenario = load_scenario(ROOT / "scenarios" / "no_path.yaml")
     result, planner = plan(scenario)
     assert not result.feasible
-    assert "no path found at the finest resolution" in result.message
+    assert result.proven_infeasible
+    assert "no collision-free path exists" in result.message
     assert result.path.shape == (0, 3) and result.segments == ()
-    assert len(result.levels) == len(scenario.planner.levels)
-    # Proven from the goal side: the search exhausted the pocket only.
+    # Found from the goal side: the search exhausted the pocket only, and
+    # the proof came before the finest level had to be built.
     assert planner.expansions < 0.05 * planner.grid.size
+    assert len(result.levels) < len(scenario.planner.levels)
+
+
+def test_an_unproven_failure_says_it_is_about_the_resolution():
+    # One coarse level: the 7 cm gap cannot be passed on a 20 mm grid, but
+    # nothing proves it impossible, so the planner must not claim so.
+    scenario = load_scenario(ROOT / "scenarios" / "gap_rotation.yaml")
+    result, _ = plan(scenario, levels=[(0.02, 16)])
+    assert not result.feasible and not result.proven_infeasible
+    assert "no path found at the finest resolution tried (20 mm, 16 slices)" in result.message
+
+
+def test_levels_whose_goal_cell_is_blocked_are_skipped_unbuilt():
+    scenario = load_scenario(ROOT / "scenarios" / "peg_in_hole.yaml")
+    result, planner = plan(scenario)
+    skipped = [r for r in result.levels if r["message"].startswith("skipped")]
+    assert len(skipped) == len(result.levels) - 1
+    assert all("goal cell is blocked" in r["message"] for r in skipped)
+    assert planner.grid.cell_size == result.cell_size
 
 
 def _free_poses(planner, rng, count):

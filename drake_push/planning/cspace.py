@@ -330,6 +330,117 @@ def build_cspace(
     return CSpace(grid, free, time.perf_counter() - started)
 
 
+def erode_convex(piece: np.ndarray, distance: float) -> np.ndarray | None:
+    """A convex CCW polygon with every edge moved inward by ``distance``
+    (its erosion by a disc), or ``None`` if nothing of non-zero area is left."""
+    normals = edge_normals(piece)
+    offsets = np.einsum("md,md->m", normals, piece) - distance
+    scale = 4 * (np.abs(piece).max() + distance + 1.0)
+    polygon = np.array([[-scale, -scale], [scale, -scale], [scale, scale], [-scale, scale]])
+    for n, h in zip(normals, offsets):  # Sutherland-Hodgman clipping
+        side = polygon @ n - h
+        out = []
+        for i in range(len(polygon)):
+            a, b = polygon[i], polygon[(i + 1) % len(polygon)]
+            sa, sb = side[i], side[(i + 1) % len(polygon)]
+            if sa <= 0:
+                out.append(a)
+            if (sa < 0 < sb) or (sb < 0 < sa):
+                out.append(a + (b - a) * (sa / (sa - sb)))
+        if len(out) < 3:
+            return None
+        polygon = np.array(out)
+    hull = convex_hull(polygon)
+    if len(hull) < 3 or _area(hull) <= 1e-18:
+        return None
+    return hull
+
+
+def _area(v: np.ndarray) -> float:
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def build_surely_blocked(
+    part: Polygon, obstacles: Sequence[Polygon], bounds: Sequence[float], grid: Grid
+) -> np.ndarray:
+    """(nx, ny, K) True where *every* pose in the cell collides: the inner
+    counterpart of :func:`build_cspace`, for proving that no path exists.
+
+    Over a slice, every point ``x`` of ``R(theta_k) P`` eroded by
+    ``delta = r_max dtheta / 2`` stays inside the rotated piece, so that eroded
+    piece ``A_k`` is inside the part at every angle of the slice. A cell is
+    surely blocked when its centre lies in ``(O (+) -A_k) (-) Q`` (strictly)
+    for some pair of pieces, or when ``A_k`` sticks out of the table from
+    anywhere in the cell. Any continuous collision-free path passes through
+    a chain of 26-adjacent cells none of which is surely blocked, so if the
+    start's and the goal's cells are not connected through such cells there
+    is no collision-free path at all.
+    """
+    K = grid.shape[2]
+    half = grid.cell_size / 2
+    thetas = grid.thetas()
+    c, s = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
+    blocked = np.zeros(grid.shape, dtype=bool)
+    xmin, ymin, xmax, ymax = bounds
+    xs, ys = grid.xs(), grid.ys()
+    all_normals, all_offsets = [], []
+    for piece in part.convex_pieces:
+        piece = np.asarray(piece)
+        delta = float(np.linalg.norm(piece, axis=1).max()) * grid.dtheta / 2
+        eroded = erode_convex(piece, delta)
+        if eroded is None:
+            continue
+        x, y = eroded[None, :, 0], eroded[None, :, 1]
+        A = np.stack([c * x - s * y, s * x + c * y], -1)  # (K, n, 2)
+        # Off the table from every pose of the cell (one side suffices).
+        blocked |= (xs[:, None] - half + A[..., 0].max(1)[None, :] > xmax + _SAFETY)[:, None, :]
+        blocked |= (xs[:, None] + half + A[..., 0].min(1)[None, :] < xmin - _SAFETY)[:, None, :]
+        blocked |= (ys[:, None] - half + A[..., 1].max(1)[None, :] > ymax + _SAFETY)[None, :, :]
+        blocked |= (ys[:, None] + half + A[..., 1].min(1)[None, :] < ymin - _SAFETY)[None, :, :]
+        n = edge_normals(eroded)
+        rotated_normals = np.stack(
+            [c * n[None, :, 0] - s * n[None, :, 1], s * n[None, :, 0] + c * n[None, :, 1]], -1
+        )
+        for obstacle in obstacles:
+            for o in obstacle.convex_pieces:
+                o = np.asarray(o)
+                fixed = np.concatenate(
+                    [edge_normals(o), np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])]
+                )
+                normals = np.concatenate(
+                    [np.broadcast_to(fixed, (K,) + fixed.shape), -rotated_normals], 1
+                )
+                h = (
+                    np.einsum("kmd,vd->kmv", normals, o).max(-1)
+                    + np.einsum("kmd,kvd->kmv", -normals, A).max(-1)
+                    - (np.abs(normals[..., 0]) + np.abs(normals[..., 1])) * half
+                    - _SAFETY
+                )
+                all_normals.append(normals)
+                all_offsets.append(h)
+    if all_normals:
+        width = max(n.shape[1] for n in all_normals)
+        normals = np.concatenate(
+            [np.pad(n, ((0, 0), (0, width - n.shape[1]), (0, 0))) for n in all_normals]
+        )
+        offsets = np.concatenate(
+            [np.pad(h, ((0, 0), (0, width - h.shape[1])), constant_values=1.0) for h in all_offsets]
+        )
+        free = np.ascontiguousarray(~blocked)
+        _raster(
+            free,
+            normals,
+            offsets,
+            grid.x0,
+            grid.y0,
+            grid.cell_size,
+            np.tile(np.arange(K), len(all_normals)),
+        )
+        blocked = ~free
+    return blocked
+
+
 def exact_cobstacle(obstacle: Polygon, part: Polygon, theta: float) -> list[np.ndarray]:
     """The C-obstacle of ``obstacle`` for the part at one angle, as convex
     pieces (``O (+) -R(theta) P`` per pair of pieces): for pictures and tests."""

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_push.planning import search
-from drake_push.planning.cspace import CSpace, Grid, build_cspace, make_grid
+from drake_push.planning.cspace import CSpace, Grid, build_cspace, build_surely_blocked, make_grid
 from drake_push.planning.types import Segment
 from drake_push.scenario import Scenario
 
@@ -59,6 +59,8 @@ class PlanResult:
         expansions: cells the search closed.
         message: why there is no path, or a summary.
         levels: one record per level tried.
+        proven_infeasible: no collision-free path exists at all (not only
+            at this resolution), proven on an inner C-space.
     """
 
     feasible: bool
@@ -74,6 +76,7 @@ class PlanResult:
     message: str
     levels: tuple[dict, ...] = field(default=())
     jit_load_s: float = 0.0
+    proven_infeasible: bool = False
 
     @property
     def translation(self) -> float:
@@ -92,6 +95,7 @@ class PlanResult:
     def to_dict(self) -> dict:
         return {
             "feasible": self.feasible,
+            "proven_infeasible": self.proven_infeasible,
             "message": self.message,
             "path": self.path.tolist(),
             "segments": [s.to_dict() for s in self.segments],
@@ -178,6 +182,51 @@ class GridPlanner:
     @property
     def expansions(self) -> int:
         return int(self._counters[0])
+
+    @property
+    def exhausted(self) -> bool:
+        """The search has closed every cell that can reach the goal."""
+        return self.goal_free and int(self._heap_size[0]) == 0
+
+    def prove_no_path(self, pose: Sequence[float]) -> bool:
+        """True if no collision-free path from ``pose`` to the goal exists at
+        all: the pose's cell is cut off from the goal's even through every
+        cell that is not surely blocked (see :func:`build_surely_blocked`)."""
+        g = self.grid
+        start, goal = g.cell_of(pose), g.cell_of(self.scenario.goal)
+        if start is None or goal is None:
+            return False
+        blocked = build_surely_blocked(
+            self.scenario.part,
+            [o.polygon for o in self.scenario.obstacles],
+            self.scenario.bounds,
+            g,
+        )
+        maybe_free = np.ascontiguousarray(~blocked).reshape(-1)
+        n = g.size
+        index = self._heap.dtype
+        state = np.zeros(n, dtype=np.int8)
+        arrays = (
+            np.empty(n),
+            np.empty(n),
+            np.empty(n, dtype=index),
+            state,
+            np.empty(n, dtype=index),
+            np.empty(n, dtype=index),
+        )
+        value, key, parent, _, heap, pos = arrays
+        heap_size = np.zeros(1, dtype=np.int64)
+        target = g.flat(start)
+        search.seed(g.flat(goal), value, key, parent, state, heap, pos, heap_size)
+        wd = self.rotation_weight * g.dtheta
+        search.rekey(
+            heap, pos, key, value, heap_size, target, g.shape[1], g.shape[2], g.cell_size, wd
+        )
+        reached = search.run(
+            maybe_free, self._shape, self._offsets, self._cost, target, value, key, parent,
+            state, heap, pos, heap_size, g.cell_size, wd, np.zeros(1, dtype=np.int64),
+        )  # fmt: skip
+        return not reached
 
     def complete(self) -> None:
         """Runs the search over every cell that can reach the goal, so that
@@ -384,6 +433,20 @@ def _metric_length(path: np.ndarray, rotation_weight: float) -> float:
     return float(np.hypot(d[:, 0], d[:, 1]).sum() + rotation_weight * np.abs(d[:, 2]).sum())
 
 
+def _cell_free(scenario: Scenario, grid: Grid, pose: Sequence[float]) -> bool:
+    """Whether the pose's cell of ``grid`` is free, without building the
+    whole C-space: the same test on a grid of that one cell column."""
+    cell = grid.cell_of(pose)
+    if cell is None:
+        return False
+    centre = grid.centre(cell)
+    column = Grid(centre[0], centre[1], grid.theta0, grid.cell_size, (1, 1, grid.shape[2]))
+    cspace = build_cspace(
+        scenario.part, [o.polygon for o in scenario.obstacles], scenario.bounds, column
+    )
+    return bool(cspace.free[0, 0, cell[2]])
+
+
 def plan(
     scenario: Scenario,
     levels: Sequence[tuple[float, int]] | None = None,
@@ -392,6 +455,12 @@ def plan(
     progress: Callable[[str], None] | None = None,
 ) -> tuple[PlanResult, GridPlanner]:
     """Plans from ``start`` (default: the scenario's) to the goal, coarse to fine.
+
+    A level whose start or goal cell is blocked is skipped before its
+    C-space is built. When a level's search exhausts the cells that reach
+    the goal, an inner C-space (cells where every pose collides) is checked
+    at the same level: if the start is cut off from the goal even there, no
+    collision-free path exists at all, and the planner stops with that proof.
 
     Args:
         scenario: the task.
@@ -403,7 +472,8 @@ def plan(
 
     Returns:
         The result (feasible or not, with timings summed over the levels
-        tried) and the planner of the level that answered, for re-planning.
+        tried) and the planner of the level that answered (or of the finest
+        level), for re-planning and pictures.
     """
     levels = tuple(levels or scenario.planner.levels)
     start = scenario.start if start is None else np.asarray(start, dtype=np.float64)
@@ -411,33 +481,58 @@ def plan(
     records = []
     build_total = search_total = 0.0
     result = planner = None
-    for cell_size, slices in levels:
-        planner = GridPlanner(scenario, cell_size, slices, rotation_weight)
-        result = planner.plan_from(start)
-        build_total += result.build_cspace_s
-        search_total += result.search_s
-        record = {
-            "cell_size": cell_size,
-            "theta_slices": slices,
-            "cells": planner.grid.size,
-            "free_fraction": float(planner.cspace.free.mean()),
-            "build_cspace_s": result.build_cspace_s,
-            "search_s": result.search_s,
-            "expansions": result.expansions,
-            "feasible": result.feasible,
-            "message": result.message,
-        }
+    proven = False
+    for index, (cell_size, slices) in enumerate(levels):
+        record = {"cell_size": cell_size, "theta_slices": slices}
+        started = time.perf_counter()
+        grid = make_grid(scenario.bounds, cell_size, slices, scenario.goal)
+        blocked = [
+            name
+            for name, pose in (("start", start), ("goal", scenario.goal))
+            if not _cell_free(scenario, grid, pose)
+        ]
+        if blocked and index < len(levels) - 1:
+            elapsed = time.perf_counter() - started
+            build_total += elapsed
+            record.update(
+                cells=grid.size, build_cspace_s=elapsed, search_s=0.0, expansions=0, feasible=False,
+                message=f"skipped: the {' and '.join(blocked)} cell is blocked at this resolution",
+            )  # fmt: skip
+        else:
+            planner = GridPlanner(scenario, cell_size, slices, rotation_weight)
+            result = planner.plan_from(start)
+            build_total += result.build_cspace_s
+            search_total += result.search_s
+            record.update(
+                cells=planner.grid.size, free_fraction=float(planner.cspace.free.mean()),
+                build_cspace_s=result.build_cspace_s, search_s=result.search_s,
+                expansions=result.expansions, feasible=result.feasible, message=result.message,
+            )  # fmt: skip
+            if not result.feasible and planner.exhausted:
+                proof_started = time.perf_counter()
+                proven = planner.prove_no_path(start)
+                record["proof_s"] = time.perf_counter() - proof_started
+                record["proven_infeasible"] = proven
+                search_total += record["proof_s"]
         records.append(record)
         if progress is not None:
             progress(
-                f"level {cell_size * 1000:g} mm / {slices} slices: {result.message} "
-                f"(C-space {result.build_cspace_s * 1000:.1f} ms, search {result.search_s * 1000:.1f} ms)"
+                f"level {cell_size * 1000:g} mm / {slices} slices: {record['message']} "
+                f"(C-space {record['build_cspace_s'] * 1000:.1f} ms, search {record['search_s'] * 1000:.1f} ms"
+                + (f", proof {record['proof_s'] * 1000:.1f} ms" if "proof_s" in record else "")
+                + ")"
             )
-        if result.feasible:
+        if (result is not None and result.feasible) or proven:
             break
     assert result is not None and planner is not None
     message = result.message
-    if not result.feasible:
+    if proven:
+        message = (
+            "no collision-free path exists: even counting as blocked only the cells where every "
+            f"pose collides, the start is cut off from the goal (proven on the {planner.grid.cell_size * 1000:g} mm / "
+            f"{planner.grid.shape[2]}-slice grid)"
+        )
+    elif not result.feasible:
         message = f"no path found at the finest resolution tried ({levels[-1][0] * 1000:g} mm, {levels[-1][1]} slices): {result.message}"
     result = PlanResult(
         **{
@@ -447,6 +542,7 @@ def plan(
             "message": message,
             "levels": tuple(records),
             "jit_load_s": jit_load_s,
+            "proven_infeasible": proven,
         }
     )
     return result, planner
