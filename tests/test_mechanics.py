@@ -125,7 +125,7 @@ def three_point():
 
 def test_pure_layers_do_not_import_pydrake():
     code = (
-        "import sys, drake_push.mechanics, drake_push.control, drake_push.control.rollout; "
+        "import sys, drake_push.mechanics, drake_push.control, drake_push.control.plots; "
         "sys.exit(1 if any(m.split('.')[0] == 'pydrake' for m in sys.modules) else 0)"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
