@@ -241,3 +241,26 @@ def test_complete_makes_every_replan_a_parent_walk(rng):
         if result.feasible:
             _assert_valid_path(scenario, result.path)
     assert planner.expansions == expansions  # nothing left to search
+
+
+def test_replanning_from_a_pose_too_close_for_the_active_grid_falls_back_to_a_finer_one(plans, rng):
+    scenario, result, planner = plans["corridor_turns"]
+    assert result.cell_size == 0.02  # answered on the coarsest level
+    checker = CollisionChecker.from_scenario(scenario)
+    # Poses beside the first wall, 3-8 mm clear of it: blocked cells at 20 mm.
+    candidates = np.column_stack(
+        [
+            rng.uniform(0.15, 0.40, 4000),
+            rng.uniform(0.05, 0.55, 4000),
+            rng.uniform(-np.pi, np.pi, 4000),
+        ]
+    )
+    clearance = checker.clearance(candidates)
+    near = candidates[(clearance > 0.003) & (clearance < 0.008)]
+    near = [p for p in near if not planner.cspace.is_free(p)][:5]
+    assert len(near) == 5
+    for pose in near:
+        replanned = planner.plan_from(pose)
+        assert replanned.feasible, replanned.message
+        assert replanned.cell_size < 0.02
+        _assert_valid_path(scenario, replanned.path)

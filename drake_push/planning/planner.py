@@ -61,6 +61,10 @@ class PlanResult:
         levels: one record per level tried.
         proven_infeasible: no collision-free path exists at all (not only
             at this resolution), proven on an inner C-space.
+        reason: why there is no path: ``"start_blocked"`` or
+            ``"goal_blocked"`` (that pose's cell is blocked at this
+            resolution), ``"unreachable"`` (the search ran out of cells),
+            ``"proven"``; empty when feasible.
     """
 
     feasible: bool
@@ -77,6 +81,7 @@ class PlanResult:
     levels: tuple[dict, ...] = field(default=())
     jit_load_s: float = 0.0
     proven_infeasible: bool = False
+    reason: str = ""
 
     @property
     def translation(self) -> float:
@@ -96,6 +101,7 @@ class PlanResult:
         return {
             "feasible": self.feasible,
             "proven_infeasible": self.proven_infeasible,
+            "reason": self.reason,
             "message": self.message,
             "path": self.path.tolist(),
             "segments": [s.to_dict() for s in self.segments],
@@ -295,9 +301,13 @@ class GridPlanner:
         search_before = self.search_s
         cell = g.cell_of(pose)
         if not self.goal_free:
-            return self._none("the goal's cell is blocked at this resolution", search_before)
+            return self._none(
+                "the goal's cell is blocked at this resolution", search_before, "goal_blocked"
+            )
         if cell is None or not self.cspace.free[cell]:
-            return self._none("the start's cell is blocked at this resolution", search_before)
+            return self._none(
+                "the start's cell is blocked at this resolution", search_before, "start_blocked"
+            )
         target = self._reach(pose)
         if target is None:
             return self._none(
@@ -379,9 +389,10 @@ class GridPlanner:
             path, length = shorter, new_length
         return path
 
-    def _none(self, message: str, search_before: float) -> PlanResult:
+    def _none(self, message: str, search_before: float, reason: str = "unreachable") -> PlanResult:
         g = self.grid
         return PlanResult(
+            reason=reason,
             feasible=False,
             path=np.zeros((0, 3)),
             segments=(),
@@ -447,20 +458,171 @@ def _cell_free(scenario: Scenario, grid: Grid, pose: Sequence[float]) -> bool:
     return bool(cspace.free[0, 0, cell[2]])
 
 
+class Planner:
+    """Coarse-to-fine planning, kept alive for re-planning.
+
+    Levels are built lazily, coarse first. :meth:`first_plan` stops at the
+    first level that finds a path (or proves there is none); that level is
+    the *active* one, and :meth:`plan_from` re-plans on it, falling back to
+    finer levels for a pose whose cell is blocked at the active resolution.
+    Other attributes (``cspace``, ``grid``, ``expansions``, ``complete``,
+    ...) are the active level's :class:`GridPlanner`'s.
+
+    Args:
+        scenario: the task.
+        levels: (cell size, theta slices) per level, coarse first; default
+            the scenario's ``planner.levels``.
+        rotation_weight: m/rad; default the scenario's.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        levels: Sequence[tuple[float, int]] | None = None,
+        rotation_weight: float | None = None,
+    ):
+        self.scenario = scenario
+        self.levels = tuple(levels or scenario.planner.levels)
+        self.rotation_weight = (
+            scenario.rotation_weight() if rotation_weight is None else float(rotation_weight)
+        )
+        self._built: dict[int, GridPlanner] = {}
+        self.active_index = len(self.levels) - 1
+
+    def level(self, index: int) -> GridPlanner:
+        """The planner of level ``index``, built on first use."""
+        if index not in self._built:
+            cell_size, slices = self.levels[index]
+            self._built[index] = GridPlanner(self.scenario, cell_size, slices, self.rotation_weight)
+        return self._built[index]
+
+    @property
+    def active(self) -> GridPlanner:
+        return self.level(self.active_index)
+
+    def __getattr__(self, name: str):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.active, name)
+
+    def first_plan(
+        self, start: Sequence[float] | None = None, progress: Callable[[str], None] | None = None
+    ) -> PlanResult:
+        """Plans from ``start`` (default: the scenario's) to the goal.
+
+        A level whose start or goal cell is blocked is skipped before its
+        C-space is built. When a level's search exhausts the cells that
+        reach the goal, an inner C-space (cells where every pose collides)
+        is checked at the same level: if the start is cut off from the goal
+        even there, no collision-free path exists at all, and planning stops
+        with that proof. Timings are summed over the levels tried.
+        """
+        scenario = self.scenario
+        start = scenario.start if start is None else np.asarray(start, dtype=np.float64)
+        jit_load_s = warm_up()
+        records = []
+        build_total = search_total = 0.0
+        result = None
+        proven = False
+        for index, (cell_size, slices) in enumerate(self.levels):
+            record = {"cell_size": cell_size, "theta_slices": slices}
+            started = time.perf_counter()
+            grid = make_grid(scenario.bounds, cell_size, slices, scenario.goal)
+            blocked = [
+                name
+                for name, pose in (("start", start), ("goal", scenario.goal))
+                if not _cell_free(scenario, grid, pose)
+            ]
+            if blocked and index < len(self.levels) - 1:
+                elapsed = time.perf_counter() - started
+                build_total += elapsed
+                record.update(
+                    cells=grid.size, build_cspace_s=elapsed, search_s=0.0, expansions=0, feasible=False,
+                    message=f"skipped: the {' and '.join(blocked)} cell is blocked at this resolution",
+                )  # fmt: skip
+            else:
+                planner = self.level(index)
+                self.active_index = index
+                result = planner.plan_from(start)
+                build_total += result.build_cspace_s
+                search_total += result.search_s
+                record.update(
+                    cells=planner.grid.size, free_fraction=float(planner.cspace.free.mean()),
+                    build_cspace_s=result.build_cspace_s, search_s=result.search_s,
+                    expansions=result.expansions, feasible=result.feasible, message=result.message,
+                )  # fmt: skip
+                if not result.feasible and planner.exhausted:
+                    proof_started = time.perf_counter()
+                    proven = planner.prove_no_path(start)
+                    record["proof_s"] = time.perf_counter() - proof_started
+                    record["proven_infeasible"] = proven
+                    search_total += record["proof_s"]
+            records.append(record)
+            if progress is not None:
+                progress(
+                    f"level {cell_size * 1000:g} mm / {slices} slices: {record['message']} "
+                    f"(C-space {record['build_cspace_s'] * 1000:.1f} ms, search {record['search_s'] * 1000:.1f} ms"
+                    + (f", proof {record['proof_s'] * 1000:.1f} ms" if "proof_s" in record else "")
+                    + ")"
+                )
+            if (result is not None and result.feasible) or proven:
+                break
+        assert result is not None
+        message, reason = result.message, result.reason
+        if proven:
+            grid = self.active.grid
+            message = (
+                "no collision-free path exists: even counting as blocked only the cells where every "
+                f"pose collides, the start is cut off from the goal (proven on the {grid.cell_size * 1000:g} mm / "
+                f"{grid.shape[2]}-slice grid)"
+            )
+            reason = "proven"
+        elif not result.feasible:
+            finest = self.levels[-1]
+            message = f"no path found at the finest resolution tried ({finest[0] * 1000:g} mm, {finest[1]} slices): {result.message}"
+        return PlanResult(
+            **{
+                **result.__dict__,
+                "build_cspace_s": build_total,
+                "search_s": search_total,
+                "message": message,
+                "reason": reason,
+                "levels": tuple(records),
+                "jit_load_s": jit_load_s,
+                "proven_infeasible": proven,
+            }
+        )
+
+    def plan_from(self, pose: Sequence[float]) -> PlanResult:
+        """Re-plans from ``pose`` on the active level; if the pose's cell is
+        blocked there (the pose is closer to an obstacle than that grid can
+        represent), on the first finer level where it is free."""
+        result = self.active.plan_from(pose)
+        if result.feasible or result.reason != "start_blocked":
+            return result
+        for index in range(self.active_index + 1, len(self.levels)):
+            cell_size, slices = self.levels[index]
+            if index not in self._built and not _cell_free(
+                self.scenario,
+                make_grid(self.scenario.bounds, cell_size, slices, self.scenario.goal),
+                pose,
+            ):
+                continue
+            finer = self.level(index).plan_from(pose)
+            if finer.feasible or finer.reason != "start_blocked":
+                return finer
+        return result
+
+
 def plan(
     scenario: Scenario,
     levels: Sequence[tuple[float, int]] | None = None,
     rotation_weight: float | None = None,
     start: Sequence[float] | None = None,
     progress: Callable[[str], None] | None = None,
-) -> tuple[PlanResult, GridPlanner]:
-    """Plans from ``start`` (default: the scenario's) to the goal, coarse to fine.
-
-    A level whose start or goal cell is blocked is skipped before its
-    C-space is built. When a level's search exhausts the cells that reach
-    the goal, an inner C-space (cells where every pose collides) is checked
-    at the same level: if the start is cut off from the goal even there, no
-    collision-free path exists at all, and the planner stops with that proof.
+) -> tuple[PlanResult, Planner]:
+    """Plans from ``start`` (default: the scenario's) to the goal, coarse to
+    fine; see :meth:`Planner.first_plan`.
 
     Args:
         scenario: the task.
@@ -471,78 +633,8 @@ def plan(
         progress: called with a line of text per level tried.
 
     Returns:
-        The result (feasible or not, with timings summed over the levels
-        tried) and the planner of the level that answered (or of the finest
-        level), for re-planning and pictures.
+        The result, and the :class:`Planner` to re-plan with (its active
+        level is the one that answered).
     """
-    levels = tuple(levels or scenario.planner.levels)
-    start = scenario.start if start is None else np.asarray(start, dtype=np.float64)
-    jit_load_s = warm_up()
-    records = []
-    build_total = search_total = 0.0
-    result = planner = None
-    proven = False
-    for index, (cell_size, slices) in enumerate(levels):
-        record = {"cell_size": cell_size, "theta_slices": slices}
-        started = time.perf_counter()
-        grid = make_grid(scenario.bounds, cell_size, slices, scenario.goal)
-        blocked = [
-            name
-            for name, pose in (("start", start), ("goal", scenario.goal))
-            if not _cell_free(scenario, grid, pose)
-        ]
-        if blocked and index < len(levels) - 1:
-            elapsed = time.perf_counter() - started
-            build_total += elapsed
-            record.update(
-                cells=grid.size, build_cspace_s=elapsed, search_s=0.0, expansions=0, feasible=False,
-                message=f"skipped: the {' and '.join(blocked)} cell is blocked at this resolution",
-            )  # fmt: skip
-        else:
-            planner = GridPlanner(scenario, cell_size, slices, rotation_weight)
-            result = planner.plan_from(start)
-            build_total += result.build_cspace_s
-            search_total += result.search_s
-            record.update(
-                cells=planner.grid.size, free_fraction=float(planner.cspace.free.mean()),
-                build_cspace_s=result.build_cspace_s, search_s=result.search_s,
-                expansions=result.expansions, feasible=result.feasible, message=result.message,
-            )  # fmt: skip
-            if not result.feasible and planner.exhausted:
-                proof_started = time.perf_counter()
-                proven = planner.prove_no_path(start)
-                record["proof_s"] = time.perf_counter() - proof_started
-                record["proven_infeasible"] = proven
-                search_total += record["proof_s"]
-        records.append(record)
-        if progress is not None:
-            progress(
-                f"level {cell_size * 1000:g} mm / {slices} slices: {record['message']} "
-                f"(C-space {record['build_cspace_s'] * 1000:.1f} ms, search {record['search_s'] * 1000:.1f} ms"
-                + (f", proof {record['proof_s'] * 1000:.1f} ms" if "proof_s" in record else "")
-                + ")"
-            )
-        if (result is not None and result.feasible) or proven:
-            break
-    assert result is not None and planner is not None
-    message = result.message
-    if proven:
-        message = (
-            "no collision-free path exists: even counting as blocked only the cells where every "
-            f"pose collides, the start is cut off from the goal (proven on the {planner.grid.cell_size * 1000:g} mm / "
-            f"{planner.grid.shape[2]}-slice grid)"
-        )
-    elif not result.feasible:
-        message = f"no path found at the finest resolution tried ({levels[-1][0] * 1000:g} mm, {levels[-1][1]} slices): {result.message}"
-    result = PlanResult(
-        **{
-            **result.__dict__,
-            "build_cspace_s": build_total,
-            "search_s": search_total,
-            "message": message,
-            "levels": tuple(records),
-            "jit_load_s": jit_load_s,
-            "proven_infeasible": proven,
-        }
-    )
-    return result, planner
+    planner = Planner(scenario, levels, rotation_weight)
+    return planner.first_plan(start, progress), planner

@@ -34,7 +34,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 from mpl_toolkits.mplot3d.axes3d import Axes3D
 
 from drake_push.planning.cspace import CSpace, exact_cobstacle
-from drake_push.planning.planner import GridPlanner, PlanResult, wrap_angle
+from drake_push.planning.planner import GridPlanner, Planner, PlanResult, wrap_angle
 from drake_push.polygon import transform_points
 from drake_push.scenario import Scenario
 
@@ -321,7 +321,7 @@ def plot_cspace_slice(
 def plot_cspace_3d(
     ax3d: Axes3D,
     scenario: Scenario,
-    cspace_or_planner: CSpace | GridPlanner,
+    cspace_or_planner: CSpace | GridPlanner | Planner,
     n_slices: int = 8,
     path: np.ndarray | None = None,
     rotation_weight: float | None = None,
@@ -349,11 +349,7 @@ def plot_cspace_3d(
     Returns:
         ``ax3d``.
     """
-    cspace = (
-        cspace_or_planner.cspace
-        if isinstance(cspace_or_planner, GridPlanner)
-        else cspace_or_planner
-    )
+    cspace = cspace_or_planner.cspace if hasattr(cspace_or_planner, "cspace") else cspace_or_planner
     g = cspace.grid
     nk = g.shape[2]
     indices = np.unique(np.linspace(0, nk, max(1, min(n_slices, nk)), endpoint=False).astype(int))
@@ -435,7 +431,7 @@ def _middle_slice(
     return (b + nk // 4) % nk, False
 
 
-def plan_figure(scenario: Scenario, result: PlanResult, planner: GridPlanner) -> Figure:
+def plan_figure(scenario: Scenario, result: PlanResult, planner: GridPlanner | Planner) -> Figure:
     """One figure for a plan: footprints, three C-space slices, the 3-D view.
 
     The large panel shows the scene and the part's footprints along the
