@@ -254,6 +254,18 @@ def test_contact_modes_are_consistent(mu, three_point):
     assert stick.any() and (mode == 1).any() and (mode == -1).any()
 
 
+@pytest.mark.parametrize(
+    "points, loads",
+    [
+        ([[0, 0], [0.01, 0.01], [0.03, 0.03]], [1, 1, 1]),  # on one line
+        ([[0, 0], [0.05, 0], [0.02, 0.03]], [1, 1, 0]),  # only two carry load
+    ],
+)
+def test_collinear_supports_are_refused(points, loads):
+    with pytest.raises(ValueError, match="collinear"):
+        quasistatic_twist(points, loads, [0, -0.01], [0, 1], [0, 1], 0.3)
+
+
 def test_separating_push_moves_nothing(three_point):
     d = three_point["square"]
     twist, mode, _ = solve_quasistatic(

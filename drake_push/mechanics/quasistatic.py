@@ -37,7 +37,16 @@ ellipsoidal limit-surface approximation of Lynch et al. 1992.
 The kernels are compiled with numba: one problem is a few dozen branches and
 small loops (mode selection, kink tests, a line search), which numpy cannot
 vectorise without doing every branch for every problem; compiled, one
-prediction with three supports takes about a microsecond.
+prediction with three supports takes one to two microseconds.
+
+If Newton stalls (the minimum lies very close to a kink, where the curvature
+is unbounded), the minimum is found by continuation on the smoothed power
+``sum N_i sqrt(|v_i|^2 + eps^2)`` with ``eps`` decreasing to zero, then
+polished on the exact power. With few supports the exact kink test runs
+before Newton (it is cheaper than a failed Newton run); with many it runs only
+if Newton does not reach a stationary point (a smooth stationary point of the
+convex ``D`` is its global minimum). Collinear supports make the motion
+indeterminate and are refused.
 
 This module is pure numpy/numba; it imports no pydrake.
 """
@@ -557,6 +566,21 @@ def _solve_batch(points, loads, dist_index, contact, normal, velocity, mu, out, 
         status[b] = st
 
 
+def collinear_supports(
+    points: np.ndarray, loads: np.ndarray, tolerance: float = 1e-10
+) -> np.ndarray:
+    """Whether each distribution's loaded supports lie on one line, ``(...)``.
+
+    The load-weighted second moment of the supports about their centre of
+    friction is singular exactly then; it is tested relative to its trace.
+    """
+    w = loads / loads.sum(axis=-1, keepdims=True)
+    centred = points - np.einsum("...n,...nd->...d", w, points)[..., None, :]
+    moment = np.einsum("...n,...ni,...nj->...ij", w, centred, centred)
+    trace = np.trace(moment, axis1=-2, axis2=-1)
+    return np.linalg.det(moment) <= tolerance * trace**2
+
+
 def _broadcast_problem(
     support_points, support_loads, contact_point, contact_normal, pusher_velocity, mu_contact
 ):
@@ -570,6 +594,10 @@ def _broadcast_problem(
         )
     if np.any(loads < 0) or np.any(loads.sum(axis=-1) <= 0):
         raise ValueError("support loads must be non-negative with a positive sum")
+    if np.any(collinear_supports(points, loads)):
+        raise ValueError(
+            "the loaded supports are collinear (or fewer than two): the motion is indeterminate"
+        )
     contact = np.asarray(contact_point, dtype=np.float64)
     normal = np.asarray(contact_normal, dtype=np.float64)
     velocity = np.asarray(pusher_velocity, dtype=np.float64)
