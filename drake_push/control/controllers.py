@@ -136,12 +136,14 @@ class HandCodedController:
     edge's inward normal at one of the action set's points whose push turns
     the part the wanted way by Mason's rule, with a moment arm at least half
     the largest available, preferring the push most aligned with the wanted
-    translation.
+    translation, ``rotation_push`` of the push length long (a full push near a
+    corner turns the part several times the band and the rule oscillates).
 
     Args:
         polygon: the part (its centroid is the centre of mass).
-        push_length: length of every push.
+        push_length: length of the translating pushes.
         angle_band: orientation error (rad) tolerated while translating.
+        rotation_push: length of the rotating pushes, as a fraction of ``push_length``.
         mu_contact: pusher-part friction assumed by Mason's rule.
         pusher_radius: used to exclude unreachable points.
     """
@@ -149,6 +151,7 @@ class HandCodedController:
     polygon: Polygon
     push_length: float = 0.02
     angle_band: float = 0.1
+    rotation_push: float = 0.5
     mu_contact: float = 0.3
     pusher_radius: float = PUSHER_RADIUS
     _normal_actions: ActionSet = field(init=False, repr=False, compare=False)
@@ -192,7 +195,7 @@ class HandCodedController:
         if not ok.any():
             return _translation_push(self.polygon, centre, direction, self.push_length)
         score = np.where(ok, normals @ direction, -np.inf)
-        return acts[int(np.argmax(score))]
+        return acts[int(np.argmax(score))].scaled(self.rotation_push)
 
 
 @dataclass(frozen=True)
