@@ -112,9 +112,12 @@ def test_an_unproven_failure_says_it_is_about_the_resolution():
 def test_levels_whose_goal_cell_is_blocked_are_skipped_unbuilt():
     scenario = load_scenario(ROOT / "scenarios" / "peg_in_hole.yaml")
     result, planner = plan(scenario)
-    skipped = [r for r in result.levels if r["message"].startswith("skipped")]
-    assert len(skipped) == len(result.levels) - 1
-    assert all("goal cell is blocked" in r["message"] for r in skipped)
+    from drake_push.planning.planner import PRECHECK_CELLS
+
+    failed = result.levels[:-1]
+    assert len(failed) == 3 and all("goal" in r["message"] and "blocked" in r["message"] for r in failed)
+    large = [r for r in failed if r["cells"] > PRECHECK_CELLS]
+    assert large and all(r["message"].startswith("skipped") and "free_fraction" not in r for r in large)
     assert planner.grid.cell_size == result.cell_size
 
 

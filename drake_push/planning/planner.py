@@ -26,6 +26,8 @@ from drake_push.planning.cspace import CSpace, Grid, build_cspace, build_surely_
 from drake_push.planning.types import Segment
 from drake_push.scenario import Scenario
 
+#: Levels larger than this check their start and goal cells before building.
+PRECHECK_CELLS = 200_000
 #: The largest grid a level may have (about 40 bytes of memory a cell).
 MAX_CELLS = 60_000_000
 
@@ -510,8 +512,8 @@ class Planner:
     ) -> PlanResult:
         """Plans from ``start`` (default: the scenario's) to the goal.
 
-        A level whose start or goal cell is blocked is skipped before its
-        C-space is built. When a level's search exhausts the cells that
+        A large level whose start or goal cell is blocked is skipped before
+        its C-space is built. When a level's search exhausts the cells that
         reach the goal, an inner C-space (cells where every pose collides)
         is checked at the same level: if the start is cut off from the goal
         even there, no collision-free path exists at all, and planning stops
@@ -528,10 +530,12 @@ class Planner:
             record = {"cell_size": cell_size, "theta_slices": slices}
             started = time.perf_counter()
             grid = make_grid(scenario.bounds, cell_size, slices, scenario.goal)
+            # Checking the two cells first costs about a millisecond: worth it
+            # only where building the level would cost more.
             blocked = [
                 name
                 for name, pose in (("start", start), ("goal", scenario.goal))
-                if not _cell_free(scenario, grid, pose)
+                if grid.size > PRECHECK_CELLS and not _cell_free(scenario, grid, pose)
             ]
             if blocked and index < len(self.levels) - 1:
                 elapsed = time.perf_counter() - started
