@@ -56,4 +56,8 @@ def plot_forward_table(ax: Axes, polygon: Polygon, table: ForwardTable, scale: f
     ax.quiver(np.zeros(len(mean)), np.zeros(len(mean)), mean[:, 0], mean[:, 1], rotation,
               cmap="coolwarm", clim=(-limit, limit), angles="xy", scale_units="xy",
               scale=1 / scale, width=0.004)  # fmt: skip
+    margin = 1.2 * float(a.push_length.max()) * scale
+    lo, hi = polygon.vertices.min(axis=0) - margin, polygon.vertices.max(axis=0) + margin
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
