@@ -308,26 +308,32 @@ def build_cspace(
     sweeps = [_slice_sweeps(piece, grid) for piece in part_pieces]
     free = _wall_mask(sweeps, bounds, grid)
     free = np.ascontiguousarray(free)
-    all_normals, all_offsets, all_k = [], [], []
-    K = grid.shape[2]
+    all_normals, all_offsets = [], []
     for obstacle in obstacles:
         for obstacle_piece in obstacle.convex_pieces:
             for part_piece, sweep in zip(part_pieces, sweeps):
                 n, h = cobstacle_halfplanes(np.asarray(obstacle_piece), part_piece, grid, sweep)
                 all_normals.append(n)
                 all_offsets.append(h)
-                all_k.append(np.arange(K))
-    if all_normals:
-        width = max(n.shape[1] for n in all_normals)
-        # Pad with 0 . c <= 1 rows, which every point satisfies.
-        normals = np.concatenate(
-            [np.pad(n, ((0, 0), (0, width - n.shape[1]), (0, 0))) for n in all_normals]
-        )
-        offsets = np.concatenate(
-            [np.pad(h, ((0, 0), (0, width - h.shape[1])), constant_values=1.0) for h in all_offsets]
-        )
-        _raster(free, normals, offsets, grid.x0, grid.y0, grid.cell_size, np.concatenate(all_k))
+    _raster_all(free, all_normals, all_offsets, grid)
     return CSpace(grid, free, time.perf_counter() - started)
+
+
+def _raster_all(free: np.ndarray, all_normals: list, all_offsets: list, grid: Grid) -> None:
+    """Marks blocked the cell centres inside each slice's convex polygons,
+    given per polygon group as (K, M, 2) normals and (K, M) offsets."""
+    if not all_normals:
+        return
+    width = max(n.shape[1] for n in all_normals)
+    # Pad with 0 . c <= 1 rows, which every point satisfies.
+    normals = np.concatenate(
+        [np.pad(n, ((0, 0), (0, width - n.shape[1]), (0, 0))) for n in all_normals]
+    )
+    offsets = np.concatenate(
+        [np.pad(h, ((0, 0), (0, width - h.shape[1])), constant_values=1.0) for h in all_offsets]
+    )
+    slices = np.tile(np.arange(grid.shape[2]), len(all_normals))
+    _raster(free, normals, offsets, grid.x0, grid.y0, grid.cell_size, slices)
 
 
 def erode_convex(piece: np.ndarray, distance: float) -> np.ndarray | None:
@@ -419,26 +425,9 @@ def build_surely_blocked(
                 )
                 all_normals.append(normals)
                 all_offsets.append(h)
-    if all_normals:
-        width = max(n.shape[1] for n in all_normals)
-        normals = np.concatenate(
-            [np.pad(n, ((0, 0), (0, width - n.shape[1]), (0, 0))) for n in all_normals]
-        )
-        offsets = np.concatenate(
-            [np.pad(h, ((0, 0), (0, width - h.shape[1])), constant_values=1.0) for h in all_offsets]
-        )
-        free = np.ascontiguousarray(~blocked)
-        _raster(
-            free,
-            normals,
-            offsets,
-            grid.x0,
-            grid.y0,
-            grid.cell_size,
-            np.tile(np.arange(K), len(all_normals)),
-        )
-        blocked = ~free
-    return blocked
+    free = np.ascontiguousarray(~blocked)
+    _raster_all(free, all_normals, all_offsets, grid)
+    return ~free
 
 
 def exact_cobstacle(obstacle: Polygon, part: Polygon, theta: float) -> list[np.ndarray]:
