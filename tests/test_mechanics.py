@@ -495,3 +495,85 @@ def test_contact_rolls_from_face_to_corner_then_separates():
     assert not trail.in_contact[-10:].any()
     final = trail.poses[-1].copy()
     assert np.all(trail.poses[-10:] == final)  # nothing moves once contact is lost
+
+
+# --- two contacts: a round pusher in a concave corner ---------------------------
+
+
+def _corner_state(rng):
+    """A disc touching both edges at the L's inner corner and a push into the corner."""
+    polygon = shape("L")
+    corner = polygon.vertices[3]  # the concave vertex; the notch is x > corner, y > corner
+    radius = 0.005
+    p1, n1 = corner + [rng.uniform(0.001, 0.02), 0.0], np.array([0.0, -1.0])
+    p2, n2 = corner + [0.0, rng.uniform(0.001, 0.02)], np.array([-1.0, 0.0])
+    angle = rng.uniform(-np.pi / 2 + 0.05, -0.05) - np.pi / 2  # between -x and -y
+    return polygon, radius, p1, n1, p2, n2, np.array([np.cos(angle), np.sin(angle)])
+
+
+def test_two_contacts_never_penetrate_and_match_the_modes():
+    """Cases: 1 one contact opens, 2 jammed (both stick), 3 both slide, 4 frictionless."""
+    from drake_push.mechanics.quasistatic import normalise_supports, two_contact_twist
+
+    rng = np.random.default_rng(21)
+    polygon = shape("L")
+    d = sample_three_point_supports(polygon, 200, rng)
+    cx, cy, scale, cmean, rx, ry, w = normalise_supports(d.points, d.loads)
+    cases = np.zeros(5, int)
+    for i in range(200):
+        _, _, p1, n1, p2, n2, v = _corner_state(rng)
+        mu = [0.0, 0.2, 0.5, 1.5][i % 4]
+        args = (rx[i], ry[i], w[i], cmean[i], cx[i], cy[i], scale[i])
+        tx, ty, om, case = two_contact_twist(*args, *p1, *n1, *p2, *n2, *v, mu, 0.0, 0.0, 0.0)
+        twist = np.array([tx, ty, om])
+        rates = [n @ (contact_velocity(twist, p) - v) for p, n in ((p1, n1), (p2, n2))]
+        assert min(rates) >= -1e-9  # neither contact penetrates
+        if case in (2, 3, 4):
+            np.testing.assert_allclose(rates, 0.0, atol=1e-9)  # both stay closed
+        if case == 2:
+            np.testing.assert_allclose(twist, [v[0], v[1], 0.0], atol=1e-12)  # jammed
+        if case == 4 and mu == 0.0:
+            # Frictionless: minimum power among twists meeting both normal constraints.
+            c = np.array([[n[0], n[1], p[0] * n[1] - p[1] * n[0]] for p, n in ((p1, n1), (p2, n2))])
+            e = np.cross(c[0], c[1])
+            weights = d.loads[i] / d.loads[i].sum()
+            best = minimize_scalar(
+                lambda s, twist=twist, e=e, i=i, weights=weights: power(
+                    twist + s * e, d.points[i], weights
+                ),
+                bracket=(-1e-3, 1e-3),
+                tol=1e-12,
+            )
+            assert abs(best.x) * np.linalg.norm(e) < 1e-6 * np.linalg.norm(twist)
+        cases[case] += 1
+        assert case != 4 or mu == 0.0  # with friction a consistent mode was found
+    assert cases[1] > 0 and cases[2] > 0 and cases[3] > 0 and cases[4] > 0
+
+
+def test_push_into_a_concave_corner_keeps_both_contacts():
+    polygon, radius = shape("L"), 0.005
+    corner = polygon.vertices[3]
+    d = uniform_supports(polygon, 20)
+    trail = simulate_push(
+        polygon,
+        d,
+        corner + [radius, radius],
+        0.02 * np.array([-1.0, -1.0]) / np.sqrt(2),
+        0.3,
+        radius,
+        40,
+    )
+    q = _pusher_in_part(trail, -1)
+    # The disc ends touching both edges of the (moved) corner: x and y both one radius away.
+    assert q - corner == pytest.approx([radius, radius], abs=1e-4)
+    assert trail.displacement[2] > 0.05  # the L turns counter-clockwise as it is wedged
+    fine = simulate_push(
+        polygon,
+        d,
+        corner + [radius, radius],
+        0.02 * np.array([-1.0, -1.0]) / np.sqrt(2),
+        0.3,
+        radius,
+        320,
+    )
+    np.testing.assert_allclose(trail.displacement, fine.displacement, atol=2e-3)

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from drake_push.mechanics.quasistatic import normalise_supports, twist_one
+from drake_push.mechanics.quasistatic import normalise_supports, twist_one, two_contact_twist
 from drake_push.mechanics.supports import SupportDistribution
 from drake_push.polygon import Polygon
 
@@ -89,13 +89,49 @@ def _exp_step(x, y, th, tx, ty, om, h):
 
 
 @numba.njit(cache=True)
+def _second_contact(vx, vy, qx, qy, bx, by, limit):
+    """A second touching point: the closest boundary point to q within
+    ``limit`` whose normal (towards q) differs by more than ~10 degrees from
+    the first contact's, so a disc in a concave corner has two contacts and a
+    disc rolling over a convex corner (both edges' feet at the vertex, or
+    nearly) has one. Returns (x, y, distance), distance negative if none."""
+    n = vx.shape[0]
+    best = -1.0
+    sx = 0.0
+    sy = 0.0
+    for i in range(n):
+        j = (i + 1) % n
+        ex = vx[j] - vx[i]
+        ey = vy[j] - vy[i]
+        t = ((qx - vx[i]) * ex + (qy - vy[i]) * ey) / (ex * ex + ey * ey)
+        t = min(1.0, max(0.0, t))
+        cx = vx[i] + t * ex
+        cy = vy[i] + t * ey
+        d = math.hypot(qx - cx, qy - cy)
+        if d > limit or d == 0.0:
+            continue
+        # Normals towards q of the first contact and of this one.
+        d1 = math.hypot(qx - bx, qy - by)
+        cosine = ((qx - bx) * (qx - cx) + (qy - by) * (qy - cy)) / (d1 * d)
+        if cosine > 0.985:
+            continue
+        if best < 0.0 or d < best:
+            best = d
+            sx = cx
+            sy = cy
+    return sx, sy, best
+
+
+@numba.njit(cache=True)
 def _contact_twist(
     vx, vy, rx, ry, w, cm, cx, cy, L, x, y, th, px, py, ux, uy, radius, mu, gap, hx, hy, ho
 ):
     """Twist of the part at pose (x, y, th) with the pusher centre at (px, py)
     moving along (ux, uy) (world), or zero when not touching (farther than
-    ``radius + gap``). Also returns the contact flag and the contact point in
-    the part frame."""
+    ``radius + gap``). A disc in a concave corner touching two edges at once
+    goes to :func:`~drake_push.mechanics.quasistatic.two_contact_twist`.
+    Also returns the contact flag and the (nearest) contact point in the part
+    frame."""
     c = math.cos(th)
     s = math.sin(th)
     qx = c * (px - x) + s * (py - y)
@@ -107,6 +143,13 @@ def _contact_twist(
     ny = (by - qy) / dist
     lvx = c * ux + s * uy
     lvy = -s * ux + c * uy
+    sx, sy, d2 = _second_contact(vx, vy, qx, qy, bx, by, radius + gap)
+    if d2 > 0.0:
+        tx, ty, om, _ = two_contact_twist(
+            rx, ry, w, cm, cx, cy, L, bx, by, nx, ny, sx, sy,
+            (sx - qx) / d2, (sy - qy) / d2, lvx, lvy, mu, hx, hy, ho,
+        )  # fmt: skip
+        return tx, ty, om, True, bx, by
     tx, ty, om, _, _ = twist_one(rx, ry, w, cm, cx, cy, L, bx, by, nx, ny, lvx, lvy, mu, hx, hy, ho)
     return tx, ty, om, True, bx, by
 

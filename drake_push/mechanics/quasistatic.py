@@ -538,6 +538,284 @@ def twist_one(rx, ry, w, cmean, cx, cy, L, px, py, nx, ny, vx, vy, mu, hx=0.0, h
 
 
 @numba.njit(cache=True)
+def _minimise_on_line(rx, ry, w, x0, x1, x2, e0, e1, e2):
+    """Minimises D(x + s e) over s (convex in s) by safeguarded Newton on the
+    derivative inside an expanding bracket; returns the twist."""
+    lo = -1.0
+    hi = 1.0
+    while lo > -1e12:
+        r = _smoothed(rx, ry, w, x0 + lo * e0, x1 + lo * e1, x2 + lo * e2, 0.0, False)
+        if r[1] * e0 + r[2] * e1 + r[3] * e2 <= 0.0:
+            break
+        lo *= 4.0
+    while hi < 1e12:
+        r = _smoothed(rx, ry, w, x0 + hi * e0, x1 + hi * e1, x2 + hi * e2, 0.0, False)
+        if r[1] * e0 + r[2] * e1 + r[3] * e2 >= 0.0:
+            break
+        hi *= 4.0
+    s = 0.0
+    for _ in range(200):
+        _, g0, g1, g2, h00, h01, h02, h11, h12, h22 = _smoothed(
+            rx, ry, w, x0 + s * e0, x1 + s * e1, x2 + s * e2, 0.0, True
+        )
+        dp = g0 * e0 + g1 * e1 + g2 * e2
+        if dp > 0.0:
+            hi = s
+        else:
+            lo = s
+        if abs(dp) <= 1e-14:
+            break
+        d2 = (
+            e0 * (h00 * e0 + h01 * e1 + h02 * e2)
+            + e1 * (h01 * e0 + h11 * e1 + h12 * e2)
+            + e2 * (h02 * e0 + h12 * e1 + h22 * e2)
+        )
+        sn = s - dp / d2 if d2 > 0.0 else 0.5 * (lo + hi)
+        if not (lo < sn < hi):
+            sn = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * (1.0 + abs(s)):
+            break
+        s = sn
+    return x0 + s * e0, x1 + s * e1, x2 + s * e2
+
+
+@numba.njit(cache=True)
+def _jammed(p1x, p1y, n1x, n1y, p2x, p2y, n2x, n2y, vx, vy, mu):
+    """Whether both contacts can stick while the part translates with the
+    pusher: forces in the two friction cones (non-negative combinations of
+    the four cone edges) must supply the supports' friction wrench of that
+    translation, force (vx, vy) and no moment about the centre of friction
+    (coordinates centred there). An LP feasibility problem with three
+    equations and four unknowns, settled exactly by its basic solutions."""
+    gx = np.empty(4)
+    gy = np.empty(4)
+    gm = np.empty(4)
+    k = 0
+    for j in range(2):
+        px, py, nx, ny = (p1x, p1y, n1x, n1y) if j == 0 else (p2x, p2y, n2x, n2y)
+        for sigma in (1.0, -1.0):
+            ex = nx - sigma * mu * ny
+            ey = ny + sigma * mu * nx
+            gx[k] = ex
+            gy[k] = ey
+            gm[k] = px * ey - py * ex
+            k += 1
+    for skip in range(4):
+        cols = [c for c in range(4) if c != skip]
+        a = np.empty((3, 3))
+        for j in range(3):
+            a[0, j] = gx[cols[j]]
+            a[1, j] = gy[cols[j]]
+            a[2, j] = gm[cols[j]]
+        det = np.linalg.det(a)
+        if abs(det) < 1e-14:
+            continue
+        sol = np.linalg.solve(a, np.array([vx, vy, 0.0]))
+        if sol.min() >= -1e-12:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _gradient(rx, ry, w, tx, ty, om):
+    r = _smoothed(rx, ry, w, tx, ty, om, 0.0, False)
+    return r[1], r[2], r[3]
+
+
+@numba.njit(cache=True)
+def _edge(nx, ny, sigma, mu):
+    """Unit cone edge n + sigma mu t (t = n turned 90 degrees counter-clockwise)."""
+    norm = math.sqrt(1.0 + mu * mu)
+    return (nx - sigma * mu * ny) / norm, (ny + sigma * mu * nx) / norm
+
+
+@numba.njit(cache=True)
+def _in_cone(fx, fy, nx, ny, mu):
+    fn = fx * nx + fy * ny
+    ft = -fx * ny + fy * nx
+    return fn >= -1e-12 and abs(ft) <= mu * fn + 1e-12
+
+
+@numba.njit(cache=True)
+def _two_contact_modes(rx, ry, w, q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy, mu):
+    """Both pusher contacts sliding, normalised coordinates, unit pusher speed
+    (u). (One contact sticking forces the other's normal constraint to pure
+    translation with the pusher, which :func:`_jammed` covers.) For each pair
+    of cone edges, the twist lies on the line meeting both normal
+    constraints where the supports' wrench (the gradient of D) lies in the
+    span of the two edge wrenches: a 1-D root, bracketed over the whole line
+    and bisected. A pair is accepted when both force magnitudes are
+    non-negative and each slip opposes its friction. Returns (tx, ty, om,
+    found)."""
+    # Slide-slide on edges (sigma1, sigma2).
+    c10 = n1x
+    c11 = n1y
+    c12 = q1x * n1y - q1y * n1x
+    c20 = n2x
+    c21 = n2y
+    c22 = q2x * n2y - q2y * n2x
+    b1 = n1x * ux + n1y * uy
+    b2 = n2x * ux + n2y * uy
+    e0 = c11 * c22 - c12 * c21
+    e1 = c12 * c20 - c10 * c22
+    e2 = c10 * c21 - c11 * c20
+    g11 = c10 * c10 + c11 * c11 + c12 * c12
+    g12 = c10 * c20 + c11 * c21 + c12 * c22
+    g22 = c20 * c20 + c21 * c21 + c22 * c22
+    det = g11 * g22 - g12 * g12
+    if det <= 1e-14 * g11 * g22:
+        return 0.0, 0.0, 0.0, False
+    l1 = (b1 * g22 - b2 * g12) / det
+    l2 = (b2 * g11 - b1 * g12) / det
+    x0 = l1 * c10 + l2 * c20
+    x1 = l1 * c11 + l2 * c21
+    x2 = l1 * c12 + l2 * c22
+    for sigma1 in (1.0, -1.0):
+        for sigma2 in (1.0, -1.0):
+            f1x, f1y = _edge(n1x, n1y, sigma1, mu)
+            f2x, f2y = _edge(n2x, n2y, sigma2, mu)
+            a10, a11, a12 = f1x, f1y, q1x * f1y - q1y * f1x
+            a20, a21, a22 = f2x, f2y, q2x * f2y - q2y * f2x
+            m0 = a11 * a22 - a12 * a21
+            m1 = a12 * a20 - a10 * a22
+            m2 = a10 * a21 - a11 * a20
+            lo = -1e9
+            hi = 1e9
+            glo = _dot3(_gradient(rx, ry, w, x0 + lo * e0, x1 + lo * e1, x2 + lo * e2), m0, m1, m2)
+            ghi = _dot3(_gradient(rx, ry, w, x0 + hi * e0, x1 + hi * e1, x2 + hi * e2), m0, m1, m2)
+            if glo * ghi > 0.0:
+                continue
+            # Bisection in an arctan parametrisation (s = tan(phi)) to cover the whole line.
+            plo = math.atan(lo)
+            phi_hi = math.atan(hi)
+            for _ in range(100):
+                mid = 0.5 * (plo + phi_hi)
+                sm = math.tan(mid)
+                gm = _dot3(
+                    _gradient(rx, ry, w, x0 + sm * e0, x1 + sm * e1, x2 + sm * e2), m0, m1, m2
+                )
+                if (gm > 0.0) == (glo > 0.0):
+                    plo = mid
+                    glo = gm
+                else:
+                    phi_hi = mid
+            sm = math.tan(0.5 * (plo + phi_hi))
+            tx = x0 + sm * e0
+            ty = x1 + sm * e1
+            om = x2 + sm * e2
+            g0, g1, g2 = _gradient(rx, ry, w, tx, ty, om)
+            # Decompose g = lam1 a1 + lam2 a2 and check the residual (a kink gives none).
+            h11 = a10 * a10 + a11 * a11 + a12 * a12
+            h12 = a10 * a20 + a11 * a21 + a12 * a22
+            h22 = a20 * a20 + a21 * a21 + a22 * a22
+            r1 = g0 * a10 + g1 * a11 + g2 * a12
+            r2 = g0 * a20 + g1 * a21 + g2 * a22
+            dd = h11 * h22 - h12 * h12
+            if dd <= 1e-14:
+                continue
+            lam1 = (r1 * h22 - r2 * h12) / dd
+            lam2 = (r2 * h11 - r1 * h12) / dd
+            res = math.sqrt(
+                (g0 - lam1 * a10 - lam2 * a20) ** 2
+                + (g1 - lam1 * a11 - lam2 * a21) ** 2
+                + (g2 - lam1 * a12 - lam2 * a22) ** 2
+            )
+            if res > 1e-7 or lam1 < -1e-12 or lam2 < -1e-12:
+                continue
+            slip1 = -n1y * (tx - om * q1y - ux) + n1x * (ty + om * q1x - uy)
+            slip2 = -n2y * (tx - om * q2y - ux) + n2x * (ty + om * q2x - uy)
+            if sigma1 * slip1 <= 1e-12 and sigma2 * slip2 <= 1e-12:
+                return tx, ty, om, True
+    return 0.0, 0.0, 0.0, False
+
+
+@numba.njit(cache=True)
+def _dot3(g, m0, m1, m2):
+    return g[0] * m0 + g[1] * m1 + g[2] * m2
+
+
+@numba.njit(cache=True)
+def two_contact_twist(
+    rx, ry, w, cmean, cx, cy, L, p1x, p1y, n1x, n1y, p2x, p2y, n2x, n2y, vx, vy, mu, hx, hy, ho
+):
+    """The part's twist when the pusher touches it at two points (a round
+    pusher in a concave corner), physical units, part frame.
+
+    In order: (1) one contact alone, if the other then opens (its gap rate is
+    non-negative): the usual single-contact solution; (2) both sticking, the
+    part translating with the pusher, when the friction cones can supply the
+    needed wrench (:func:`_jammed`); (3) both sliding
+    (:func:`_two_contact_modes`); (4) if no mode is consistent
+    (numerically, next to a kink), both contacts keep the pusher's normal
+    velocity with tangential forces neglected: minimum power on the line of
+    twists meeting both normal constraints (exact for a frictionless pusher).
+    Returns (vx, vy, omega, case).
+    """
+    speed = math.hypot(vx, vy)
+    if speed == 0.0:
+        return 0.0, 0.0, 0.0, 0
+    for j in range(2):
+        if j == 0:
+            pax, pay, nax, nay, pbx, pby, nbx, nby = p1x, p1y, n1x, n1y, p2x, p2y, n2x, n2y
+        else:
+            pax, pay, nax, nay, pbx, pby, nbx, nby = p2x, p2y, n2x, n2y, p1x, p1y, n1x, n1y
+        tx, ty, om, m, _ = twist_one(
+            rx, ry, w, cmean, cx, cy, L, pax, pay, nax, nay, vx, vy, mu, hx, hy, ho
+        )
+        gap_rate = nbx * (tx - om * pby - vx) + nby * (ty + om * pbx - vy)
+        if gap_rate >= -1e-9 * speed:
+            return tx, ty, om, 1
+    # Normalised coordinates: centre of friction at the origin, unit scale, unit speed.
+    q1x = (p1x - cx) / L
+    q1y = (p1y - cy) / L
+    q2x = (p2x - cx) / L
+    q2y = (p2y - cy) / L
+    ux = vx / speed
+    uy = vy / speed
+    mu = min(mu, MU_CAP)
+    if mu > 0.0:
+        if _jammed(q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy, mu):
+            return vx, vy, 0.0, 2
+        tx, ty, om, found = _two_contact_modes(
+            rx, ry, w, q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy, mu
+        )
+        if found:
+            w_rate = om * speed / L
+            return tx * speed + w_rate * cy, ty * speed - w_rate * cx, w_rate, 3
+    # Rows c_j = J_j^T n_j, right-hand sides b_j = n_j . u.
+    c10 = n1x
+    c11 = n1y
+    c12 = q1x * n1y - q1y * n1x
+    c20 = n2x
+    c21 = n2y
+    c22 = q2x * n2y - q2y * n2x
+    b1 = n1x * ux + n1y * uy
+    b2 = n2x * ux + n2y * uy
+    # Null direction e = c1 x c2; particular solution in span(c1, c2).
+    e0 = c11 * c22 - c12 * c21
+    e1 = c12 * c20 - c10 * c22
+    e2 = c10 * c21 - c11 * c20
+    g11 = c10 * c10 + c11 * c11 + c12 * c12
+    g12 = c10 * c20 + c11 * c21 + c12 * c22
+    g22 = c20 * c20 + c21 * c21 + c22 * c22
+    det = g11 * g22 - g12 * g12
+    if det <= 1e-14 * g11 * g22:
+        # Parallel contact normals through one line: one contact's solution.
+        tx, ty, om, _, _ = twist_one(
+            rx, ry, w, cmean, cx, cy, L, p1x, p1y, n1x, n1y, vx, vy, mu, hx, hy, ho
+        )
+        return tx, ty, om, 1
+    l1 = (b1 * g22 - b2 * g12) / det
+    l2 = (b2 * g11 - b1 * g12) / det
+    x0 = l1 * c10 + l2 * c20
+    x1 = l1 * c11 + l2 * c21
+    x2 = l1 * c12 + l2 * c22
+    tx, ty, om = _minimise_on_line(rx, ry, w, x0, x1, x2, e0, e1, e2)
+    w_rate = om * speed / L
+    return tx * speed + w_rate * cy, ty * speed - w_rate * cx, w_rate, 4
+
+
+@numba.njit(cache=True)
 def _solve_batch(points, loads, dist_index, contact, normal, velocity, mu, out, mode, status):
     """Loops over a flat batch. points (S, N, 2), loads (S, N); the rest (B, ...)."""
     cx, cy, scale, cmean, rxs, rys, ws = normalise_supports(points, loads)
