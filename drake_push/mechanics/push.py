@@ -7,7 +7,9 @@ every step the contact is the point of the part's boundary closest to the
 disc's centre, and the contact normal points from the disc's centre to it,
 so the contact slides along an edge, rolls over a corner (face-to-corner
 transition: the normal turns with the disc) or is lost (separation: the disc
-moves on alone until it touches again) as the mechanics say. The part's
+moves on alone until it touches again) as the mechanics say. A disc in a
+concave corner touching two edges at once is solved as a two-contact problem
+(:func:`~drake_push.mechanics.quasistatic.two_contact_twist`). The part's
 twist comes from :func:`~drake_push.mechanics.quasistatic.quasistatic_twist`
 (minimum power: Mason 1982; Peshkin & Sanderson 1988; contact modes after
 Lynch, Maekawa & Tanie 1992); it is integrated with the explicit midpoint
