@@ -248,3 +248,22 @@ def test_compose_and_error():
     pose = compose(np.array([1.0, 2.0, np.pi / 2]), np.array([0.1, 0.0, 0.2]))
     np.testing.assert_allclose(pose, [1.0, 2.1, np.pi / 2 + 0.2])
     assert pose_error(np.array([0, 0, 2 * np.pi - 0.05]), np.zeros(3))[1] == pytest.approx(0.05)
+
+
+def test_pusher_placed_from_the_estimate_lands_where_it_meets_the_part():
+    from drake_push.control.rollout import execute_push
+    from drake_push.mechanics import SupportDistribution
+
+    polygon = shape("square")  # 9 cm, centred
+    d = sample_three_point_supports(polygon, 1, np.random.default_rng(3))
+    supports = SupportDistribution(d.points[0], d.loads[0])
+    action = Action(0.0, -0.045, 0.0, 0.02)  # bottom edge centre, pushed up
+    direct = execute_push(polygon, supports, action, 0.0, 0.3)
+    exact = execute_push(polygon, supports, action, 0.0, 0.3, estimate_error=np.zeros(3))
+    np.testing.assert_allclose(exact, direct, atol=1e-4)  # approach, then the same push
+    # Believed 1 cm further right: the disc lands 1 cm right of the centre and turns the part.
+    shifted = execute_push(polygon, supports, action, 0.0, 0.3, estimate_error=[0.01, 0, 0])
+    assert shifted[2] > 0.01 and shifted[1] > 0.015
+    # Believed 6 cm to the right: the disc passes beside the part.
+    missed = execute_push(polygon, supports, action, 0.0, 0.3, estimate_error=[0.06, 0, 0])
+    np.testing.assert_array_equal(missed, 0.0)

@@ -4,9 +4,10 @@ segments with the paper's noise, so controllers can be compared without Drake.
 Every push: a fresh three-point pressure distribution is drawn (the part's
 support varies from push to push); the controller sees the true pose plus a
 position error uniform in a ball (1 cm in the paper) and picks an action;
-the pusher touches the true part at the action's point (a local contact,
-independent of the pose error) and moves along the action's direction
-turned by an error uniform in +/- 10 degrees; the push is integrated with
+the pusher is placed where the action's point would be if the estimate were
+true, approaches along the push from 1.5 cm back and moves along the action's
+direction turned by an error uniform in +/- 10 degrees, touching the true
+part wherever it meets it (or missing it); the push is integrated with
 :func:`drake_push.mechanics.push.simulate_push`. The run switches to the next
 segment when the estimate's projection reaches a segment's end, and
 succeeds when the *true* pose is within the goal tolerance of the last
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_push.control.actions import Action
+from drake_push.control.actions import Action, boundary_distance
 from drake_push.control.controllers import Controller, segment_progress
 from drake_push.mechanics.push import PUSHER_RADIUS, pusher_start, simulate_push
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
@@ -111,13 +112,51 @@ def execute_push(
     mu_contact: float,
     pusher_radius: float = PUSHER_RADIUS,
     steps: int = 10,
+    estimate_error: np.ndarray | None = None,
+    approach: float = 0.015,
 ) -> np.ndarray:
     """The displacement ``(dx, dy, dtheta)`` (part's starting frame) of one
-    action with its direction turned by ``direction_error``."""
+    action with its direction turned by ``direction_error``.
+
+    With ``estimate_error`` None the disc starts touching the true part at the
+    action's point. Otherwise the disc is placed where the action's point
+    would be if the part were at the *estimated* pose, ``estimate_error``
+    ``(dx, dy, dtheta)`` (estimate minus truth, in the true part's frame)
+    away from the truth, backed off ``approach`` along the push (further, in
+    steps of ``approach``, if it would start overlapping the part) and moved
+    ``approach`` farther: it touches the true part wherever it meets it, or
+    misses it.
+    """
     vector = rotation(direction_error) @ action.vector
     start = pusher_start(polygon, action.point, pusher_radius)
+    if estimate_error is None:
+        return simulate_push(
+            polygon, supports, start, vector, mu_contact, pusher_radius, steps
+        ).displacement
+    error = np.asarray(estimate_error, dtype=np.float64)
+    # The believed frame, expressed in the true part's frame.
+    start = compose(error, np.array([start[0], start[1], 0.0]))[:2]
+    vector = rotation(error[2]) @ vector
+    length = float(np.linalg.norm(vector))
+    u = vector / length
+    back = approach
+    while back < 10 * approach:
+        candidate = start - back * u
+        clear = boundary_distance(polygon, candidate[None])[0] >= pusher_radius
+        if clear and not polygon.contains(candidate[None])[0]:
+            break
+        back += approach
+    else:
+        return np.zeros(3)
+    total = back + length
     return simulate_push(
-        polygon, supports, start, vector, mu_contact, pusher_radius, steps
+        polygon,
+        supports,
+        start - back * u,
+        total * u,
+        mu_contact,
+        pusher_radius,
+        int(np.ceil(steps * total / length)),
     ).displacement
 
 
@@ -132,6 +171,7 @@ def rollout(
     tolerance: tuple[float, float] = (0.01, 0.1),
     max_pushes: int = 200,
     steps: int = 10,
+    place_from_estimate: bool = True,
 ) -> Rollout:
     """Runs ``controller`` along ``segments`` from the first segment's start.
 
@@ -146,6 +186,9 @@ def rollout(
         tolerance: goal tolerance (position m, angle rad).
         max_pushes: give up after this many pushes.
         steps: integration steps per push.
+        place_from_estimate: place the pusher by the estimated pose (approaching
+            along the push, so it lands wherever it meets the true part); if
+            False it touches the true part at the action's point.
     """
     if not segments:
         raise ValueError("rollout needs at least one segment")
@@ -167,9 +210,15 @@ def rollout(
         supports = sample_three_point_supports(polygon, 1, rng)
         supports = SupportDistribution(supports.points[0], supports.loads[0])
         error = noise.direction * rng.uniform(-1.0, 1.0)
-        pose = compose(
-            pose, execute_push(polygon, supports, action, error, mu_contact, pusher_radius, steps)
+        offset_part = None
+        if place_from_estimate:
+            # The estimate relative to the truth, in the true part's frame.
+            local = rotation(pose[2]).T @ (estimate[:2] - pose[:2])
+            offset_part = np.array([local[0], local[1], estimate[2] - pose[2]])
+        displacement = execute_push(
+            polygon, supports, action, error, mu_contact, pusher_radius, steps, offset_part
         )
+        pose = compose(pose, displacement)
         poses.append(pose)
         estimates.append(estimate)
         actions.append(action)
