@@ -42,12 +42,16 @@ PUSHER_RADIUS = 0.005
 
 @numba.njit(cache=True)
 def _closest_on_boundary(vx, vy, qx, qy):
-    """Closest point of a polygon's boundary (vertices vx, vy) to q, its distance,
-    and whether q is inside (even-odd rule)."""
+    """Closest point of a polygon's boundary (vertices vx, vy) to q, its
+    distance, whether q is inside (even-odd rule), and the runner-up: the
+    closest point on any other edge and its distance."""
     n = vx.shape[0]
     best = np.inf
     bx = 0.0
     by = 0.0
+    second = np.inf
+    sx = 0.0
+    sy = 0.0
     inside = False
     for i in range(n):
         j = (i + 1) % n
@@ -63,14 +67,21 @@ def _closest_on_boundary(vx, vy, qx, qy):
         cy = vy[i] + t * ey
         d = math.hypot(qx - cx, qy - cy)
         if d < best:
+            second = best
+            sx = bx
+            sy = by
             best = d
             bx = cx
             by = cy
+        elif d < second:
+            second = d
+            sx = cx
+            sy = cy
         if (vy[i] > qy) != (vy[j] > qy):
             x_at = vx[i] + (qy - vy[i]) * ex / ey
             if qx < x_at:
                 inside = not inside
-    return bx, by, best, inside
+    return bx, by, best, inside, sx, sy, second
 
 
 @numba.njit(cache=True)
@@ -91,40 +102,6 @@ def _exp_step(x, y, th, tx, ty, om, h):
 
 
 @numba.njit(cache=True)
-def _second_contact(vx, vy, qx, qy, bx, by, limit):
-    """A second touching point: the closest boundary point to q within
-    ``limit`` whose normal (towards q) differs by more than ~10 degrees from
-    the first contact's, so a disc in a concave corner has two contacts and a
-    disc rolling over a convex corner (both edges' feet at the vertex, or
-    nearly) has one. Returns (x, y, distance), distance negative if none."""
-    n = vx.shape[0]
-    best = -1.0
-    sx = 0.0
-    sy = 0.0
-    for i in range(n):
-        j = (i + 1) % n
-        ex = vx[j] - vx[i]
-        ey = vy[j] - vy[i]
-        t = ((qx - vx[i]) * ex + (qy - vy[i]) * ey) / (ex * ex + ey * ey)
-        t = min(1.0, max(0.0, t))
-        cx = vx[i] + t * ex
-        cy = vy[i] + t * ey
-        d = math.hypot(qx - cx, qy - cy)
-        if d > limit or d == 0.0:
-            continue
-        # Normals towards q of the first contact and of this one.
-        d1 = math.hypot(qx - bx, qy - by)
-        cosine = ((qx - bx) * (qx - cx) + (qy - by) * (qy - cy)) / (d1 * d)
-        if cosine > 0.985:
-            continue
-        if best < 0.0 or d < best:
-            best = d
-            sx = cx
-            sy = cy
-    return sx, sy, best
-
-
-@numba.njit(cache=True)
 def _contact_twist(
     vx, vy, rx, ry, w, cm, cx, cy, L, x, y, th, px, py, ux, uy, radius, mu, gap, hx, hy, ho
 ):
@@ -138,15 +115,22 @@ def _contact_twist(
     s = math.sin(th)
     qx = c * (px - x) + s * (py - y)
     qy = -s * (px - x) + c * (py - y)
-    bx, by, dist, inside = _closest_on_boundary(vx, vy, qx, qy)
+    bx, by, dist, inside, sx, sy, d2 = _closest_on_boundary(vx, vy, qx, qy)
     if inside or dist > radius + gap or dist == 0.0:
         return 0.0, 0.0, 0.0, False, bx, by
     nx = (bx - qx) / dist
     ny = (by - qy) / dist
     lvx = c * ux + s * uy
     lvy = -s * ux + c * uy
-    sx, sy, d2 = _second_contact(vx, vy, qx, qy, bx, by, radius + gap)
-    if d2 > 0.0:
+    # A second contact: another edge touching too, with a normal ~10 degrees or
+    # more from the first's (a concave corner; a convex corner's neighbouring
+    # edge meets the disc at, or next to, the same vertex with nearly the same
+    # normal, and is one contact).
+    if (
+        d2 <= radius + gap
+        and d2 > 0.0
+        and (((qx - bx) * (qx - sx) + (qy - by) * (qy - sy)) / (dist * d2) <= 0.985)
+    ):
         tx, ty, om, _ = two_contact_twist(
             rx, ry, w, cm, cx, cy, L, bx, by, nx, ny, sx, sy,
             (sx - qx) / d2, (sy - qy) / d2, lvx, lvy, mu, hx, hy, ho,
@@ -170,7 +154,7 @@ def _project_contact(vx, vy, x, y, th, px, py, radius, pushing):
     s = math.sin(th)
     qx = c * (px - x) + s * (py - y)
     qy = -s * (px - x) + c * (py - y)
-    bx, by, dist, inside = _closest_on_boundary(vx, vy, qx, qy)
+    bx, by, dist, inside, _, _, _ = _closest_on_boundary(vx, vy, qx, qy)
     if inside or dist == 0.0 or (dist > radius and not pushing):
         return x, y
     depth = radius - dist  # negative: a gap, closed by moving the part towards the disc

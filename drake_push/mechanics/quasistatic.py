@@ -580,38 +580,48 @@ def _minimise_on_line(rx, ry, w, x0, x1, x2, e0, e1, e2):
 
 
 @numba.njit(cache=True)
+def _det3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
+    return (
+        a00 * (a11 * a22 - a12 * a21)
+        - a01 * (a10 * a22 - a12 * a20)
+        + a02 * (a10 * a21 - a11 * a20)
+    )
+
+
+@numba.njit(cache=True)
 def _jammed(p1x, p1y, n1x, n1y, p2x, p2y, n2x, n2y, vx, vy, mu):
     """Whether both contacts can stick while the part translates with the
     pusher: forces in the two friction cones (non-negative combinations of
     the four cone edges) must supply the supports' friction wrench of that
     translation, force (vx, vy) and no moment about the centre of friction
     (coordinates centred there). An LP feasibility problem with three
-    equations and four unknowns, settled exactly by its basic solutions."""
-    gx = np.empty(4)
-    gy = np.empty(4)
-    gm = np.empty(4)
+    equations and four unknowns, settled exactly by its basic solutions
+    (Cramer's rule on each choice of three edges)."""
+    g = [(0.0, 0.0, 0.0)] * 4
     k = 0
     for j in range(2):
         px, py, nx, ny = (p1x, p1y, n1x, n1y) if j == 0 else (p2x, p2y, n2x, n2y)
         for sigma in (1.0, -1.0):
             ex = nx - sigma * mu * ny
             ey = ny + sigma * mu * nx
-            gx[k] = ex
-            gy[k] = ey
-            gm[k] = px * ey - py * ex
+            g[k] = (ex, ey, px * ey - py * ex)
             k += 1
     for skip in range(4):
-        cols = [c for c in range(4) if c != skip]
-        a = np.empty((3, 3))
-        for j in range(3):
-            a[0, j] = gx[cols[j]]
-            a[1, j] = gy[cols[j]]
-            a[2, j] = gm[cols[j]]
-        det = np.linalg.det(a)
+        if skip == 0:
+            a, b, c = g[1], g[2], g[3]
+        elif skip == 1:
+            a, b, c = g[0], g[2], g[3]
+        elif skip == 2:
+            a, b, c = g[0], g[1], g[3]
+        else:
+            a, b, c = g[0], g[1], g[2]
+        det = _det3(a[0], b[0], c[0], a[1], b[1], c[1], a[2], b[2], c[2])
         if abs(det) < 1e-14:
             continue
-        sol = np.linalg.solve(a, np.array([vx, vy, 0.0]))
-        if sol.min() >= -1e-12:
+        x0 = _det3(vx, b[0], c[0], vy, b[1], c[1], 0.0, b[2], c[2]) / det
+        x1 = _det3(a[0], vx, c[0], a[1], vy, c[1], a[2], 0.0, c[2]) / det
+        x2 = _det3(a[0], b[0], vx, a[1], b[1], vy, a[2], b[2], 0.0) / det
+        if x0 >= -1e-12 and x1 >= -1e-12 and x2 >= -1e-12:
             return True
     return False
 
@@ -627,13 +637,6 @@ def _edge(nx, ny, sigma, mu):
     """Unit cone edge n + sigma mu t (t = n turned 90 degrees counter-clockwise)."""
     norm = math.sqrt(1.0 + mu * mu)
     return (nx - sigma * mu * ny) / norm, (ny + sigma * mu * nx) / norm
-
-
-@numba.njit(cache=True)
-def _in_cone(fx, fy, nx, ny, mu):
-    fn = fx * nx + fy * ny
-    ft = -fx * ny + fy * nx
-    return fn >= -1e-12 and abs(ft) <= mu * fn + 1e-12
 
 
 @numba.njit(cache=True)
@@ -688,7 +691,7 @@ def _two_contact_modes(rx, ry, w, q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy
             # Bisection in an arctan parametrisation (s = tan(phi)) to cover the whole line.
             plo = math.atan(lo)
             phi_hi = math.atan(hi)
-            for _ in range(100):
+            for _ in range(64):
                 mid = 0.5 * (plo + phi_hi)
                 sm = math.tan(mid)
                 gm = _dot3(
