@@ -176,10 +176,7 @@ class HandCodedController:
 
     def act(self, pose_estimate: np.ndarray, segment: Segment, rng: np.random.Generator) -> Action:
         wanted = wanted_motion(pose_estimate, segment, self.push_length, self.rotation_weight)
-        # The orientation error to the segment, not only one step's share of it.
-        target = segment.point(segment_progress(pose_estimate, segment, self.rotation_weight))
-        error = np.array([wanted[0], wanted[1], target[2] - pose_estimate[2] + wanted[2]])
-        kind = self.behaviour(error)
+        kind = self.behaviour(wanted)
         centre = self.polygon.centroid
         translation = wanted[:2]
         norm = float(np.linalg.norm(translation))
