@@ -202,8 +202,12 @@ def rollout(
         offset = rng.normal(size=2)
         offset *= noise.position * np.sqrt(rng.random()) / max(np.linalg.norm(offset), 1e-300)
         estimate = pose + np.array([offset[0], offset[1], noise.angle * rng.uniform(-1, 1)])
+        # Next segment once the estimate projects past this one's end or is
+        # within the position tolerance of it (weighted C-space distance).
         while current < len(segments) - 1 and (
             segment_progress(estimate, segments[current], weight) >= 1.0
+            or np.linalg.norm((estimate - segments[current].end) * [1.0, 1.0, weight])
+            <= tolerance[0]
         ):
             current += 1
         action = controller.act(estimate, segments[current], rng)
