@@ -236,6 +236,16 @@ def test_frictionless_pusher_leaves_the_tangential_velocity_free(three_point):
     assert np.abs(((vc - v) * t).sum(1)).max() > 1e-3
 
 
+def test_frictionless_pusher_is_the_limit_of_small_friction(three_point):
+    rng = np.random.default_rng(13)
+    d = three_point["L"]
+    p, n, v = random_pushes(shape("L"), 400, rng)
+    frictionless = quasistatic_twist(d.points, d.loads, p, n, v, 0.0)
+    nearly = quasistatic_twist(d.points, d.loads, p, n, v, 1e-10)
+    # The twist is Lipschitz in mu (about 1.5 rad/s per unit mu at 1 cm/s here).
+    np.testing.assert_allclose(nearly, frictionless, rtol=1e-6, atol=1e-8)
+
+
 @pytest.mark.parametrize("mu", [0.2, 0.6, np.inf])
 def test_contact_modes_are_consistent(mu, three_point):
     """Stick: the contact moves with the pusher. Slide: it keeps the normal velocity and
