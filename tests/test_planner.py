@@ -115,9 +115,13 @@ def test_levels_whose_goal_cell_is_blocked_are_skipped_unbuilt():
     from drake_push.planning.planner import PRECHECK_CELLS
 
     failed = result.levels[:-1]
-    assert len(failed) == 3 and all("goal" in r["message"] and "blocked" in r["message"] for r in failed)
+    assert len(failed) == 3 and all(
+        "goal" in r["message"] and "blocked" in r["message"] for r in failed
+    )
     large = [r for r in failed if r["cells"] > PRECHECK_CELLS]
-    assert large and all(r["message"].startswith("skipped") and "free_fraction" not in r for r in large)
+    assert large and all(
+        r["message"].startswith("skipped") and "free_fraction" not in r for r in large
+    )
     assert planner.grid.cell_size == result.cell_size
 
 

@@ -19,7 +19,7 @@ def test_readme_python_example_runs(index, monkeypatch, capsys):
 
 def test_readme_gives_the_two_set_up_commands():
     text = (ROOT / "README.md").read_text()
-    assert 'pip install -e . && drake-push plan scenarios/l_shape_free_a.yaml' in text
+    assert "pip install -e . && drake-push plan scenarios/l_shape_free_a.yaml" in text
     assert 'pip install -e ".[test]" && python -m pytest -q' in text
     ci = (ROOT / ".ci" / "run").read_text()
-    assert 'pip install' in ci and '-e ".[test]"' in ci and "pytest -q" in ci
+    assert "pip install" in ci and '-e ".[test]"' in ci and "pytest -q" in ci
