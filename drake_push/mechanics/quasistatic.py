@@ -640,17 +640,13 @@ def _edge(nx, ny, sigma, mu):
 
 
 @numba.njit(cache=True)
-def _two_contact_modes(rx, ry, w, q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy, mu):
-    """Both pusher contacts sliding, normalised coordinates, unit pusher speed
-    (u). (One contact sticking forces the other's normal constraint to pure
-    translation with the pusher, which :func:`_jammed` covers.) For each pair
-    of cone edges, the twist lies on the line meeting both normal
-    constraints where the supports' wrench (the gradient of D) lies in the
-    span of the two edge wrenches: a 1-D root, bracketed over the whole line
-    and bisected. A pair is accepted when both force magnitudes are
-    non-negative and each slip opposes its friction. Returns (tx, ty, om,
-    found)."""
-    # Slide-slide on edges (sigma1, sigma2).
+def _two_constraint_line(q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy):
+    """The line of twists meeting both contacts' normal constraints.
+
+    Rows ``c_j = J_j^T n_j``, right-hand sides ``b_j = n_j . u``: returns a
+    particular solution ``x`` in span(c1, c2), the null direction
+    ``e = c1 x c2``, and False when the two rows are parallel (contact
+    normals along one line)."""
     c10 = n1x
     c11 = n1y
     c12 = q1x * n1y - q1y * n1x
@@ -667,12 +663,29 @@ def _two_contact_modes(rx, ry, w, q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy
     g22 = c20 * c20 + c21 * c21 + c22 * c22
     det = g11 * g22 - g12 * g12
     if det <= 1e-14 * g11 * g22:
-        return 0.0, 0.0, 0.0, False
+        return 0.0, 0.0, 0.0, e0, e1, e2, False
     l1 = (b1 * g22 - b2 * g12) / det
     l2 = (b2 * g11 - b1 * g12) / det
-    x0 = l1 * c10 + l2 * c20
-    x1 = l1 * c11 + l2 * c21
-    x2 = l1 * c12 + l2 * c22
+    return l1 * c10 + l2 * c20, l1 * c11 + l2 * c21, l1 * c12 + l2 * c22, e0, e1, e2, True
+
+
+@numba.njit(cache=True)
+def _two_contact_modes(rx, ry, w, q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy, mu):
+    """Both pusher contacts sliding, normalised coordinates, unit pusher speed
+    (u). (One contact sticking forces the other's normal constraint to pure
+    translation with the pusher, which :func:`_jammed` covers.) For each pair
+    of cone edges, the twist lies on the line meeting both normal
+    constraints where the supports' wrench (the gradient of D) lies in the
+    span of the two edge wrenches: a 1-D root, bracketed over the whole line
+    and bisected. A pair is accepted when both force magnitudes are
+    non-negative and each slip opposes its friction. Returns (tx, ty, om,
+    found)."""
+    # Slide-slide on edges (sigma1, sigma2).
+    x0, x1, x2, e0, e1, e2, ok = _two_constraint_line(
+        q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy
+    )
+    if not ok:
+        return 0.0, 0.0, 0.0, False
     for sigma1 in (1.0, -1.0):
         for sigma2 in (1.0, -1.0):
             f1x, f1y = _edge(n1x, n1y, sigma1, mu)
@@ -785,34 +798,15 @@ def two_contact_twist(
         if found:
             w_rate = om * speed / L
             return tx * speed + w_rate * cy, ty * speed - w_rate * cx, w_rate, 3
-    # Rows c_j = J_j^T n_j, right-hand sides b_j = n_j . u.
-    c10 = n1x
-    c11 = n1y
-    c12 = q1x * n1y - q1y * n1x
-    c20 = n2x
-    c21 = n2y
-    c22 = q2x * n2y - q2y * n2x
-    b1 = n1x * ux + n1y * uy
-    b2 = n2x * ux + n2y * uy
-    # Null direction e = c1 x c2; particular solution in span(c1, c2).
-    e0 = c11 * c22 - c12 * c21
-    e1 = c12 * c20 - c10 * c22
-    e2 = c10 * c21 - c11 * c20
-    g11 = c10 * c10 + c11 * c11 + c12 * c12
-    g12 = c10 * c20 + c11 * c21 + c12 * c22
-    g22 = c20 * c20 + c21 * c21 + c22 * c22
-    det = g11 * g22 - g12 * g12
-    if det <= 1e-14 * g11 * g22:
+    x0, x1, x2, e0, e1, e2, ok = _two_constraint_line(
+        q1x, q1y, n1x, n1y, q2x, q2y, n2x, n2y, ux, uy
+    )
+    if not ok:
         # Parallel contact normals through one line: one contact's solution.
         tx, ty, om, _, _ = twist_one(
             rx, ry, w, cmean, cx, cy, L, p1x, p1y, n1x, n1y, vx, vy, mu, hx, hy, ho
         )
         return tx, ty, om, 1
-    l1 = (b1 * g22 - b2 * g12) / det
-    l2 = (b2 * g11 - b1 * g12) / det
-    x0 = l1 * c10 + l2 * c20
-    x1 = l1 * c11 + l2 * c21
-    x2 = l1 * c12 + l2 * c22
     tx, ty, om = _minimise_on_line(rx, ry, w, x0, x1, x2, e0, e1, e2)
     w_rate = om * speed / L
     return tx * speed + w_rate * cy, ty * speed - w_rate * cx, w_rate, 4
