@@ -98,4 +98,5 @@ def test_plot_writes_a_png(tmp_path):
     out = tmp_path / "plan.png"
     assert main(["plan", str(SCENARIOS / "gap_rotation.yaml"), "--plot", str(out), "--quiet"]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert out.stat().st_mode & 0o044  # readable by others, as any written file
     assert out.stat().st_size > 20_000
