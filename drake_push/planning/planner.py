@@ -157,31 +157,22 @@ class GridPlanner:
             scenario.part, [o.polygon for o in scenario.obstacles], scenario.bounds, grid
         )
         self.search_s = 0.0
-        n = grid.size
         self._free = self.cspace.free.reshape(-1)
         self._shape = np.array(grid.shape, dtype=np.int64)
-        self._offsets, self._cost = search.neighbour_offsets(
-            grid.cell_size, grid.dtheta, self.rotation_weight
-        )
-        # Only `state` needs initialising (calloc'd pages cost nothing until
-        # touched); the others are read only for cells the search has seen.
-        self._state = np.zeros(n, dtype=np.int8)
-        index = np.int32 if n < 2**31 else np.int64
-        self._g = np.empty(n)
-        self._key = np.empty(n)
-        self._parent = np.empty(n, dtype=index)
-        self._heap = np.empty(n, dtype=index)
-        self._pos = np.empty(n, dtype=index)
-        self._heap_size = np.zeros(1, dtype=np.int64)
-        self._counters = np.zeros(1, dtype=np.int64)
-        self._target = -1
         goal_cell = grid.cell_of(scenario.goal)
         self.goal_free = goal_cell is not None and bool(self.cspace.free[goal_cell])
-        if self.goal_free:
-            search.seed(
-                grid.flat(goal_cell), self._g, self._key, self._parent, self._state,
-                self._heap, self._pos, self._heap_size,
-            )  # fmt: skip
+        self._search = (
+            search.GridSearch(
+                self._free,
+                grid.shape,
+                grid.cell_size,
+                grid.dtheta,
+                self.rotation_weight,
+                grid.flat(goal_cell),
+            )
+            if self.goal_free
+            else None
+        )
 
     @property
     def grid(self) -> Grid:
@@ -189,12 +180,12 @@ class GridPlanner:
 
     @property
     def expansions(self) -> int:
-        return int(self._counters[0])
+        return self._search.expansions if self._search else 0
 
     @property
     def exhausted(self) -> bool:
         """The search has closed every cell that can reach the goal."""
-        return self.goal_free and int(self._heap_size[0]) == 0
+        return self._search is not None and self._search.exhausted
 
     def prove_no_path(self, pose: Sequence[float]) -> bool:
         """True if no collision-free path from ``pose`` to the goal exists at
@@ -204,92 +195,47 @@ class GridPlanner:
         start, goal = g.cell_of(pose), g.cell_of(self.scenario.goal)
         if start is None or goal is None:
             return False
-        blocked = build_surely_blocked(
-            self.scenario.part,
-            [o.polygon for o in self.scenario.obstacles],
-            self.scenario.bounds,
-            g,
-        )
+        obstacles = [o.polygon for o in self.scenario.obstacles]
+        blocked = build_surely_blocked(self.scenario.part, obstacles, self.scenario.bounds, g)
         maybe_free = np.ascontiguousarray(~blocked).reshape(-1)
-        n = g.size
-        index = self._heap.dtype
-        state = np.zeros(n, dtype=np.int8)
-        arrays = (
-            np.empty(n),
-            np.empty(n),
-            np.empty(n, dtype=index),
-            state,
-            np.empty(n, dtype=index),
-            np.empty(n, dtype=index),
+        inner = search.GridSearch(
+            maybe_free, g.shape, g.cell_size, g.dtheta, self.rotation_weight, g.flat(goal)
         )
-        value, key, parent, _, heap, pos = arrays
-        heap_size = np.zeros(1, dtype=np.int64)
-        target = g.flat(start)
-        search.seed(g.flat(goal), value, key, parent, state, heap, pos, heap_size)
-        wd = self.rotation_weight * g.dtheta
-        search.rekey(
-            heap, pos, key, value, heap_size, target, g.shape[1], g.shape[2], g.cell_size, wd
-        )
-        reached = search.run(
-            maybe_free, self._shape, self._offsets, self._cost, target, value, key, parent,
-            state, heap, pos, heap_size, g.cell_size, wd, np.zeros(1, dtype=np.int64),
-        )  # fmt: skip
-        return not reached
+        return not inner.reach(g.flat(start))
 
     def complete(self) -> None:
         """Runs the search over every cell that can reach the goal, so that
         every later :meth:`plan_from` is a walk along parent pointers."""
-        if not self.goal_free:
+        if self._search is None:
             return
         started = time.perf_counter()
-        g = self.grid
-        wd = self.rotation_weight * g.dtheta
-        search.rekey(
-            self._heap, self._pos, self._key, self._g, self._heap_size, -1,
-            g.shape[1], g.shape[2], g.cell_size, wd,
-        )  # fmt: skip
-        self._target = -1
-        search.run(
-            self._free, self._shape, self._offsets, self._cost, -1, self._g,
-            self._key, self._parent, self._state, self._heap, self._pos,
-            self._heap_size, g.cell_size, wd, self._counters,
-        )  # fmt: skip
+        self._search.complete()
         self.search_s += time.perf_counter() - started
 
     @property
     def explored_fraction(self) -> float:
         """Fraction of the free cells whose distance to the goal is known."""
-        return float((self._state == search.CLOSED).sum() / max(1, self._free.sum()))
+        if self._search is None:
+            return 0.0
+        return float((self._search.state == search.CLOSED).sum() / max(1, self._free.sum()))
 
     def distance_to_goal(self, pose: Sequence[float]) -> float:
         """Grid distance from the pose's cell to the goal (inf if none)."""
         cell = self._reach(pose)
-        return float(self._g[cell]) if cell is not None else np.inf
+        return float(self._search.distance[cell]) if cell is not None else np.inf
 
     def _reach(self, pose: Sequence[float]) -> int | None:
         """Closes the pose's cell in the search; its flat index, or None when
         the cell is blocked or cannot reach the goal."""
         cell = self.grid.cell_of(pose)
-        if cell is None or not self.goal_free or not self.cspace.free[cell]:
+        if cell is None or self._search is None or not self.cspace.free[cell]:
             return None
         target = self.grid.flat(cell)
-        if self._state[target] != search.CLOSED:
+        if not self._search.closed(target):
             started = time.perf_counter()
-            g = self.grid
-            wd = self.rotation_weight * g.dtheta
-            if target != self._target:
-                search.rekey(
-                    self._heap, self._pos, self._key, self._g, self._heap_size, target,
-                    g.shape[1], g.shape[2], g.cell_size, wd,
-                )  # fmt: skip
-                self._target = target
-            search.run(
-                self._free, self._shape, self._offsets, self._cost, target, self._g,
-                self._key, self._parent, self._state, self._heap, self._pos,
-                self._heap_size, g.cell_size, wd, self._counters,
-            )  # fmt: skip
+            self._search.reach(target)
             self.search_s += time.perf_counter() - started
-        return target if self._state[target] == search.CLOSED else None
+        return target if self._search.closed(target) else None
 
     def plan_from(self, pose: Sequence[float]) -> PlanResult:
         """The path from ``pose`` to the goal on this grid.
@@ -318,8 +264,8 @@ class GridPlanner:
                 search_before,
             )
         started = time.perf_counter()
-        cells = np.empty(search.path_cells(self._parent, target), dtype=np.int64)
-        count = search.walk_parents(self._parent, target, cells)
+        cells = self._search.path(target)
+        count = len(cells)
         ny, nk = g.shape[1], g.shape[2]
         i, j, k = cells // (ny * nk), (cells // nk) % ny, cells % nk
         centres = np.stack(

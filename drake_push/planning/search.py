@@ -284,3 +284,87 @@ def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
         count += 1
         i = good
     return count
+
+
+class GridSearch:
+    """A resumable A* from one source cell over a grid's free cells.
+
+    Holds the search's arrays (distances, parents, the indexed open list);
+    :meth:`reach` closes a target cell, resuming where the last call stopped
+    and re-keying the open list when the target changes; :meth:`complete`
+    closes everything reachable. Closed cells hold exact distances to the
+    source and a parent pointer towards it.
+
+    Args:
+        free: flat (nx * ny * n_theta,) bool, True where a cell is free.
+        shape: (nx, ny, n_theta).
+        cell_size: m; dtheta: rad; rotation_weight: m/rad (the metric).
+        source: flat index of the source cell (must be free).
+    """
+
+    def __init__(self, free, shape, cell_size, dtheta, rotation_weight, source):
+        n = int(np.prod(shape))
+        self.free = free
+        self.shape = np.asarray(shape, dtype=np.int64)
+        self.cell_size = float(cell_size)
+        self.wd = float(rotation_weight) * float(dtheta)
+        self.offsets, self.cost = neighbour_offsets(cell_size, dtheta, rotation_weight)
+        # Only `state` needs initialising (calloc'd pages cost nothing until
+        # touched); the others are read only for cells the search has seen.
+        index = np.int32 if n < 2**31 else np.int64
+        self.state = np.zeros(n, dtype=np.int8)
+        self.distance = np.empty(n)
+        self.key = np.empty(n)
+        self.parent = np.empty(n, dtype=index)
+        self.heap = np.empty(n, dtype=index)
+        self.pos = np.empty(n, dtype=index)
+        self.heap_size = np.zeros(1, dtype=np.int64)
+        self.counters = np.zeros(1, dtype=np.int64)
+        self.target = -2  # no target keyed yet
+        seed(
+            source,
+            self.distance,
+            self.key,
+            self.parent,
+            self.state,
+            self.heap,
+            self.pos,
+            self.heap_size,
+        )
+
+    @property
+    def expansions(self) -> int:
+        return int(self.counters[0])
+
+    @property
+    def exhausted(self) -> bool:
+        """Every cell that can reach the source is closed."""
+        return int(self.heap_size[0]) == 0
+
+    def closed(self, cell: int) -> bool:
+        return bool(self.state[cell] == CLOSED)
+
+    def reach(self, target: int) -> bool:
+        """Closes ``target`` (flat index; -1 for everything); True if reached."""
+        if target >= 0 and self.closed(target):
+            return True
+        if target != self.target:
+            rekey(
+                self.heap, self.pos, self.key, self.distance, self.heap_size, target,
+                self.shape[1], self.shape[2], self.cell_size, self.wd,
+            )  # fmt: skip
+            self.target = target
+        return run(
+            self.free, self.shape, self.offsets, self.cost, target, self.distance,
+            self.key, self.parent, self.state, self.heap, self.pos, self.heap_size,
+            self.cell_size, self.wd, self.counters,
+        )  # fmt: skip
+
+    def complete(self) -> None:
+        self.reach(-1)
+
+    def path(self, start: int) -> np.ndarray:
+        """Flat indices from a closed ``start`` along parents to the source."""
+        cells = np.empty(path_cells(self.parent, start), dtype=np.int64)
+        walk_parents(self.parent, start, cells)
+        return cells
