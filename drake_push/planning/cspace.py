@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from drake_push.polygon import Polygon, convex_hull, edge_normals, rotation
+from drake_push.polygon import Polygon, convex_hull, edge_normals, rotation, signed_area
 
 #: Extra half-plane directions per C-obstacle, beyond the facet normals.
 EXTRA_DIRECTIONS = 16
@@ -357,14 +357,9 @@ def erode_convex(piece: np.ndarray, distance: float) -> np.ndarray | None:
             return None
         polygon = np.array(out)
     hull = convex_hull(polygon)
-    if len(hull) < 3 or _area(hull) <= 1e-18:
+    if len(hull) < 3 or signed_area(hull) <= 1e-18:
         return None
     return hull
-
-
-def _area(v: np.ndarray) -> float:
-    x, y = v[:, 0], v[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
 def build_surely_blocked(
