@@ -12,6 +12,30 @@ Optional keys added by this project (all with defaults):
     (a list of ``[cell_size, theta_slices]``, coarse first) for the
     coarse-to-fine schedule; ``rotation_weight`` (m/rad) in the path metric.
 
+``physics``
+    The simulated world (``drake-push run``). ``plant``: fields of Drake's
+    ``MultibodyPlantConfig`` (default ``time_step: 0.005``,
+    ``discrete_contact_approximation: lagged``, ``contact_model:
+    hydroelastic``); ``supports``: ``three_point`` (three stiff feet at
+    positions drawn from the episode's seed, the default) or ``uniform`` (the
+    part's finely meshed bottom face on the table); ``foot_radius`` (m);
+    ``friction``: the pair coefficients ``pusher_part``, ``part_table``,
+    ``part_obstacle`` (default 0.3 each); ``hydroelastic_modulus`` (Pa) of the
+    compliant ``table``, ``pusher`` and ``obstacles``; ``dissipation``
+    (Hunt-Crossley, s/m); ``obstacle_height`` (m).
+
+``pusher``
+    ``radius`` (m, default 0.005), ``push_speed`` and ``travel_speed`` (m/s).
+
+``noise``
+    ``position``: sensing error radius (m, default 0.01); ``direction``: push
+    direction error bound (rad, default 10 degrees); ``angle``: orientation
+    sensing error bound (rad, default 0).
+
+``run``
+    ``max_pushes`` (default 300) and ``max_sim_time`` (s, default 900): the
+    episode's budget.
+
 This module is pure numpy; it imports no pydrake.
 """
 
@@ -85,6 +109,100 @@ class PlannerSettings:
     rotation_weight: float | None = None
 
 
+#: ``MultibodyPlantConfig`` fields a scenario may set, with their types and the
+#: values this project uses by default (see ``../shared/drake-notes.md``: the
+#: "lagged" approximation kept the part's normal force steady; 5 ms steps
+#: stayed within 0.7 mm of 0.5 ms ones while sliding along a wall).
+PLANT_CONFIG_FIELDS: dict[str, type] = {
+    "time_step": float,
+    "penetration_allowance": float,
+    "stiction_tolerance": float,
+    "contact_model": str,
+    "discrete_contact_approximation": str,
+    "contact_surface_representation": str,
+    "sap_near_rigid_threshold": float,
+    "adjacent_bodies_collision_filters": bool,
+    "use_sampled_output_ports": bool,
+}
+PLANT_CONFIG_DEFAULTS: dict[str, Any] = {
+    "time_step": 0.005,
+    "discrete_contact_approximation": "lagged",
+    "contact_model": "hydroelastic",
+}
+_PLANT_CHOICES = {
+    "contact_model": ("hydroelastic", "hydroelastic_with_fallback", "point"),
+    "discrete_contact_approximation": ("lagged", "sap", "similar", "tamsi"),
+    "contact_surface_representation": ("polygon", "triangle"),
+}
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Coulomb friction of each contact pair (Drake combines two geometries'
+    coefficients harmonically; the world assigns per-geometry values that
+    give these pair values)."""
+
+    pusher_part: float = 0.3
+    part_table: float = 0.3
+    part_obstacle: float = 0.3
+
+
+@dataclass(frozen=True)
+class HydroelasticModuli:
+    """Hydroelastic moduli (Pa) of the compliant geometries."""
+
+    table: float = 1.0e7
+    pusher: float = 5.0e6
+    obstacles: float = 1.0e7
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    """The simulated world. ``plant`` holds ``MultibodyPlantConfig`` fields."""
+
+    plant: tuple[tuple[str, Any], ...] = tuple(PLANT_CONFIG_DEFAULTS.items())
+    supports: str = "three_point"
+    foot_radius: float = 0.003
+    friction: Friction = field(default_factory=Friction)
+    hydroelastic_modulus: HydroelasticModuli = field(default_factory=HydroelasticModuli)
+    dissipation: float = 5.0
+    obstacle_height: float = 0.05
+
+    @property
+    def plant_config(self) -> dict[str, Any]:
+        return dict(self.plant)
+
+    @property
+    def time_step(self) -> float:
+        return float(self.plant_config["time_step"])
+
+
+@dataclass(frozen=True)
+class PusherSettings:
+    """The pusher rod: a vertical cylinder of ``radius`` moved in the plane."""
+
+    radius: float = 0.005
+    push_speed: float = 0.05
+    travel_speed: float = 0.3
+
+
+@dataclass(frozen=True)
+class NoiseSettings:
+    """Sensing and execution noise (the paper's: 1 cm, +/- 10 degrees)."""
+
+    position: float = 0.01
+    direction: float = math.radians(10.0)
+    angle: float = 0.0
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """An episode's budget."""
+
+    max_pushes: int = 300
+    max_sim_time: float = 900.0
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One pushing task. Poses are ``[x, y, theta]`` arrays (m, m, rad)."""
@@ -97,6 +215,10 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()
     tolerance: Tolerance = field(default_factory=Tolerance)
     planner: PlannerSettings = field(default_factory=PlannerSettings)
+    physics: PhysicsSettings = field(default_factory=PhysicsSettings)
+    pusher: PusherSettings = field(default_factory=PusherSettings)
+    noise: NoiseSettings = field(default_factory=NoiseSettings)
+    run: RunSettings = field(default_factory=RunSettings)
     description: str = ""
     source: str = "<dict>"
 
@@ -120,6 +242,10 @@ _TOP_KEYS = {
     "obstacles": False,
     "tolerance": False,
     "planner": False,
+    "physics": False,
+    "pusher": False,
+    "noise": False,
+    "run": False,
 }
 
 
@@ -249,6 +375,10 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     )
 
     planner = _planner_settings(r, data.get("planner") or {})
+    physics = _physics_settings(r, data.get("physics") or {})
+    pusher = _dataclass_from(r, "pusher", data.get("pusher") or {}, PusherSettings)
+    noise = _dataclass_from(r, "noise", data.get("noise") or {}, NoiseSettings, nonnegative=True)
+    run = _dataclass_from(r, "run", data.get("run") or {}, RunSettings)
 
     scenario = Scenario(
         name=name,
@@ -259,6 +389,10 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
         obstacles=tuple(obstacles),
         tolerance=tolerance,
         planner=planner,
+        physics=physics,
+        pusher=pusher,
+        noise=noise,
+        run=run,
         description=description,
         source=source,
     )
@@ -303,6 +437,64 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         if weight < 0:
             r.fail("planner.rotation_weight", f"must be >= 0, got {weight!r}")
     return PlannerSettings(levels=levels, rotation_weight=weight)
+
+
+def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bool = False):
+    """A flat settings dataclass from a mapping of numbers (ints for int fields)."""
+    defaults = cls()
+    names = {f: False for f in defaults.__dataclass_fields__}
+    r.mapping(key, value, names)
+    values = {}
+    for name, raw in value.items():
+        default = getattr(defaults, name)
+        if isinstance(default, int) and not isinstance(default, bool):
+            values[name] = r.integer(f"{key}.{name}", raw, 1)
+        else:
+            number = r.number(f"{key}.{name}", raw, positive=not nonnegative)
+            if number < 0:
+                r.fail(f"{key}.{name}", f"must be >= 0, got {raw!r}")
+            values[name] = number
+    return cls(**values)
+
+
+def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
+    defaults = PhysicsSettings()
+    r.mapping("physics", p, {f: False for f in defaults.__dataclass_fields__})
+    plant = dict(PLANT_CONFIG_DEFAULTS)
+    raw_plant = r.mapping("physics.plant", p.get("plant") or {}, dict.fromkeys(PLANT_CONFIG_FIELDS, False))
+    for name, raw in raw_plant.items():
+        key, kind = f"physics.plant.{name}", PLANT_CONFIG_FIELDS[name]
+        if kind is float:
+            plant[name] = r.number(key, raw, positive=name == "time_step")
+        elif kind is bool:
+            if not isinstance(raw, bool):
+                r.fail(key, f"must be true or false, got {raw!r}")
+            plant[name] = raw
+        else:
+            choices = _PLANT_CHOICES[name]
+            if raw not in choices:
+                r.fail(key, f"must be one of {', '.join(choices)}; got {raw!r}")
+            plant[name] = raw
+    if plant["time_step"] <= 0:
+        r.fail("physics.plant.time_step", "must be positive: the world is a discrete plant")
+    supports = p.get("supports", defaults.supports)
+    if supports not in ("three_point", "uniform"):
+        r.fail("physics.supports", f"must be three_point or uniform, got {supports!r}")
+    friction = _dataclass_from(r, "physics.friction", p.get("friction") or {}, Friction)
+    moduli = _dataclass_from(
+        r, "physics.hydroelastic_modulus", p.get("hydroelastic_modulus") or {}, HydroelasticModuli
+    )
+    return PhysicsSettings(
+        plant=tuple(plant.items()),
+        supports=supports,
+        foot_radius=r.number("physics.foot_radius", p.get("foot_radius", defaults.foot_radius), True),
+        friction=friction,
+        hydroelastic_modulus=moduli,
+        dissipation=r.number("physics.dissipation", p.get("dissipation", defaults.dissipation)),
+        obstacle_height=r.number(
+            "physics.obstacle_height", p.get("obstacle_height", defaults.obstacle_height), True
+        ),
+    )
 
 
 def pose_problem(scenario: Scenario, pose: np.ndarray) -> str | None:

@@ -1,0 +1,99 @@
+"""Stuck-state detectors for a pushing run: limit cycles and chatter.
+
+Both read the run's push log (one entry per completed push) and are stated
+so that a reader can check a flag by hand:
+
+* **Limit cycle** (:func:`detect_limit_cycle`): over the last ``window``
+  pushes, the part's C-space cell (at the planner's grid) came back to one
+  cell at least ``revisits`` times, and the best distance to the goal seen
+  in the window is no better than the best seen before it by more than
+  ``progress`` (m, in the planner's metric). The part goes round without
+  getting closer.
+* **Chatter** (:func:`detect_chatter`): ``run`` consecutive pushes, each
+  turning the world push direction by more than ``turn`` from the one
+  before (alternating actions), with all their contact points within
+  ``radius`` of their mean and the part's position moving less than
+  ``radius`` over them (alternating about a point).
+
+This module is pure numpy; it imports no pydrake.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+
+import numpy as np
+
+LIMIT_CYCLE_WINDOW = 24
+LIMIT_CYCLE_REVISITS = 4
+LIMIT_CYCLE_PROGRESS = 0.01
+CHATTER_RUN = 6
+CHATTER_TURN = np.radians(120.0)
+CHATTER_RADIUS = 0.02
+
+
+def detect_limit_cycle(
+    cells: Sequence[tuple[int, int, int]],
+    distances: Sequence[float],
+    window: int = LIMIT_CYCLE_WINDOW,
+    revisits: int = LIMIT_CYCLE_REVISITS,
+    progress: float = LIMIT_CYCLE_PROGRESS,
+) -> bool:
+    """Whether the last ``window`` pushes are a limit cycle (module docstring).
+
+    Args:
+        cells: the part's grid cell after each push.
+        distances: the planner's distance to the goal after each push.
+
+    >>> detect_limit_cycle([(0, 0, 0), (1, 0, 0)] * 12, [0.5, 0.6] * 12)
+    False
+    >>> detect_limit_cycle([(9, 9, 9)] + [(0, 0, 0), (1, 0, 0)] * 12, [0.4] + [0.5, 0.6] * 12)
+    True
+    """
+    if len(cells) <= window:
+        return False
+    recent = [tuple(c) for c in cells[-window:]]
+    if max(Counter(recent).values()) < revisits:
+        return False
+    before = float(np.min(distances[:-window]))
+    return float(np.min(distances[-window:])) > before - progress
+
+
+def detect_chatter(
+    directions: np.ndarray,
+    contact_points: np.ndarray,
+    positions: np.ndarray,
+    run: int = CHATTER_RUN,
+    turn: float = CHATTER_TURN,
+    radius: float = CHATTER_RADIUS,
+) -> bool:
+    """Whether the last ``run`` pushes chatter (module docstring).
+
+    Args:
+        directions: ``(K, 2)`` world push directions.
+        contact_points: ``(K, 2)`` world points the pushes aimed at.
+        positions: ``(K, 2)`` the part's position after each push.
+
+    >>> u = np.array([[1.0, 0.0], [-1.0, 0.0]] * 3)
+    >>> detect_chatter(u, np.zeros((6, 2)), np.zeros((6, 2)))
+    True
+    >>> detect_chatter(np.ones((6, 2)), np.zeros((6, 2)), np.zeros((6, 2)))
+    False
+    """
+    directions = np.asarray(directions, dtype=np.float64)
+    if len(directions) < run:
+        return False
+    u = directions[-run:]
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+    cosines = (u[1:] * u[:-1]).sum(1)
+    if not np.all(cosines < np.cos(turn)):
+        return False
+    points = np.asarray(contact_points, dtype=np.float64)[-run:]
+    if np.linalg.norm(points - points.mean(0), axis=1).max() > radius:
+        return False
+    p = np.asarray(positions, dtype=np.float64)[-run:]
+    return bool(np.linalg.norm(p - p[0], axis=1).max() < radius)
+
+
+__all__ = ["detect_chatter", "detect_limit_cycle"]

@@ -1,0 +1,149 @@
+"""The context-sensing system: a noisy pose estimate and the local context."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from drake_push.planning.cspace import Grid
+
+#: The six orthogonal neighbours of a cell, in the order of the context's bits.
+ORTHOGONAL_NEIGHBOURS = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64
+)
+
+#: Random streams (the second word of each ``default_rng`` seed).
+SENSOR_STREAM = 2
+
+
+def local_context(
+    free: np.ndarray, grid: Grid, pose: np.ndarray, neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS
+) -> np.ndarray:
+    """Occupancy of the cells at ``neighbours`` offsets from ``pose``'s cell.
+
+    Args:
+        free: ``(nx, ny, ntheta)`` C-space free cells.
+        grid: its grid (theta wraps round).
+        pose: ``(x, y, theta)``.
+        neighbours: ``(K, 3)`` integer cell offsets.
+
+    Returns:
+        ``(K,)`` 0/1 floats, 1 where the neighbour is blocked or off the table.
+    """
+    i = np.rint((pose[0] - grid.x0) / grid.cell_size)
+    j = np.rint((pose[1] - grid.y0) / grid.cell_size)
+    k = np.rint((pose[2] - grid.theta0) / grid.dtheta)
+    cell = np.array([i, j, k], dtype=np.int64) + neighbours
+    nx, ny, nk = free.shape
+    inside = (cell[:, 0] >= 0) & (cell[:, 0] < nx) & (cell[:, 1] >= 0) & (cell[:, 1] < ny)
+    blocked = np.ones(len(cell))
+    c = cell[inside]
+    blocked[inside] = ~free[c[:, 0], c[:, 1], c[:, 2] % nk]
+    return blocked
+
+
+def context_code(bits: np.ndarray) -> int:
+    """The context as an integer: bit ``b`` set when neighbour ``b`` is blocked."""
+    return int(sum(1 << b for b, v in enumerate(bits) if v > 0.5))
+
+
+class ContextSensor(LeafSystem):
+    """Senses the part: a noisy estimate of its pose, and its local context.
+
+    The estimate is the part's true planar pose plus a position error
+    uniform in a disc of radius ``position_noise`` and an angle error uniform
+    in ``[-angle_noise, angle_noise]``, drawn afresh every ``period`` seconds
+    from ``default_rng([seed, 2, sample])``: a pure function of the seed and
+    the sample's index. The context is the occupancy of the C-space cells
+    orthogonally adjacent to the estimate's cell (:func:`local_context`).
+
+    Ports:
+        input ``body_poses``: the plant's body poses (``RigidTransform`` list).
+        output ``estimated_pose``: ``(x, y, theta)``, 3-vector.
+        output ``true_pose``: ``(x, y, theta)`` of the part, 3-vector (for
+            monitoring and plots; the controllers do not read it).
+        output ``context``: ``K`` values, 1 where a neighbour is blocked.
+
+    State: discrete ``[x, y, theta, samples]`` (the last estimate and how many
+    have been drawn), updated every ``period``; an initialization event draws
+    the first estimate.
+    """
+
+    def __init__(
+        self,
+        part_body_index: int,
+        free: np.ndarray,
+        grid: Grid,
+        seed: int,
+        position_noise: float = 0.01,
+        angle_noise: float = 0.0,
+        period: float = 0.05,
+        neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS,
+    ):
+        super().__init__()
+        self._body = int(part_body_index)
+        self._free = free
+        self._grid = grid
+        self._seed = int(seed)
+        self._position_noise = float(position_noise)
+        self._angle_noise = float(angle_noise)
+        self._neighbours = np.asarray(neighbours, dtype=np.int64)
+        self.body_poses_input = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()])
+        )
+        self._state = self.DeclareDiscreteState(4)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.estimated_pose_output = self.DeclareVectorOutputPort(
+            "estimated_pose",
+            BasicVector(3),
+            lambda context, out: out.SetFromVector(context.get_discrete_state(self._state).value()[:3]),
+            prerequisites_of_calc={self.xd_ticket()},
+        )
+        self.true_pose_output = self.DeclareVectorOutputPort(
+            "true_pose", BasicVector(3), self._calc_true_pose
+        )
+        self.context_output = self.DeclareVectorOutputPort(
+            "context",
+            BasicVector(len(self._neighbours)),
+            self._calc_context,
+            prerequisites_of_calc={self.xd_ticket()},
+        )
+
+    def true_pose(self, context) -> np.ndarray:
+        X = self.body_poses_input.Eval(context)[self._body]
+        R = X.rotation().matrix()
+        p = X.translation()
+        return np.array([p[0], p[1], np.arctan2(R[1, 0], R[0, 0])])
+
+    def _calc_true_pose(self, context, out) -> None:
+        out.SetFromVector(self.true_pose(context))
+
+    def _draw(self, context, sample: int) -> np.ndarray:
+        rng = np.random.default_rng([self._seed, SENSOR_STREAM, sample])
+        radius = self._position_noise * np.sqrt(rng.random())
+        angle = rng.uniform(-np.pi, np.pi)
+        pose = self.true_pose(context)
+        # Keep the estimate's angle continuous with the true one (no wrapping):
+        # the planner's segments carry unwrapped angles.
+        return pose + [
+            radius * np.cos(angle),
+            radius * np.sin(angle),
+            self._angle_noise * rng.uniform(-1.0, 1.0),
+        ]
+
+    def _update(self, context, discrete_state) -> None:
+        samples = int(context.get_discrete_state(self._state).value()[3])
+        estimate = self._draw(context, samples)
+        discrete_state.get_mutable_vector(self._state).SetFromVector(
+            np.append(estimate, samples + 1)
+        )
+
+    def _initialize(self, context, discrete_state) -> None:
+        self._update(context, discrete_state)
+
+    def _calc_context(self, context, out) -> None:
+        estimate = context.get_discrete_state(self._state).value()[:3]
+        out.SetFromVector(local_context(self._free, self._grid, estimate, self._neighbours))

@@ -1,0 +1,330 @@
+"""One pushing episode: a pure function of (scenario, controller, seed,
+settings) to a result, and sweeps of episodes in worker processes.
+
+The run ends when, between two pushes, the part's *true* pose is within the
+scenario's tolerance of the goal (success); or the budget of pushes or
+simulated time is spent; or a stuck state is detected (a limit cycle, see
+:mod:`drake_push.control.monitor`); or the planner found no path at all.
+The controllers see only the sensor's noisy estimate.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat, Rgba
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from drake_push.control.monitor import detect_chatter, detect_limit_cycle
+from drake_push.control.rollout import pose_error
+from drake_push.scenario import Scenario, load_scenario
+from drake_push.sim.diagram import PushingDiagram, make_diagram
+
+#: The true pose is recorded this often (s of simulated time).
+TRAJECTORY_PERIOD = 0.05
+
+
+@dataclass
+class EpisodeResult:
+    """What an episode did. ``to_dict`` gives the JSON written by
+    ``drake-push run --json``."""
+
+    scenario: str
+    controller: str
+    seed: int
+    success: bool
+    stop_reason: str
+    final_pose: list[float]
+    final_error: dict[str, float]
+    pushes: int
+    sim_time_s: float
+    wall_time_s: float
+    build_time_s: float
+    replans: int
+    limit_cycle: bool
+    chatter: bool
+    chatter_pushes: int
+    trajectory: list[list[float]]
+    plan: dict
+    contexts_met: dict[str, int] = field(default_factory=dict)
+    blocked_pushes: int = 0
+    lifted_pushes: int = 0
+    support_feet: list[list[float]] | None = None
+    real_time_factor: float = 0.0
+
+    def to_dict(self) -> dict:
+        return _plain(dict(self.__dict__))
+
+
+def _plain(value):
+    """``value`` with numpy scalars and arrays turned into JSON types."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _rgba(r: float, g: float, b: float, a: float = 1.0) -> Rgba:
+    return Rgba(r, g, b, a)
+
+
+def draw_scene(handles: PushingDiagram, path: np.ndarray | None = None) -> None:
+    """Draws the planned path (the part's frame origin, lifted 1 mm), the goal
+    footprint and a camera looking down at the table, under ``drake_push/``."""
+    meshcat = handles.meshcat
+    if meshcat is None:
+        return
+    scenario = handles.scenario
+    z = handles.world.part_z + scenario.object.height + 0.002
+    if path is not None and len(path) > 1:
+        points = np.vstack([path[:, 0], path[:, 1], np.full(len(path), z)])
+        meshcat.SetLine("drake_push/path", points, 3.0, _rgba(0.1, 0.6, 0.2))
+    goal = scenario.part.placed(scenario.goal)
+    loop = np.vstack([goal, goal[:1]])
+    meshcat.SetLine(
+        "drake_push/goal",
+        np.vstack([loop[:, 0], loop[:, 1], np.full(len(loop), 0.001)]),
+        3.0,
+        _rgba(0.8, 0.1, 0.1),
+    )
+    xmin, ymin, xmax, ymax = scenario.bounds
+    centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])
+    span = max(xmax - xmin, ymax - ymin)
+    meshcat.SetCameraPose(centre + [0.0, -0.9 * span, 1.1 * span], centre)
+
+
+def run_episode(
+    scenario: Scenario,
+    controller: str = "learned",
+    seed: int = 0,
+    *,
+    meshcat: Meshcat | None = None,
+    html: str | os.PathLike | None = None,
+    progress: Callable[[str], None] | None = None,
+    max_pushes: int | None = None,
+    max_sim_time: float | None = None,
+    handles: PushingDiagram | None = None,
+) -> EpisodeResult:
+    """Builds the diagram (unless ``handles`` is given) and runs one episode.
+
+    Args:
+        scenario: the task.
+        controller: ``handcoded``, ``geometric`` or ``learned``.
+        seed: the episode's seed (support feet, sensing and push noise).
+        meshcat: draw into it; with ``html`` the run is recorded.
+        html: write a self-contained Meshcat playback here (needs a Meshcat;
+            one is made if ``meshcat`` is None).
+        progress: called with a line of text every few pushes.
+        max_pushes, max_sim_time: the budget (default: the scenario's ``run``).
+        handles: a diagram already built by :func:`make_diagram`.
+    """
+    wall_start = time.perf_counter()
+    if html is not None and meshcat is None:
+        meshcat = Meshcat()
+    if handles is None:
+        handles = make_diagram(scenario, meshcat, controller=controller, seed=seed)
+    build_time = time.perf_counter() - wall_start
+    max_pushes = scenario.run.max_pushes if max_pushes is None else int(max_pushes)
+    max_sim_time = scenario.run.max_sim_time if max_sim_time is None else float(max_sim_time)
+    plan = handles.plan
+    plan_summary = {
+        "feasible": plan.feasible,
+        "message": plan.message,
+        "path": plan.path.tolist(),
+        "grid": {"cell_size": plan.cell_size, "theta_slices": plan.theta_slices},
+    }
+    feet = handles.world.feet
+    base = dict(
+        scenario=scenario.name,
+        controller=controller,
+        seed=int(seed),
+        plan=plan_summary,
+        support_feet=None if feet is None else feet.points.tolist(),
+        build_time_s=build_time,
+    )
+    if not plan.feasible:
+        error = pose_error(scenario.start, scenario.goal)
+        return EpisodeResult(
+            **base, success=False, stop_reason="no_path", final_pose=scenario.start.tolist(),
+            final_error={"position": error[0], "angle": error[1]}, pushes=0, sim_time_s=0.0,
+            wall_time_s=time.perf_counter() - wall_start, replans=0, limit_cycle=False,
+            chatter=False, chatter_pushes=0, trajectory=[[0.0, *scenario.start.tolist()]],
+        )  # fmt: skip
+
+    diagram = handles.diagram
+    context = handles.create_context()
+    simulator = Simulator(diagram, context)
+    sensor = handles.context_sensor
+    executor = handles.push_executor
+    planner_system = handles.planner_system
+    sensor_context = sensor.GetMyContextFromRoot(context)
+    executor_context = executor.GetMyContextFromRoot(context)
+    planner_context = planner_system.GetMyContextFromRoot(context)
+    active = handles.planner.active
+    grid = active.grid
+    tolerance = scenario.tolerance
+    dt = scenario.physics.time_step
+    every = max(1, int(round(TRAJECTORY_PERIOD / dt)))
+
+    trajectory: list[list[float]] = []
+    cells: list[tuple[int, int, int]] = []
+    distances: list[float] = []
+    positions: list[np.ndarray] = []
+    status = {"reason": "", "pushes": 0, "steps": 0, "limit_cycle": False, "chatter": 0}
+    last_report = [time.perf_counter()]
+
+    def monitor(root_context) -> EventStatus:
+        t = root_context.get_time()
+        pose = sensor.true_pose(sensor_context)
+        if status["steps"] % every == 0:
+            trajectory.append([t, float(pose[0]), float(pose[1]), float(pose[2])])
+        status["steps"] += 1
+        state = executor.executor_state(executor_context)
+        if state.pushes != status["pushes"]:
+            status["pushes"] = state.pushes
+            distance, angle = pose_error(pose, scenario.goal)
+            if distance <= tolerance.position and angle <= tolerance.angle:
+                status["reason"] = "success"
+                return EventStatus.ReachedTermination(diagram, "goal reached")
+            cell = grid.cell_of(pose)
+            cells.append(tuple(int(c) for c in cell) if cell is not None else (-1, -1, -1))
+            distances.append(active.distance_to_goal(pose) if cell is not None else math.inf)
+            positions.append(pose[:2].copy())
+            log = state.log[: state.pushes]
+            if detect_chatter(
+                np.array([r.direction for r in log]),
+                np.array([r.contact_point for r in log]),
+                np.array(positions),
+            ):
+                status["chatter"] += 1
+            if detect_limit_cycle(cells, distances):
+                status["limit_cycle"] = True
+                status["reason"] = "limit_cycle"
+                return EventStatus.ReachedTermination(diagram, "limit cycle")
+            if state.pushes >= max_pushes:
+                status["reason"] = "max_pushes"
+                return EventStatus.ReachedTermination(diagram, "push budget spent")
+            now = time.perf_counter()
+            if progress is not None and now - last_report[0] > 2.0:
+                last_report[0] = now
+                progress(
+                    f"push {state.pushes}, t = {t:.1f} s, {distance * 100:.1f} cm and "
+                    f"{math.degrees(angle):.0f} deg from the goal"
+                )
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    visualizer = handles.visualizer
+    if meshcat is not None:
+        draw_scene(handles, plan.path)
+    if visualizer is not None and html is not None:
+        visualizer.StartRecording(False)
+    sim_start = time.perf_counter()
+    simulator.Initialize()
+    simulator.AdvanceTo(max_sim_time)
+    sim_wall = time.perf_counter() - sim_start
+    if not status["reason"]:
+        status["reason"] = "max_sim_time"
+    t_end = context.get_time()
+    pose = sensor.true_pose(sensor_context)
+    trajectory.append([t_end, float(pose[0]), float(pose[1]), float(pose[2])])
+    state = executor.executor_state(executor_context)
+    plan_state = planner_system.plan_state(planner_context)
+    if visualizer is not None and html is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    if meshcat is not None:
+        draw_scene(handles, plan_state.path)
+    if html is not None:
+        write_atomically(Path(html), meshcat.StaticHtml())
+    contexts: dict[str, int] = {}
+    for record in state.log:
+        contexts[str(record.context)] = contexts.get(str(record.context), 0) + 1
+    error = pose_error(pose, scenario.goal)
+    return EpisodeResult(
+        **base,
+        success=status["reason"] == "success",
+        stop_reason=status["reason"],
+        final_pose=[float(v) for v in pose],
+        final_error={"position": error[0], "angle": error[1]},
+        pushes=int(state.pushes),
+        sim_time_s=float(t_end),
+        wall_time_s=time.perf_counter() - wall_start,
+        replans=int(plan_state.replans),
+        limit_cycle=bool(status["limit_cycle"]),
+        chatter=status["chatter"] > 0,
+        chatter_pushes=int(status["chatter"]),
+        trajectory=trajectory,
+        contexts_met=contexts,
+        blocked_pushes=sum(r.blocked for r in state.log),
+        lifted_pushes=sum(r.lifted for r in state.log),
+        real_time_factor=float(t_end / sim_wall) if sim_wall > 0 else 0.0,
+    )
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Writes ``text`` to ``path`` through a temporary file in the same
+    folder, so a failed run never leaves half a file."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        temporary.write_text(text)
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    finally:
+        if temporary.exists():
+            temporary.unlink()
+
+
+def _episode_job(job: tuple[str, str, int, dict]) -> dict:
+    path, controller, seed, options = job
+    result = run_episode(load_scenario(path), controller, seed, **options)
+    return result.to_dict()
+
+
+def run_episodes(
+    jobs: Sequence[tuple[str | os.PathLike, str, int]],
+    workers: int | None = None,
+    keep_trajectory: bool = False,
+    **options,
+) -> list[dict]:
+    """Runs ``(scenario_path, controller, seed)`` episodes in worker
+    processes (a Drake abort in one cannot take the sweep down; diagrams do
+    not pickle, so each worker builds its own). Results come back in the
+    jobs' order, as :meth:`EpisodeResult.to_dict` dicts; a job whose worker
+    died has ``{"error": ...}``.
+    """
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    payload = [(str(p), c, int(s), options) for p, c, s in jobs]
+    results: list[dict] = []
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(_episode_job, job) for job in payload]
+        for job, future in zip(payload, futures):
+            try:
+                result = future.result()
+            except Exception as error:  # a crashed worker: report, keep going
+                result = {"scenario": job[0], "controller": job[1], "seed": job[2],
+                          "error": f"{type(error).__name__}: {error}"}  # fmt: skip
+            if not keep_trajectory:
+                result.pop("trajectory", None)
+            results.append(result)
+    return results
+
+
+__all__ = ["EpisodeResult", "draw_scene", "run_episode", "run_episodes", "write_atomically"]

@@ -1,0 +1,184 @@
+"""The planner system: follows the planned path, re-planning when the part
+leaves it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from drake_push.control.controllers import segment_progress
+from drake_push.planning.planner import Planner
+from drake_push.planning.types import Segment
+
+
+def align_angle(pose: np.ndarray, reference: float) -> np.ndarray:
+    """``pose`` with its angle moved by whole turns to lie within pi of
+    ``reference`` (sensed angles wrap; a path's angles are unwrapped)."""
+    pose = np.array(pose, dtype=np.float64)
+    pose[2] = reference + np.mod(pose[2] - reference + np.pi, 2 * np.pi) - np.pi
+    return pose
+
+
+def distance_to_segment(pose: np.ndarray, segment: Segment, rotation_weight: float) -> float:
+    """C-space distance (rotation weighted) from ``pose`` to the segment."""
+    w = np.array([1.0, 1.0, rotation_weight])
+    s = segment_progress(pose, segment, rotation_weight)
+    return float(np.linalg.norm((np.asarray(pose) - segment.point(s)) * w))
+
+
+@dataclass(frozen=True)
+class PlanState:
+    """The planner system's state.
+
+    Attributes:
+        segments: the path being followed (world frame, unwrapped angles).
+        index: the segment being followed.
+        replans: how many times the path was re-planned.
+        failed_replans: re-plans that found no path (the old one was kept).
+    """
+
+    def __deepcopy__(self, memo: dict):
+        # Immutable: Drake copies abstract state on every update; sharing is safe.
+        return self
+
+    segments: tuple[Segment, ...]
+    index: int = 0
+    replans: int = 0
+    failed_replans: int = 0
+
+    @property
+    def segment(self) -> Segment | None:
+        return self.segments[self.index] if self.segments else None
+
+    @property
+    def path(self) -> np.ndarray:
+        """``(K + 1, 3)`` configurations of the path being followed."""
+        if not self.segments:
+            return np.zeros((0, 3))
+        return np.array([self.segments[0].start] + [s.end for s in self.segments])
+
+
+class PlannerSystem(LeafSystem):
+    """Emits the segment to follow; advances along the path; re-plans.
+
+    Every ``period`` seconds, with the estimate ``e`` (angle aligned to the
+    current segment):
+
+    * the next segment is taken while ``e`` projects past the current
+      segment's end or lies within ``tolerance`` of it (as in the
+      quasi-static rollout);
+    * if ``e`` is further than ``tube`` (C-space distance, rotation weighted
+      by the planner's metric) from the current segment, the path is
+      re-planned from ``e`` with :meth:`Planner.plan_from` (the resumable
+      search makes this a parent walk, or a short resumed search).
+
+    The :class:`~drake_push.planning.planner.Planner` is immutable setup held
+    on ``self``; its active level's navigation function is completed when
+    the system is built, so that every re-plan is a pure function of the
+    estimate (the search's memo never changes an answer).
+
+    Ports:
+        input ``estimated_pose``: ``(x, y, theta)``.
+        output ``segment``: the current :class:`Segment` (abstract).
+        output ``plan_state``: the whole :class:`PlanState` (abstract).
+        output ``distance_to_goal``: planner distance from the estimate
+            along the current path to the goal, 1-vector.
+
+    State: one abstract :class:`PlanState`, changed only by a periodic
+    unrestricted update (and set at initialization from the first plan).
+    """
+
+    def __init__(
+        self,
+        planner: Planner,
+        first_segments: tuple[Segment, ...],
+        period: float = 0.05,
+        tube: float = 0.03,
+        tolerance: float = 0.01,
+    ):
+        super().__init__()
+        self._planner = planner
+        self._weight = planner.rotation_weight
+        self._tube = float(tube)
+        self._tolerance = float(tolerance)
+        self._initial = PlanState(tuple(first_segments))
+        self.estimated_pose_input = self.DeclareVectorInputPort("estimated_pose", 3)
+        self._state = self.DeclareAbstractState(AbstractValue.Make(self._initial))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.plan_state_output = self.DeclareStateOutputPort("plan_state", self._state)
+        ticket = {self.abstract_state_ticket(self._state)}
+        self.segment_output = self.DeclareAbstractOutputPort(
+            "segment",
+            lambda: AbstractValue.Make(Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))),
+            self._calc_segment,
+            prerequisites_of_calc=ticket,
+        )
+        self.distance_output = self.DeclareVectorOutputPort(
+            "distance_to_goal", BasicVector(1), self._calc_distance
+        )
+
+    @property
+    def planner(self) -> Planner:
+        return self._planner
+
+    def plan_state(self, context) -> PlanState:
+        return context.get_abstract_state(self._state).get_value()
+
+    def _initialize(self, context, state) -> None:
+        state.get_mutable_abstract_state(self._state).set_value(self._initial)
+
+    def _update(self, context, state) -> None:
+        plan: PlanState = context.get_abstract_state(self._state).get_value()
+        if not plan.segments:
+            return
+        estimate = self.estimated_pose_input.Eval(context)
+        new = self.advance(plan, estimate)
+        if new is not plan:
+            state.get_mutable_abstract_state(self._state).set_value(new)
+
+    def advance(self, plan: PlanState, estimate: np.ndarray) -> PlanState:
+        """The state after seeing ``estimate``: the next segments taken, or a
+        new path from ``estimate`` if it left the tube."""
+        index = plan.index
+        segments = plan.segments
+        pose = align_angle(estimate, segments[index].start[2])
+        w = np.array([1.0, 1.0, self._weight])
+        while index < len(segments) - 1:
+            seg = segments[index]
+            pose = align_angle(pose, seg.end[2])
+            near_end = np.linalg.norm((pose - seg.end) * w) <= self._tolerance
+            if segment_progress(pose, seg, self._weight) >= 1.0 or near_end:
+                index += 1
+            else:
+                break
+        pose = align_angle(pose, segments[index].start[2])
+        if distance_to_segment(pose, segments[index], self._weight) > self._tube:
+            result = self._planner.plan_from(pose)
+            if result.feasible and result.segments:
+                return PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans)
+            return PlanState(segments, index, plan.replans, plan.failed_replans + 1)
+        if index != plan.index:
+            return PlanState(segments, index, plan.replans, plan.failed_replans)
+        return plan
+
+    def _calc_segment(self, context, output) -> None:
+        segment = self.plan_state(context).segment
+        output.set_value(segment if segment is not None else Segment((0.0,) * 3, (0.0,) * 3))
+
+    def _calc_distance(self, context, output) -> None:
+        plan = self.plan_state(context)
+        if not plan.segments:
+            output.SetAtIndex(0, np.inf)
+            return
+        estimate = self.estimated_pose_input.Eval(context)
+        segment = plan.segments[plan.index]
+        pose = align_angle(estimate, segment.start[2])
+        s = segment_progress(pose, segment, self._weight)
+        rest = sum(seg.length(self._weight) for seg in plan.segments[plan.index + 1 :])
+        output.SetAtIndex(
+            0, distance_to_segment(pose, segment, self._weight) + (1 - s) * segment.length(self._weight) + rest
+        )

@@ -1,0 +1,278 @@
+"""The push executor: turns push commands into pusher set-points."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from drake_push.control.actions import Action, boundary_distance
+from drake_push.mechanics.push import pusher_start
+from drake_push.polygon import Polygon, rotation
+from drake_push.sim.switching_controller import PushCommand
+
+#: Random stream of the push-direction error.
+DIRECTION_STREAM = 3
+#: How far behind the contact point a push starts (m), as in the rollout.
+APPROACH = 0.015
+#: How far the pusher backs off after a push (m).
+RETRACT = 0.008
+#: Pause at the corners of the pusher's path (s), so the PD settles.
+DWELL = 0.04
+
+
+@dataclass(frozen=True)
+class PushRecord:
+    """One push as executed (world frame).
+
+    Attributes:
+        time: when it was commanded (s).
+        action: the commanded action (part frame).
+        controller: the controller that chose it.
+        context: the local context code it was chosen in.
+        pose_estimate: the estimate the pusher was placed by.
+        direction_error: the push-direction error applied (rad).
+        contact_point: where the action's point would be if the estimate
+            were true, world ``(x, y)``.
+        direction: the push direction actually driven, world unit ``(x, y)``.
+        blocked: the approach point was unreachable (in an obstacle or a
+            rim, or off the table): nothing was done.
+        lifted: the pusher lifted clear to reach the approach point.
+    """
+
+    def __deepcopy__(self, memo: dict):
+        # Immutable: Drake copies abstract state on every update; sharing is safe.
+        return self
+
+    time: float
+    action: Action
+    controller: str
+    context: int
+    pose_estimate: tuple[float, float, float]
+    direction_error: float
+    contact_point: tuple[float, float]
+    direction: tuple[float, float]
+    blocked: bool = False
+    lifted: bool = False
+
+
+@dataclass(frozen=True)
+class ExecutorState:
+    """The executor's state.
+
+    Attributes:
+        waypoints: ``(time, x, y, z)`` corners of the pusher's piecewise
+            linear path; it holds the last one after the end.
+        pushes: pushes completed.
+        busy: a commanded push is under way.
+        log: one :class:`PushRecord` per commanded push.
+    """
+
+    def __deepcopy__(self, memo: dict):
+        # Immutable: Drake copies abstract state on every update; sharing is safe.
+        return self
+
+    waypoints: tuple[tuple[float, float, float, float], ...]
+    pushes: int = 0
+    busy: bool = False
+    log: tuple[PushRecord, ...] = ()
+
+    @property
+    def end_time(self) -> float:
+        return self.waypoints[-1][0]
+
+
+def interpolate(waypoints: Sequence[tuple[float, float, float, float]], time: float) -> np.ndarray:
+    """``[q; v]`` (6) of the piecewise linear path at ``time``."""
+    if time >= waypoints[-1][0]:
+        return np.concatenate([waypoints[-1][1:], np.zeros(3)])
+    for a, b in zip(waypoints[:-1], waypoints[1:]):
+        if time < b[0]:
+            if time < a[0]:
+                return np.concatenate([a[1:], np.zeros(3)])
+            span = b[0] - a[0]
+            s = (time - a[0]) / span
+            qa, qb = np.asarray(a[1:]), np.asarray(b[1:])
+            return np.concatenate([qa + s * (qb - qa), (qb - qa) / span])
+    return np.concatenate([waypoints[-1][1:], np.zeros(3)])
+
+
+class PushExecutor(LeafSystem):
+    """Executes push commands with the pusher rod.
+
+    Each push: from where the pusher is, move (low if the straight way is
+    clear of the estimated part and the obstacles, else lifted to
+    ``lift_height``) to the approach point, ``APPROACH`` behind the action's
+    contact point along the push (further if that would overlap the
+    estimated part), lower to ``push_height``, drive the push's length plus
+    the approach along the action's direction turned by an error uniform in
+    ``[-direction_noise, direction_noise]`` (``default_rng([seed, 3, k])``
+    for push ``k``), and back off ``RETRACT``. The pusher is placed by the
+    *estimated* pose, so it touches the true part wherever it meets it.
+
+    Ports:
+        input ``push_command``: a :class:`PushCommand` (abstract), read when
+            the previous push is done.
+        output ``pusher_desired_state``: ``[x, y, z, vx, vy, vz]`` for the
+            pusher's joints (the plant's PD follows it).
+        output ``executor_state``: the :class:`ExecutorState` (abstract).
+
+    State: one abstract :class:`ExecutorState`, changed in a periodic
+    unrestricted update every ``period`` seconds.
+    """
+
+    def __init__(
+        self,
+        polygon: Polygon,
+        obstacles: Sequence[Polygon],
+        bounds: tuple[float, float, float, float],
+        pusher_radius: float,
+        seed: int,
+        initial_position: np.ndarray,
+        push_height: float,
+        lift_height: float,
+        push_speed: float = 0.05,
+        travel_speed: float = 0.3,
+        direction_noise: float = np.radians(10.0),
+        clearance: float = 0.005,
+        period: float = 0.01,
+    ):
+        super().__init__()
+        self._polygon = polygon
+        self._obstacles = tuple(obstacles)
+        self._bounds = bounds
+        self._radius = float(pusher_radius)
+        self._seed = int(seed)
+        self._push_height = float(push_height)
+        self._lift_height = float(lift_height)
+        self._push_speed = float(push_speed)
+        self._travel_speed = float(travel_speed)
+        self._direction_noise = float(direction_noise)
+        self._clearance = float(clearance)
+        q0 = np.asarray(initial_position, dtype=np.float64)
+        self._initial = ExecutorState(((0.0, float(q0[0]), float(q0[1]), float(q0[2])),))
+        self.push_command_input = self.DeclareAbstractInputPort(
+            "push_command", AbstractValue.Make(PushCommand(None, (0.0, 0.0, 0.0)))
+        )
+        self._state = self.DeclareAbstractState(AbstractValue.Make(self._initial))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.executor_state_output = self.DeclareStateOutputPort("executor_state", self._state)
+        self.pusher_desired_state_output = self.DeclareVectorOutputPort(
+            "pusher_desired_state",
+            BasicVector(6),
+            self._calc_desired_state,
+            prerequisites_of_calc={self.time_ticket(), self.abstract_state_ticket(self._state)},
+        )
+
+    def executor_state(self, context) -> ExecutorState:
+        return context.get_abstract_state(self._state).get_value()
+
+    def _initialize(self, context, state) -> None:
+        state.get_mutable_abstract_state(self._state).set_value(self._initial)
+
+    def _calc_desired_state(self, context, output) -> None:
+        output.SetFromVector(interpolate(self.executor_state(context).waypoints, context.get_time()))
+
+    def _update(self, context, state) -> None:
+        current: ExecutorState = context.get_abstract_state(self._state).get_value()
+        time = context.get_time()
+        if time < current.end_time - 1e-9:
+            return
+        pushes = current.pushes + (1 if current.busy else 0)
+        command: PushCommand = self.push_command_input.Eval(context)
+        if command.action is None:
+            new = ExecutorState(current.waypoints[-1:], pushes, False, current.log)
+        else:
+            here = np.asarray(current.waypoints[-1][1:])
+            waypoints, record = self.plan_push(command, pushes, here, time)
+            new = ExecutorState(waypoints, pushes, True, current.log + (record,))
+        state.get_mutable_abstract_state(self._state).set_value(new)
+
+    def plan_push(
+        self, command: PushCommand, index: int, here: np.ndarray, time: float
+    ) -> tuple[tuple[tuple[float, float, float, float], ...], PushRecord]:
+        """The pusher's path for push ``index`` from position ``here``."""
+        action = command.action
+        estimate = np.asarray(command.pose_estimate, dtype=np.float64)
+        rng = np.random.default_rng([self._seed, DIRECTION_STREAM, index])
+        error = self._direction_noise * rng.uniform(-1.0, 1.0)
+        polygon, radius = self._polygon, self._radius
+        length = float(np.linalg.norm(action.vector))
+        u = rotation(error) @ (action.vector / max(length, 1e-12))
+        touching = pusher_start(polygon, action.point[None], radius)[0]
+        back = APPROACH
+        while back < 10 * APPROACH:
+            candidate = touching - back * u
+            clear = boundary_distance(polygon, candidate[None])[0] >= radius
+            if clear and not polygon.contains(candidate[None])[0]:
+                break
+            back += APPROACH
+        R = rotation(estimate[2])
+        start = estimate[:2] + R @ (touching - back * u)
+        end = estimate[:2] + R @ (touching + length * u)
+        u_world = R @ u
+        retract = end - RETRACT * u_world
+        contact = estimate[:2] + R @ action.point
+        record = dict(
+            time=time,
+            action=action,
+            controller=command.controller,
+            context=command.context,
+            pose_estimate=tuple(map(float, estimate)),
+            direction_error=float(error),
+            contact_point=(float(contact[0]), float(contact[1])),
+            direction=(float(u_world[0]), float(u_world[1])),
+        )
+        low, high = self._push_height, self._lift_height
+        if not (self._reachable(start) and self._reachable(end)):
+            wait = (time + 0.1, *here)
+            return ((time, *here), wait), PushRecord(**record, blocked=True)
+        corners = [here]
+        lifted = here[2] > low + 1e-3 or not self._clear_path(here[:2], start, estimate)
+        if lifted:
+            corners += [np.array([here[0], here[1], high]), np.array([start[0], start[1], high])]
+        corners.append(np.array([start[0], start[1], low]))
+        waypoints = [(time, *map(float, here))]
+        t = time
+        for a, b in zip(corners[:-1], corners[1:]):
+            t += max(np.linalg.norm(b - a) / self._travel_speed, 0.02)
+            waypoints.append((t, *map(float, b)))
+        t += DWELL
+        waypoints.append((t, *map(float, corners[-1])))
+        t += (back + length) / self._push_speed
+        waypoints.append((t, float(end[0]), float(end[1]), low))
+        t += DWELL
+        waypoints.append((t, float(end[0]), float(end[1]), low))
+        t += max(RETRACT / self._travel_speed, 0.02)
+        waypoints.append((t, float(retract[0]), float(retract[1]), low))
+        return tuple(waypoints), PushRecord(**record, lifted=lifted)
+
+    def _reachable(self, point: np.ndarray) -> bool:
+        """The pusher, lowered at ``point``, is inside the table's rims and
+        clear of every obstacle."""
+        xmin, ymin, xmax, ymax = self._bounds
+        r = self._radius
+        if not (xmin + r <= point[0] <= xmax - r and ymin + r <= point[1] <= ymax - r):
+            return False
+        for obstacle in self._obstacles:
+            if obstacle.contains(point[None])[0] or boundary_distance(obstacle, point[None])[0] < r:
+                return False
+        return True
+
+    def _clear_path(self, a: np.ndarray, b: np.ndarray, estimate: np.ndarray) -> bool:
+        """Whether the pusher can move low from ``a`` to ``b``: every point
+        of the way is reachable and ``clearance`` clear of the estimated part
+        (the two ends, where the pusher stands by the part, are not tested)."""
+        a, b = np.asarray(a[:2]), np.asarray(b[:2])
+        count = max(3, int(np.ceil(np.linalg.norm(b - a) / 0.003)) + 1)
+        points = (a + np.linspace(0.0, 1.0, count)[:, None] * (b - a))[1:-1]
+        local = (points - estimate[:2]) @ rotation(estimate[2])  # into the part frame
+        if self._polygon.contains(local).any():
+            return False
+        if (boundary_distance(self._polygon, local) < self._radius + self._clearance).any():
+            return False
+        return all(self._reachable(p) for p in points[:: max(1, count // 20)])

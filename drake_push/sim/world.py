@@ -1,0 +1,349 @@
+"""The simulated world: a ``MultibodyPlant`` built from a scenario, every
+contact pair hydroelastic.
+
+What is in it (world frame ``W``: the table's top face is ``z = 0``):
+
+* **Table**: a compliant hydroelastic box under the scenario's ``bounds``
+  (a box, not a ``HalfSpace``: a rigid face lying on a compliant half space
+  aborted Drake, see ``../shared/drake-notes.md``).
+* **Rims**: compliant boxes just outside the bounds, so a part pushed
+  against a table edge meets a wall, as the scenario format says.
+* **Obstacles**: each polygon's convex pieces extruded to
+  ``physics.obstacle_height``, compliant, welded to the world.
+* **Part** (body ``part``, model instance ``part``): a free rigid body whose
+  frame is the scenario's object frame, its polygon's convex pieces
+  extruded to the object's height, mass and inertia of the uniform prism.
+  It rests either on **three stiff feet** (rigid spheres under the part at
+  positions drawn from the episode's seed: a physical stand-in for the
+  paper's randomly varying three-point pressure distribution; static load
+  shares equal the centre of mass's barycentric weights) or, with
+  ``physics.supports: uniform``, on its own finely triangulated bottom face
+  (a rigid box face is meshed with a few large triangles and acts like
+  about four point supports; a fine mesh gives uniform pressure).
+* **Pusher** (model instance ``pusher``): a compliant vertical cylinder on
+  three prismatic joints ``pusher_x``, ``pusher_y``, ``pusher_z`` with the
+  plant's own PD actuation (fed ``[q_d; v_d]`` on the instance's desired
+  state port), gravity off, so it can lift clear of the part and lower
+  again to push low on its side.
+
+This module imports pydrake; the pure layers do not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import (
+    AddCompliantHydroelasticProperties,
+    AddContactMaterial,
+    AddRigidHydroelasticProperties,
+    Box,
+    Convex,
+    Cylinder,
+    InMemoryMesh,
+    Mesh,
+    ProximityProperties,
+    SceneGraph,
+    Sphere,
+)
+from pydrake.common import MemoryFile
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    CoulombFriction,
+    MultibodyPlant,
+    MultibodyPlantConfig,
+)
+from pydrake.multibody.tree import (
+    ModelInstanceIndex,
+    PdControllerGains,
+    PrismaticJoint,
+    RigidBody,
+    RotationalInertia,
+    SpatialInertia,
+)
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_push.mechanics.supports import SupportDistribution
+from drake_push.polygon import Polygon
+from drake_push.scenario import Scenario, ScenarioError
+
+#: Colours of the scene (Meshcat).
+PART_COLOUR = np.array([0.85, 0.45, 0.15, 1.0])
+OBSTACLE_COLOUR = np.array([0.35, 0.38, 0.45, 1.0])
+TABLE_COLOUR = np.array([0.86, 0.84, 0.78, 1.0])
+RIM_COLOUR = np.array([0.55, 0.5, 0.42, 1.0])
+PUSHER_COLOUR = np.array([0.2, 0.45, 0.8, 1.0])
+FOOT_COLOUR = np.array([0.1, 0.1, 0.1, 1.0])
+
+#: Pusher PD gains and effort limit (``../shared/drake-notes.md``: stable at
+#: 5-10 ms steps with the plant's implicit PD; an explicit PD system was not).
+PUSHER_GAINS = PdControllerGains(p=2000.0, d=80.0)
+PUSHER_EFFORT_LIMIT = 200.0
+#: Rim wall height and thickness (m); the pusher works inside or above them.
+RIM_HEIGHT = 0.02
+RIM_THICKNESS = 0.02
+#: The part starts this far above its resting height (a face exactly on a
+#: compliant surface at t = 0 aborted Drake).
+START_CLEARANCE = 1e-5
+
+
+@dataclass(frozen=True)
+class World:
+    """Handles into the plant that the systems and the runner need."""
+
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    part: ModelInstanceIndex
+    pusher: ModelInstanceIndex
+    part_body: RigidBody
+    #: Height of the part frame's origin above the table (its bottom face).
+    part_z: float
+    #: Pusher joint positions are table-frame ``(x, y, z)`` of the rod's bottom centre.
+    pusher_rod_length: float
+    #: The support feet, part frame (``None`` for uniform support).
+    feet: SupportDistribution | None
+
+
+def prism_inertia(polygon: Polygon, height: float, mass: float) -> SpatialInertia:
+    """Spatial inertia about the part frame's origin of a uniform prism over
+    ``polygon`` from ``z = 0`` to ``height``."""
+    v = polygon.vertices
+    w = np.roll(v, -1, axis=0)
+    cross = v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1]
+    area = cross.sum() / 2.0
+    # Second moments of area about the frame's origin (standard polygon sums).
+    sxx = (cross * (v[:, 0] ** 2 + v[:, 0] * w[:, 0] + w[:, 0] ** 2)).sum() / 12.0
+    syy = (cross * (v[:, 1] ** 2 + v[:, 1] * w[:, 1] + w[:, 1] ** 2)).sum() / 12.0
+    sxy = (
+        cross * (v[:, 0] * w[:, 1] + 2 * v[:, 0] * v[:, 1] + 2 * w[:, 0] * w[:, 1] + w[:, 0] * v[:, 1])
+    ).sum() / 24.0
+    c = polygon.centroid
+    # Per unit mass, about the centre of mass.
+    ixx_a, iyy_a, ixy_a = sxx / area - c[0] ** 2, syy / area - c[1] ** 2, sxy / area - c[0] * c[1]
+    z2 = height**2 / 12.0
+    about_com = RotationalInertia(
+        mass * (iyy_a + z2), mass * (ixx_a + z2), mass * (ixx_a + iyy_a), -mass * ixy_a, 0.0, 0.0
+    )
+    p_com = np.array([c[0], c[1], height / 2.0])
+    return SpatialInertia.MakeFromCentralInertia(mass, p_com, about_com)
+
+
+def prism_obj(piece: np.ndarray, z0: float, z1: float, bottom_grid: float | None = None) -> str:
+    """An OBJ text of a convex prism over ``piece`` (CCW, ``(N, 2)``) from
+    ``z0`` to ``z1``. With ``bottom_grid`` the bottom face is triangulated
+    finely (about that edge length), so hydroelastic pressure on it is
+    nearly uniform."""
+    n = len(piece)
+    vertices = [(x, y, z0) for x, y in piece] + [(x, y, z1) for x, y in piece]
+    faces = []
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [(i, j, n + j), (i, n + j, n + i)]
+    faces += [(n, n + i, n + i + 1) for i in range(1, n - 1)]  # top, CCW seen from above
+    if bottom_grid is None:
+        faces += [(0, i + 1, i) for i in range(1, n - 1)]
+    else:
+        # A fan of rings: each triangle (centre, v_i, v_i+1) subdivided into
+        # m^2 triangles, m chosen from the longest edge.
+        centre = piece.mean(axis=0)
+        m = max(1, int(np.ceil(np.linalg.norm(piece - centre, axis=1).max() / bottom_grid)))
+        index: dict[tuple, int] = {}
+
+        def vertex(i: int, a: int, b: int) -> int:
+            # Point with barycentric (m - a - b, a, b)/m on (centre, v_i, v_i+1).
+            if a == 0 and b == 0:
+                key = ("c",)
+            elif a + b == m and a == 0:
+                key = ("v", (i + 1) % n, 0)
+            elif a + b == m and b == 0:
+                key = ("v", i, 0)
+            elif b == 0:
+                key = ("r", i, a)  # on the spoke to v_i
+            elif a == 0:
+                key = ("r", (i + 1) % n, b)
+            else:
+                key = ("t", i, a, b)
+            if key not in index:
+                p = ((m - a - b) * centre + a * piece[i] + b * piece[(i + 1) % n]) / m
+                index[key] = len(vertices)
+                vertices.append((p[0], p[1], z0))
+            return index[key]
+
+        for i in range(n):
+            for a in range(m):
+                for b in range(m - a):
+                    # Bottom faces point down: clockwise seen from above.
+                    faces.append((vertex(i, a, b), vertex(i, a, b + 1), vertex(i, a + 1, b)))
+                    if a + b + 2 <= m:
+                        faces.append(
+                            (vertex(i, a + 1, b), vertex(i, a, b + 1), vertex(i, a + 1, b + 1))
+                        )
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    return "\n".join(lines) + "\n"
+
+
+def _mesh_data(text: str, name: str) -> InMemoryMesh:
+    return InMemoryMesh(mesh_file=MemoryFile(text, ".obj", name))
+
+
+def _partner_friction(own: float, pair: float, what: str) -> float:
+    """The coefficient ``b`` with Drake's combination ``2ab/(a+b) == pair``."""
+    if pair >= 2 * own:
+        raise ScenarioError(
+            f"physics.friction.{what}: {pair} cannot be reached with the part's own "
+            f"coefficient {own} (Drake combines coefficients harmonically; the pair value "
+            "must be below twice the part's pusher_part coefficient)"
+        )
+    return pair * own / (2 * own - pair)
+
+
+def _proximity(
+    friction: float, modulus: float | None, dissipation: float, resolution: float
+) -> ProximityProperties:
+    props = ProximityProperties()
+    AddContactMaterial(
+        dissipation=dissipation,
+        friction=CoulombFriction(friction, friction),
+        properties=props,
+    )
+    if modulus is None:
+        AddRigidHydroelasticProperties(resolution, props)
+    else:
+        AddCompliantHydroelasticProperties(resolution, modulus, props)
+    return props
+
+
+def add_world(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    feet: SupportDistribution | None,
+) -> World:
+    """Adds the plant and scene graph of ``scenario`` to ``builder``.
+
+    Args:
+        builder: the diagram builder.
+        scenario: the task and its ``physics`` and ``pusher`` settings.
+        feet: the three support points (part frame) for three-point support,
+            or ``None`` for ``physics.supports: uniform``.
+    """
+    physics = scenario.physics
+    try:
+        config = MultibodyPlantConfig(**physics.plant_config)
+    except (TypeError, ValueError) as error:
+        raise ScenarioError(f"{scenario.source}: physics.plant: {error}") from None
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    plant.set_name("plant")
+    scene_graph.set_name("scene_graph")
+    friction = physics.friction
+    moduli = physics.hydroelastic_modulus
+    dissipation = physics.dissipation
+    # Per-geometry coefficients that give the stated pair values.
+    mu_part = friction.pusher_part
+    mu_obstacle = _partner_friction(mu_part, friction.part_obstacle, "part_obstacle")
+    world_body = plant.world_body()
+
+    xmin, ymin, xmax, ymax = scenario.bounds
+    margin = RIM_THICKNESS + 0.02
+    size_x, size_y, depth = xmax - xmin + 2 * margin, ymax - ymin + 2 * margin, 0.04
+    centre = RigidTransform([(xmin + xmax) / 2, (ymin + ymax) / 2, -depth / 2])
+    table_props = _proximity(friction.part_table, moduli.table, dissipation, 0.02)
+    plant.RegisterCollisionGeometry(
+        world_body, centre, Box(size_x, size_y, depth), "table", table_props
+    )
+    plant.RegisterVisualGeometry(
+        world_body, centre, Box(size_x, size_y, depth), "table", TABLE_COLOUR
+    )
+    rims = {
+        "rim_south": ((xmin + xmax) / 2, ymin - RIM_THICKNESS / 2, xmax - xmin + 2 * RIM_THICKNESS, RIM_THICKNESS),
+        "rim_north": ((xmin + xmax) / 2, ymax + RIM_THICKNESS / 2, xmax - xmin + 2 * RIM_THICKNESS, RIM_THICKNESS),
+        "rim_west": (xmin - RIM_THICKNESS / 2, (ymin + ymax) / 2, RIM_THICKNESS, ymax - ymin),
+        "rim_east": (xmax + RIM_THICKNESS / 2, (ymin + ymax) / 2, RIM_THICKNESS, ymax - ymin),
+    }  # fmt: skip
+    obstacle_props = _proximity(mu_obstacle, moduli.obstacles, dissipation, 0.01)
+    for name, (cx, cy, sx, sy) in rims.items():
+        X = RigidTransform([cx, cy, RIM_HEIGHT / 2])
+        plant.RegisterCollisionGeometry(
+            world_body, X, Box(sx, sy, RIM_HEIGHT), name, obstacle_props
+        )
+        plant.RegisterVisualGeometry(world_body, X, Box(sx, sy, RIM_HEIGHT), name, RIM_COLOUR)
+    for obstacle in scenario.obstacles:
+        for k, piece in enumerate(obstacle.polygon.convex_pieces):
+            name = f"{obstacle.name}_{k}"
+            shape = Convex(_mesh_data(prism_obj(piece, 0.0, physics.obstacle_height), name))
+            plant.RegisterCollisionGeometry(
+                world_body, RigidTransform(), shape, name, obstacle_props
+            )
+            plant.RegisterVisualGeometry(
+                world_body, RigidTransform(), shape, name, OBSTACLE_COLOUR
+            )
+
+    part = plant.AddModelInstance("part")
+    pushed = scenario.object
+    body = plant.AddRigidBody(
+        "part", part, prism_inertia(pushed.polygon, pushed.height, pushed.mass)
+    )
+    part_props = _proximity(mu_part, None, dissipation, 0.005)
+    uniform = feet is None
+    part_z = 0.0 if uniform else 2 * physics.foot_radius
+    for k, piece in enumerate(pushed.polygon.convex_pieces):
+        name = f"part_{k}"
+        if uniform:
+            shape = Mesh(_mesh_data(prism_obj(piece, 0.0, pushed.height, 0.004), name))
+        else:
+            shape = Convex(_mesh_data(prism_obj(piece, 0.0, pushed.height), name))
+        plant.RegisterCollisionGeometry(body, RigidTransform(), shape, name, part_props)
+        plant.RegisterVisualGeometry(body, RigidTransform(), shape, name, PART_COLOUR)
+    if not uniform:
+        foot_props = _proximity(friction.part_table, None, dissipation, physics.foot_radius / 2)
+        for k, (x, y) in enumerate(feet.points):
+            # Sphere centres on the bottom face: each foot stands
+            # foot_radius proud of it.
+            X = RigidTransform([x, y, 0.0])
+            shape = Sphere(physics.foot_radius)
+            plant.RegisterCollisionGeometry(body, X, shape, f"foot_{k}", foot_props)
+            plant.RegisterVisualGeometry(body, X, shape, f"foot_{k}", FOOT_COLOUR)
+        part_z = physics.foot_radius
+
+    pusher = plant.AddModelInstance("pusher")
+    radius = scenario.pusher.radius
+    length = 0.12
+    inertia = SpatialInertia.SolidCylinderWithMass(0.1, radius, length, [0, 0, 1])
+    carriage_x = plant.AddRigidBody("carriage_x", pusher, SpatialInertia.SolidSphereWithMass(0.1, 0.01))
+    carriage_y = plant.AddRigidBody("carriage_y", pusher, SpatialInertia.SolidSphereWithMass(0.1, 0.01))
+    rod = plant.AddRigidBody("rod", pusher, inertia)
+    joints = [
+        PrismaticJoint("pusher_x", world_body.body_frame(), carriage_x.body_frame(), [1, 0, 0]),
+        PrismaticJoint("pusher_y", carriage_x.body_frame(), carriage_y.body_frame(), [0, 1, 0]),
+        PrismaticJoint("pusher_z", carriage_y.body_frame(), rod.body_frame(), [0, 0, 1]),
+    ]
+    for joint in joints:
+        joint = plant.AddJoint(joint)
+        actuator = plant.AddJointActuator(joint.name(), joint, PUSHER_EFFORT_LIMIT)
+        actuator.set_controller_gains(PUSHER_GAINS)
+    # The rod's frame is its bottom centre; the cylinder's own frame is its middle.
+    X_rod_cylinder = RigidTransform([0, 0, length / 2])
+    pusher_props = _proximity(mu_part, moduli.pusher, dissipation, radius / 2)
+    plant.RegisterCollisionGeometry(
+        rod, X_rod_cylinder, Cylinder(radius, length), "rod", pusher_props
+    )
+    plant.RegisterVisualGeometry(
+        rod, X_rod_cylinder, Cylinder(radius, length), "rod", PUSHER_COLOUR
+    )
+    plant.set_gravity_enabled(pusher, False)
+    plant.Finalize()
+    return World(plant, scene_graph, part, pusher, body, part_z, length, feet)
+
+
+def part_pose_transform(pose: np.ndarray, part_z: float) -> RigidTransform:
+    """The part body's pose in the world for a planar pose ``(x, y, theta)``."""
+    return RigidTransform(RollPitchYaw(0.0, 0.0, float(pose[2])), [pose[0], pose[1], part_z])
+
+
+def planar_pose(X_WP: RigidTransform) -> np.ndarray:
+    """``(x, y, theta)`` of a body pose (theta: the yaw of its x axis)."""
+    R = X_WP.rotation().matrix()
+    p = X_WP.translation()
+    return np.array([p[0], p[1], np.arctan2(R[1, 0], R[0, 0])])
