@@ -2,12 +2,17 @@
 
     drake-push plan SCENARIO [--json OUT.json] [--plot OUT.png]
                     [--cell-size M --theta-slices N] [--rotation-weight W]
+    drake-push run SCENARIO [--controller handcoded|geometric|learned] [--seed N]
+                   [--json OUT.json] [--html OUT.html] [--meshcat]
+                   [--max-pushes K] [--max-sim-time S]
 
 SCENARIO is a scenario file, or the name of one in ``scenarios/``.
 
-Exit status: 0 when a path is found, 1 when there is none, 2 for bad input
-(a scenario file that breaks the format, a bad option, an output file that
-cannot be written). Outputs are written whole or not at all.
+Exit status: ``plan``: 0 when a path is found, 1 when there is none;
+``run``: 0 when the part reached the goal, 1 when it did not (no path,
+budget spent, stuck); both: 2 for bad input (a scenario file that breaks
+the format, a bad option, an output file that cannot be written). Outputs
+are written whole or not at all.
 """
 
 from __future__ import annotations
@@ -145,6 +150,72 @@ def command_plan(args) -> int:
     return EXIT_OK if result.feasible else EXIT_NO_PATH
 
 
+def command_run(args) -> int:
+    path = resolve_scenario(args.scenario)
+    json_out = Path(args.json) if args.json else None
+    html_out = Path(args.html) if args.html else None
+    check_writable(json_out, "--json")
+    check_writable(html_out, "--html")
+    if args.max_pushes is not None and args.max_pushes < 1:
+        raise UsageError(f"--max-pushes must be at least 1, got {args.max_pushes}")
+    if args.max_sim_time is not None and not args.max_sim_time > 0:
+        raise UsageError(f"--max-sim-time must be positive, got {args.max_sim_time}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    scenario = load_scenario(path)
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            print(f"[{scenario.name}] {line}", file=sys.stderr, flush=True)
+
+    # Imported here: pydrake takes about a second to load, and `plan` needs none of it.
+    from pydrake.geometry import Meshcat
+
+    from drake_push.sim.episode import run_episode
+
+    meshcat = None
+    if args.meshcat or html_out is not None:
+        meshcat = Meshcat()
+        if args.meshcat:
+            progress(f"Meshcat at {meshcat.web_url()}")
+    progress(f"building the world and planning ({args.controller} controller, seed {args.seed})")
+    result = run_episode(
+        scenario,
+        args.controller,
+        args.seed,
+        meshcat=meshcat,
+        html=html_out,
+        progress=progress,
+        max_pushes=args.max_pushes,
+        max_sim_time=args.max_sim_time,
+    )
+    error = result.final_error
+    print(
+        f"{scenario.name}: {'reached the goal' if result.success else 'did not reach the goal'} "
+        f"({result.stop_reason}) with the {result.controller} controller, seed {result.seed}: "
+        f"{result.pushes} pushes, {result.sim_time_s:.1f} s simulated in {result.wall_time_s:.1f} s, "
+        f"final error {error['position'] * 100:.2f} cm and {error['angle']:.3f} rad, "
+        f"{result.replans} re-plans"
+        + (", limit cycle" if result.limit_cycle else "")
+        + (", chatter" if result.chatter else "")
+    )
+    if html_out is not None:
+        progress(f"wrote {html_out}")
+    if json_out is not None:
+        document = {"source": str(path), **result.to_dict()}
+
+        def write_json(target: str) -> None:
+            with open(target, "w") as stream:
+                json.dump(document, stream, indent=1)
+                stream.write("\n")
+
+        write_atomically(json_out, write_json)
+        progress(f"wrote {json_out}")
+    if args.meshcat and sys.stdin.isatty():
+        input("Meshcat is still serving the run; press Enter to exit. ")
+    return EXIT_OK if result.success else EXIT_NO_PATH
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="drake-push",
@@ -172,6 +243,35 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(handler=command_plan)
+
+    r = commands.add_parser(
+        "run",
+        help="push the part to the goal in the simulated (Drake) world",
+        description="Simulate one pushing episode: planner, context sensor, switching controller "
+        "and push executor in a hydroelastic Drake world. Exit 0: the part reached the goal; "
+        "1: it did not; 2: bad input.",
+    )
+    r.add_argument("scenario", help="a scenario YAML file, or the name of a built-in scenario")
+    r.add_argument(
+        "--controller",
+        choices=("handcoded", "geometric", "learned"),
+        default="learned",
+        help="the free-space controller (default: learned)",
+    )
+    r.add_argument("--seed", type=int, default=0, help="the episode's seed (default 0)")
+    r.add_argument(
+        "--json", metavar="OUT.json", help="write the result and the part's trajectory as JSON"
+    )
+    r.add_argument(
+        "--html", metavar="OUT.html", help="write a Meshcat recording that plays back offline"
+    )
+    r.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
+    r.add_argument("--max-pushes", type=int, help="push budget (default: the scenario's run.max_pushes)")
+    r.add_argument(
+        "--max-sim-time", type=float, help="simulated-time budget, s (default: run.max_sim_time)"
+    )
+    r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.set_defaults(handler=command_run)
     return parser
 
 

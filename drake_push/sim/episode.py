@@ -15,6 +15,7 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -304,27 +305,47 @@ def run_episodes(
     keep_trajectory: bool = False,
     **options,
 ) -> list[dict]:
-    """Runs ``(scenario_path, controller, seed)`` episodes in worker
-    processes (a Drake abort in one cannot take the sweep down; diagrams do
-    not pickle, so each worker builds its own). Results come back in the
-    jobs' order, as :meth:`EpisodeResult.to_dict` dicts; a job whose worker
-    died has ``{"error": ...}``.
+    """Runs ``(scenario_path, controller, seed)`` episodes in worker processes.
+
+    Diagrams do not pickle, so each worker builds its own; and a Drake abort
+    in one worker cannot take the sweep down: when a worker dies, the jobs it
+    left unfinished are re-run one per fresh process, and only the job that
+    dies alone gets ``{"error": ...}``. Results come back in the jobs' order,
+    as :meth:`EpisodeResult.to_dict` dicts. Must be called from a module
+    guarded by ``if __name__ == "__main__"`` (worker processes are spawned).
     """
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
     payload = [(str(p), c, int(s), options) for p, c, s in jobs]
-    results: list[dict] = []
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(_episode_job, job) for job in payload]
-        for job, future in zip(payload, futures):
-            try:
-                result = future.result()
-            except Exception as error:  # a crashed worker: report, keep going
-                result = {"scenario": job[0], "controller": job[1], "seed": job[2],
-                          "error": f"{type(error).__name__}: {error}"}  # fmt: skip
-            if not keep_trajectory:
-                result.pop("trajectory", None)
-            results.append(result)
-    return results
+    results: list[dict | None] = [None] * len(payload)
+    workers = max(1, min(len(payload), workers or os.cpu_count() or 1))
+    pending = list(range(len(payload)))
+    while pending:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = {i: pool.submit(_episode_job, payload[i]) for i in pending}
+            broken = []
+            for i, future in futures.items():
+                try:
+                    results[i] = future.result()
+                except BrokenProcessPool:
+                    broken.append(i)
+                except Exception as error:  # the episode itself raised
+                    results[i] = _failed(payload[i], error)
+        if broken and workers == 1:
+            # One worker runs the jobs in order: the first broken one killed it.
+            results[broken[0]] = _failed(payload[broken[0]], "the worker process died")
+            broken = broken[1:]
+        pending, workers = broken, 1
+    out = []
+    for result in results:
+        assert result is not None
+        if not keep_trajectory:
+            result.pop("trajectory", None)
+        out.append(result)
+    return out
+
+
+def _failed(job: tuple, error: object) -> dict:
+    message = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
+    return {"scenario": job[0], "controller": job[1], "seed": job[2], "error": message}
 
 
 __all__ = ["EpisodeResult", "draw_scene", "run_episode", "run_episodes", "write_atomically"]
