@@ -8,6 +8,9 @@ Entry points for notebooks and scripts:
 
 - :func:`load_scenario` reads a scenario file (``../shared/scenario-format.md``).
 - :func:`plan` plans a collision-free path for it.
+- :func:`make_diagram` builds the Drake system (world, planner, context
+  sensor, switching controller, push executor) for it.
+- :func:`run_episode` runs one pushing episode in that system.
 
 The planning and mechanics layers are pure numpy; importing this package does
 not import pydrake.
@@ -15,7 +18,15 @@ not import pydrake.
 
 from drake_push.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 
-__all__ = ["Scenario", "ScenarioError", "load_scenario", "scenario_from_dict", "plan"]
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "make_diagram",
+    "plan",
+    "run_episode",
+    "scenario_from_dict",
+]
 
 
 def __getattr__(name: str):
@@ -24,4 +35,13 @@ def __getattr__(name: str):
         from drake_push.planning.planner import plan
 
         return plan
+    # Lazy too: pydrake takes about a second to import.
+    if name == "make_diagram":
+        from drake_push.sim.diagram import make_diagram
+
+        return make_diagram
+    if name == "run_episode":
+        from drake_push.sim.episode import run_episode
+
+        return run_episode
     raise AttributeError(f"module 'drake_push' has no attribute {name!r}")
