@@ -266,7 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--html", metavar="OUT.html", help="write a Meshcat recording that plays back offline"
     )
     r.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
-    r.add_argument("--max-pushes", type=int, help="push budget (default: the scenario's run.max_pushes)")
+    r.add_argument(
+        "--max-pushes", type=int, help="push budget (default: the scenario's run.max_pushes)"
+    )
     r.add_argument(
         "--max-sim-time", type=float, help="simulated-time budget, s (default: run.max_sim_time)"
     )

@@ -461,7 +461,9 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     defaults = PhysicsSettings()
     r.mapping("physics", p, {f: False for f in defaults.__dataclass_fields__})
     plant = dict(PLANT_CONFIG_DEFAULTS)
-    raw_plant = r.mapping("physics.plant", p.get("plant") or {}, dict.fromkeys(PLANT_CONFIG_FIELDS, False))
+    raw_plant = r.mapping(
+        "physics.plant", p.get("plant") or {}, dict.fromkeys(PLANT_CONFIG_FIELDS, False)
+    )
     for name, raw in raw_plant.items():
         key, kind = f"physics.plant.{name}", PLANT_CONFIG_FIELDS[name]
         if kind is float:
@@ -487,7 +489,9 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     return PhysicsSettings(
         plant=tuple(plant.items()),
         supports=supports,
-        foot_radius=r.number("physics.foot_radius", p.get("foot_radius", defaults.foot_radius), True),
+        foot_radius=r.number(
+            "physics.foot_radius", p.get("foot_radius", defaults.foot_radius), True
+        ),
         friction=friction,
         hydroelastic_modulus=moduli,
         dissipation=r.number("physics.dissipation", p.get("dissipation", defaults.dissipation)),

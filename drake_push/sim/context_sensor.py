@@ -99,7 +99,9 @@ class ContextSensor(LeafSystem):
         self.estimated_pose_output = self.DeclareVectorOutputPort(
             "estimated_pose",
             BasicVector(3),
-            lambda context, out: out.SetFromVector(context.get_discrete_state(self._state).value()[:3]),
+            lambda context, out: out.SetFromVector(
+                context.get_discrete_state(self._state).value()[:3]
+            ),
             prerequisites_of_calc={self.xd_ticket()},
         )
         self.true_pose_output = self.DeclareVectorOutputPort(

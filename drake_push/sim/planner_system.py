@@ -180,5 +180,8 @@ class PlannerSystem(LeafSystem):
         s = segment_progress(pose, segment, self._weight)
         rest = sum(seg.length(self._weight) for seg in plan.segments[plan.index + 1 :])
         output.SetAtIndex(
-            0, distance_to_segment(pose, segment, self._weight) + (1 - s) * segment.length(self._weight) + rest
+            0,
+            distance_to_segment(pose, segment, self._weight)
+            + (1 - s) * segment.length(self._weight)
+            + rest,
         )

@@ -175,7 +175,9 @@ class PushExecutor(LeafSystem):
         state.get_mutable_abstract_state(self._state).set_value(self._initial)
 
     def _calc_desired_state(self, context, output) -> None:
-        output.SetFromVector(interpolate(self.executor_state(context).waypoints, context.get_time()))
+        output.SetFromVector(
+            interpolate(self.executor_state(context).waypoints, context.get_time())
+        )
 
     def _update(self, context, state) -> None:
         current: ExecutorState = context.get_abstract_state(self._state).get_value()

@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common import MemoryFile
 from pydrake.geometry import (
     AddCompliantHydroelasticProperties,
     AddContactMaterial,
@@ -47,7 +48,6 @@ from pydrake.geometry import (
     SceneGraph,
     Sphere,
 )
-from pydrake.common import MemoryFile
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
@@ -117,7 +117,8 @@ def prism_inertia(polygon: Polygon, height: float, mass: float) -> SpatialInerti
     sxx = (cross * (v[:, 0] ** 2 + v[:, 0] * w[:, 0] + w[:, 0] ** 2)).sum() / 12.0
     syy = (cross * (v[:, 1] ** 2 + v[:, 1] * w[:, 1] + w[:, 1] ** 2)).sum() / 12.0
     sxy = (
-        cross * (v[:, 0] * w[:, 1] + 2 * v[:, 0] * v[:, 1] + 2 * w[:, 0] * w[:, 1] + w[:, 0] * v[:, 1])
+        cross
+        * (v[:, 0] * w[:, 1] + 2 * v[:, 0] * v[:, 1] + 2 * w[:, 0] * w[:, 1] + w[:, 0] * v[:, 1])
     ).sum() / 24.0
     c = polygon.centroid
     # Per unit mass, about the centre of mass.
@@ -276,9 +277,7 @@ def add_world(
             plant.RegisterCollisionGeometry(
                 world_body, RigidTransform(), shape, name, obstacle_props
             )
-            plant.RegisterVisualGeometry(
-                world_body, RigidTransform(), shape, name, OBSTACLE_COLOUR
-            )
+            plant.RegisterVisualGeometry(world_body, RigidTransform(), shape, name, OBSTACLE_COLOUR)
 
     part = plant.AddModelInstance("part")
     pushed = scenario.object
@@ -311,8 +310,12 @@ def add_world(
     radius = scenario.pusher.radius
     length = 0.12
     inertia = SpatialInertia.SolidCylinderWithMass(0.1, radius, length, [0, 0, 1])
-    carriage_x = plant.AddRigidBody("carriage_x", pusher, SpatialInertia.SolidSphereWithMass(0.1, 0.01))
-    carriage_y = plant.AddRigidBody("carriage_y", pusher, SpatialInertia.SolidSphereWithMass(0.1, 0.01))
+    carriage_x = plant.AddRigidBody(
+        "carriage_x", pusher, SpatialInertia.SolidSphereWithMass(0.1, 0.01)
+    )
+    carriage_y = plant.AddRigidBody(
+        "carriage_y", pusher, SpatialInertia.SolidSphereWithMass(0.1, 0.01)
+    )
     rod = plant.AddRigidBody("rod", pusher, inertia)
     joints = [
         PrismaticJoint("pusher_x", world_body.body_frame(), carriage_x.body_frame(), [1, 0, 0]),
