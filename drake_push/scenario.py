@@ -22,7 +22,10 @@ Optional keys added by this project (all with defaults):
     ``friction``: the pair coefficients ``pusher_part``, ``part_table``,
     ``part_obstacle`` (default 0.3 each); ``hydroelastic_modulus`` (Pa) of the
     compliant ``table``, ``pusher`` and ``obstacles``; ``dissipation``
-    (Hunt-Crossley, s/m); ``obstacle_height`` (m).
+    (Hunt-Crossley, s/m); ``obstacle_height`` (m); ``resample_supports_every``
+    (pushes; 0, the default, keeps one set of feet for the episode, else the
+    feet move to another of ``support_sets`` sets drawn from the seed after
+    every so many pushes: the paper's randomly varying support).
 
 ``pusher``
     ``radius`` (m, default 0.005), ``push_speed`` and ``travel_speed`` (m/s).
@@ -167,6 +170,8 @@ class PhysicsSettings:
     hydroelastic_modulus: HydroelasticModuli = field(default_factory=HydroelasticModuli)
     dissipation: float = 5.0
     obstacle_height: float = 0.05
+    resample_supports_every: int = 0
+    support_sets: int = 8
 
     @property
     def plant_config(self) -> dict[str, Any]:
@@ -497,6 +502,14 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
         dissipation=r.number("physics.dissipation", p.get("dissipation", defaults.dissipation)),
         obstacle_height=r.number(
             "physics.obstacle_height", p.get("obstacle_height", defaults.obstacle_height), True
+        ),
+        resample_supports_every=r.integer(
+            "physics.resample_supports_every",
+            p.get("resample_supports_every", defaults.resample_supports_every),
+            0,
+        ),
+        support_sets=r.integer(
+            "physics.support_sets", p.get("support_sets", defaults.support_sets), 2
         ),
     )
 

@@ -51,9 +51,10 @@ PLANNER_PERIOD = 0.05
 EXECUTOR_PERIOD = 0.01
 
 
-def sample_feet(scenario: Scenario, seed: int) -> SupportDistribution:
-    """The three support points of episode ``seed`` (part frame)."""
-    rng = np.random.default_rng([int(seed), SUPPORT_STREAM])
+def sample_feet(scenario: Scenario, seed: int, index: int = 0) -> SupportDistribution:
+    """The three support points (part frame) of set ``index`` of episode ``seed``."""
+    words = [int(seed), SUPPORT_STREAM] + ([int(index)] if index else [])
+    rng = np.random.default_rng(words)
     polygon = scenario.part
     d = sample_three_point_supports(
         polygon,
@@ -198,7 +199,11 @@ def make_diagram(
         planner.active.complete()
 
     builder = DiagramBuilder()
-    feet = None if scenario.physics.supports == "uniform" else sample_feet(scenario, seed)
+    physics = scenario.physics
+    feet = None
+    if physics.supports != "uniform":
+        sets = physics.support_sets if physics.resample_supports_every > 0 else 1
+        feet = [sample_feet(scenario, seed, index) for index in range(sets)]
     world = add_world(builder, scenario, feet)
     plant = world.plant
     active = planner.active

@@ -30,6 +30,8 @@ from drake_push.control.rollout import pose_error
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
 
+#: Random stream of the choice of feet set at each re-sampling.
+SUPPORT_CHANGE_STREAM = 5
 #: The true pose is recorded this often (s of simulated time).
 TRAJECTORY_PERIOD = 0.05
 
@@ -60,6 +62,7 @@ class EpisodeResult:
     blocked_pushes: int = 0
     lifted_pushes: int = 0
     support_feet: list[list[float]] | None = None
+    support_changes: list[list[int]] = field(default_factory=list)
     real_time_factor: float = 0.0
 
     def to_dict(self) -> dict:
@@ -188,6 +191,7 @@ def run_episode(
     distances: list[float] = []
     positions: list[np.ndarray] = []
     status = {"reason": "", "pushes": 0, "steps": 0, "limit_cycle": False, "chatter": 0}
+    resample_every = scenario.physics.resample_supports_every if feet is not None else 0
     last_report = [time.perf_counter()]
 
     def monitor(root_context) -> EventStatus:
@@ -221,6 +225,11 @@ def run_episode(
             if state.pushes >= max_pushes:
                 status["reason"] = "max_pushes"
                 return EventStatus.ReachedTermination(diagram, "push budget spent")
+            if resample_every and state.pushes % resample_every == 0:
+                # Stop so the runner can move the feet (a context change
+                # that no system may make), then carry on.
+                status["resample"] = True
+                return EventStatus.ReachedTermination(diagram, "re-sample the supports")
             now = time.perf_counter()
             if progress is not None and now - last_report[0] > 2.0:
                 last_report[0] = now
@@ -238,7 +247,19 @@ def run_episode(
         visualizer.StartRecording(False)
     sim_start = time.perf_counter()
     simulator.Initialize()
-    simulator.AdvanceTo(max_sim_time)
+    support_changes: list[list[int]] = []
+    active_feet = 0
+    while True:
+        simulator.AdvanceTo(max_sim_time)
+        if not status.pop("resample", False) or context.get_time() >= max_sim_time:
+            break
+        rng = np.random.default_rng([int(seed), SUPPORT_CHANGE_STREAM, len(support_changes)])
+        new = (active_feet + int(rng.integers(1, len(handles.world.feet_sets)))) % len(
+            handles.world.feet_sets
+        )
+        handles.world.set_active_feet(context, new, active_feet)
+        active_feet = new
+        support_changes.append([int(status["pushes"]), new])
     sim_wall = time.perf_counter() - sim_start
     if not status["reason"]:
         status["reason"] = "max_sim_time"
@@ -276,6 +297,7 @@ def run_episode(
         blocked_pushes=sum(r.blocked for r in state.log),
         lifted_pushes=sum(r.lifted for r in state.log),
         real_time_factor=float(t_end / sim_wall) if sim_wall > 0 else 0.0,
+        support_changes=support_changes,
     )
 
 

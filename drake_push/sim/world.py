@@ -31,6 +31,7 @@ This module imports pydrake; the pure layers do not.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,9 +43,13 @@ from pydrake.geometry import (
     Box,
     Convex,
     Cylinder,
+    GeometryId,
     InMemoryMesh,
+    MakePhongIllustrationProperties,
     Mesh,
     ProximityProperties,
+    Role,
+    RoleAssign,
     SceneGraph,
     Sphere,
 )
@@ -102,8 +107,36 @@ class World:
     part_z: float
     #: Pusher joint positions are table-frame ``(x, y, z)`` of the rod's bottom centre.
     pusher_rod_length: float
-    #: The support feet, part frame (``None`` for uniform support).
+    #: The support feet, part frame, of the first (active at start) set
+    #: (``None`` for uniform support).
     feet: SupportDistribution | None
+    #: Every set of feet registered (one unless supports are re-sampled
+    #: during a run); only the active set has a proximity role.
+    feet_sets: tuple[SupportDistribution, ...] = ()
+    #: Per set, the feet's collision and visual geometry ids.
+    foot_collision_ids: tuple[tuple[GeometryId, ...], ...] = ()
+    foot_visual_ids: tuple[tuple[GeometryId, ...], ...] = ()
+    foot_properties: ProximityProperties | None = None
+
+    def set_active_feet(self, root_context, new: int, old: int) -> None:
+        """Makes feet set ``new`` the part's support instead of set ``old``,
+        in ``root_context`` only (the model keeps set 0): the old feet lose
+        their proximity and illustration roles, the new ones gain them."""
+        if new == old:
+            return
+        scene_graph = self.scene_graph
+        context = scene_graph.GetMyMutableContextFromRoot(root_context)
+        source = self.plant.get_source_id()
+        for gid in self.foot_collision_ids[old]:
+            scene_graph.RemoveRole(context, source, gid, Role.kProximity)
+        for gid in self.foot_visual_ids[old]:
+            scene_graph.RemoveRole(context, source, gid, Role.kIllustration)
+        for gid in self.foot_collision_ids[new]:
+            scene_graph.AssignRole(context, source, gid, self.foot_properties, RoleAssign.kNew)
+        for gid in self.foot_visual_ids[new]:
+            scene_graph.AssignRole(
+                context, source, gid, MakePhongIllustrationProperties(FOOT_COLOUR), RoleAssign.kNew
+            )
 
 
 def prism_inertia(polygon: Polygon, height: float, mass: float) -> SpatialInertia:
@@ -220,7 +253,7 @@ def _proximity(
 def add_world(
     builder: DiagramBuilder,
     scenario: Scenario,
-    feet: SupportDistribution | None,
+    feet: SupportDistribution | Sequence[SupportDistribution] | None,
 ) -> World:
     """Adds the plant and scene graph of ``scenario`` to ``builder``.
 
@@ -228,7 +261,9 @@ def add_world(
         builder: the diagram builder.
         scenario: the task and its ``physics`` and ``pusher`` settings.
         feet: the three support points (part frame) for three-point support,
-            or ``None`` for ``physics.supports: uniform``.
+            or several such sets (the first is active; see
+            :meth:`World.set_active_feet`), or ``None`` for
+            ``physics.supports: uniform``.
     """
     physics = scenario.physics
     try:
@@ -295,15 +330,26 @@ def add_world(
             shape = Convex(_mesh_data(prism_obj(piece, 0.0, pushed.height), name))
         plant.RegisterCollisionGeometry(body, RigidTransform(), shape, name, part_props)
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, name, PART_COLOUR)
+    feet_sets: tuple[SupportDistribution, ...] = ()
+    collision_ids: list[tuple[GeometryId, ...]] = []
+    visual_ids: list[tuple[GeometryId, ...]] = []
+    foot_props = None
     if not uniform:
+        feet_sets = (feet,) if isinstance(feet, SupportDistribution) else tuple(feet)
+        feet = feet_sets[0]
         foot_props = _proximity(friction.part_table, None, dissipation, physics.foot_radius / 2)
-        for k, (x, y) in enumerate(feet.points):
-            # Sphere centres on the bottom face: each foot stands
-            # foot_radius proud of it.
-            X = RigidTransform([x, y, 0.0])
-            shape = Sphere(physics.foot_radius)
-            plant.RegisterCollisionGeometry(body, X, shape, f"foot_{k}", foot_props)
-            plant.RegisterVisualGeometry(body, X, shape, f"foot_{k}", FOOT_COLOUR)
+        for s, feet_set in enumerate(feet_sets):
+            collision, visual = [], []
+            for k, (x, y) in enumerate(feet_set.points):
+                # Sphere centres on the bottom face: each foot stands
+                # foot_radius proud of it.
+                X = RigidTransform([x, y, 0.0])
+                shape = Sphere(physics.foot_radius)
+                name = f"foot_{k}" if s == 0 else f"foot_{k}_set_{s}"
+                collision.append(plant.RegisterCollisionGeometry(body, X, shape, name, foot_props))
+                visual.append(plant.RegisterVisualGeometry(body, X, shape, name, FOOT_COLOUR))
+            collision_ids.append(tuple(collision))
+            visual_ids.append(tuple(visual))
         part_z = physics.foot_radius
 
     pusher = plant.AddModelInstance("pusher")
@@ -337,7 +383,18 @@ def add_world(
     )
     plant.set_gravity_enabled(pusher, False)
     plant.Finalize()
-    return World(plant, scene_graph, part, pusher, body, part_z, length, feet)
+    # Only the first set of feet touches the table at the start.
+    source = plant.get_source_id()
+    for s in range(1, len(feet_sets)):
+        for gid in collision_ids[s]:
+            scene_graph.RemoveRole(source, gid, Role.kProximity)
+        for gid in visual_ids[s]:
+            scene_graph.RemoveRole(source, gid, Role.kIllustration)
+            scene_graph.RemoveRole(source, gid, Role.kPerception)
+    return World(
+        plant, scene_graph, part, pusher, body, part_z, length, feet, feet_sets,
+        tuple(collision_ids), tuple(visual_ids), foot_props,
+    )  # fmt: skip
 
 
 def part_pose_transform(pose: np.ndarray, part_z: float) -> RigidTransform:
