@@ -110,7 +110,10 @@ def draw_scene(handles: PushingDiagram, path: np.ndarray | None = None) -> None:
     xmin, ymin, xmax, ymax = scenario.bounds
     centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])
     span = max(xmax - xmin, ymax - ymin)
-    meshcat.SetCameraPose(centre + [0.0, -0.9 * span, 1.1 * span], centre)
+    meshcat.SetCameraPose(centre + [0.0, -0.75 * span, 0.9 * span], centre)
+    # Meshcat's own floor grid and axes only clutter a table-top scene.
+    meshcat.SetProperty("/Grid", "visible", False)
+    meshcat.SetProperty("/Axes", "visible", False)
 
 
 def run_episode(

@@ -101,6 +101,9 @@ class PlannerSystem(LeafSystem):
     ):
         super().__init__()
         self._planner = planner
+        # Levels whose navigation function is complete (a memo: completing
+        # a level never changes an answer that a complete level gives).
+        self._completed = {planner.active_index}
         self._weight = planner.rotation_weight
         self._tube = float(tube)
         self._tolerance = float(tolerance)
@@ -157,13 +160,33 @@ class PlannerSystem(LeafSystem):
                 break
         pose = align_angle(pose, segments[index].start[2])
         if distance_to_segment(pose, segments[index], self._weight) > self._tube:
-            result = self._planner.plan_from(pose)
+            result = self._plan_from(pose)
             if result.feasible and result.segments:
                 return PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans)
             return PlanState(segments, index, plan.replans, plan.failed_replans + 1)
         if index != plan.index:
             return PlanState(segments, index, plan.replans, plan.failed_replans)
         return plan
+
+    def _plan_from(self, pose: np.ndarray):
+        """``Planner.plan_from`` as a pure function of ``pose``: a grid level
+        is searched to completion before it first answers (on the active
+        level that was done at construction), so the answer never depends on
+        which earlier queries advanced the search (ties between equal paths
+        would otherwise depend on the search's history)."""
+        result = self._planner.plan_from(pose)
+        if not result.feasible:
+            return result
+        level = next(
+            i
+            for i, (cell, slices) in enumerate(self._planner.levels)
+            if slices == result.theta_slices and abs(cell - result.cell_size) <= 1e-12
+        )
+        if level not in self._completed:
+            self._planner.level(level).complete()
+            self._completed.add(level)
+            result = self._planner.plan_from(pose)
+        return result
 
     def _calc_segment(self, context, output) -> None:
         segment = self.plan_state(context).segment
