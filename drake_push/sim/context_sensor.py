@@ -120,6 +120,12 @@ class ContextSensor(LeafSystem):
         p = X.translation()
         return np.array([p[0], p[1], np.arctan2(R[1, 0], R[0, 0])])
 
+    def tilt(self, context) -> float:
+        """Angle (rad) between the part's z axis and the world's: 0 while it
+        rests flat on its supports."""
+        R = self.body_poses_input.Eval(context)[self._body].rotation().matrix()
+        return float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+
     def _calc_true_pose(self, context, out) -> None:
         out.SetFromVector(self.true_pose(context))
 

@@ -63,6 +63,9 @@ class EpisodeResult:
     lifted_pushes: int = 0
     support_feet: list[list[float]] | None = None
     support_changes: list[list[int]] = field(default_factory=list)
+    #: Largest tilt of the part off the table plane seen (degrees, sampled
+    #: with the trajectory): a pushed part should slide, not tip.
+    max_tilt_deg: float = 0.0
     real_time_factor: float = 0.0
 
     def to_dict(self) -> dict:
@@ -194,6 +197,7 @@ def run_episode(
     distances: list[float] = []
     positions: list[np.ndarray] = []
     status = {"reason": "", "pushes": 0, "steps": 0, "limit_cycle": False, "chatter": 0}
+    status["max_tilt"] = 0.0
     resample_every = scenario.physics.resample_supports_every if feet is not None else 0
     last_report = [time.perf_counter()]
 
@@ -202,6 +206,7 @@ def run_episode(
         pose = sensor.true_pose(sensor_context)
         if status["steps"] % every == 0:
             trajectory.append([t, float(pose[0]), float(pose[1]), float(pose[2])])
+            status["max_tilt"] = max(status["max_tilt"], sensor.tilt(sensor_context))
         status["steps"] += 1
         state = executor.executor_state(executor_context)
         if state.pushes != status["pushes"]:
@@ -301,6 +306,7 @@ def run_episode(
         lifted_pushes=sum(r.lifted for r in state.log),
         real_time_factor=float(t_end / sim_wall) if sim_wall > 0 else 0.0,
         support_changes=support_changes,
+        max_tilt_deg=math.degrees(status["max_tilt"]),
     )
 
 
