@@ -5,6 +5,9 @@ from __future__ import annotations
 import re
 
 import pytest
+import yaml
+
+from drake_push.scenario import scenario_from_dict
 
 from .conftest import ROOT
 
@@ -19,7 +22,43 @@ def test_readme_python_example_runs(index, monkeypatch, capsys):
 
 def test_readme_gives_the_two_set_up_commands():
     text = (ROOT / "README.md").read_text()
-    assert "pip install -e . && drake-push plan scenarios/l_shape_free_a.yaml" in text
+    first = (
+        "pip install -e . && drake-push run scenarios/l_shape_free_a.yaml "
+        "--html run.html --json run.json"
+    )
+    assert first in text
     assert 'pip install -e ".[test]" && python -m pytest -q' in text
     ci = (ROOT / ".ci" / "run").read_text()
     assert "pip install" in ci and '-e ".[test]"' in ci and "pytest -q" in ci
+
+
+def test_readme_command_outputs_are_ignored_by_git():
+    ignored = (ROOT / ".gitignore").read_text().split()
+    for output in ("/run.html", "/run.json", "/plan.png", "/plan.json"):
+        assert output in ignored
+
+
+def test_readme_simulation_keys_are_a_valid_scenario_with_the_defaults():
+    # The README's block of optional simulation keys, added to a built-in
+    # scenario, loads, and the values it shows are the defaults.
+    (block,) = re.findall(r"```yaml\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+    base = yaml.safe_load((ROOT / "scenarios" / "l_shape_free_a.yaml").read_text())
+    defaults = scenario_from_dict(base)
+    stated = scenario_from_dict({**base, **yaml.safe_load(block)})
+    assert stated.physics == defaults.physics
+    assert stated.pusher == defaults.pusher
+    assert stated.run == defaults.run
+    assert stated.noise.position == defaults.noise.position
+    assert stated.noise.angle == defaults.noise.angle
+    assert stated.noise.direction == pytest.approx(defaults.noise.direction, abs=1e-4)
+
+
+def test_readme_names_every_field_of_the_run_json():
+    from dataclasses import fields
+
+    from drake_push.sim.episode import EpisodeResult
+
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Simulating") : text.index("## Built-in scenarios")]
+    missing = [f.name for f in fields(EpisodeResult) if f"`{f.name}`" not in section]
+    assert not missing, f"README's drake-push run section does not describe {missing}"
