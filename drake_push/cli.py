@@ -21,10 +21,10 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from drake_push.files import write_atomically
 from drake_push.planning.planner import GridTooLargeError
 from drake_push.scenario import Scenario, ScenarioError, load_scenario
 
@@ -59,24 +59,6 @@ def resolve_scenario(argument: str) -> Path:
 def check_writable(path: Path | None, option: str) -> None:
     if path is not None and not path.resolve().parent.is_dir():
         raise UsageError(f"{option} {path}: the folder {path.resolve().parent} does not exist")
-
-
-def write_atomically(path: Path, write) -> None:
-    """Writes through a temporary file in the same folder, then renames, so
-    a failure leaves no half-written file."""
-    handle, temporary = tempfile.mkstemp(
-        dir=path.resolve().parent, prefix=f".{path.name}.", suffix=path.suffix
-    )
-    os.close(handle)
-    try:
-        write(temporary)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes it private
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def _levels(args, scenario: Scenario):
@@ -199,7 +181,7 @@ def command_run(args) -> int:
         + (", limit cycle" if result.limit_cycle else "")
         + (", chatter" if result.chatter else "")
     )
-    if html_out is not None:
+    if html_out is not None and html_out.exists():
         progress(f"wrote {html_out}")
     if json_out is not None:
         document = {"source": str(path), **result.to_dict()}

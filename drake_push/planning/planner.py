@@ -298,7 +298,7 @@ class GridPlanner:
             build_cspace_s=self.cspace.build_time_s,
             search_s=self.search_s - search_before,
             expansions=self.expansions,
-            message=f"path of {len(segments)} segments on a {g.cell_size * 1000:g} mm / "
+            message=f"path of {len(segments)} segment{'s' if len(segments) != 1 else ''} on a {g.cell_size * 1000:g} mm / "
             f"{g.shape[2]}-slice grid",
         )
 

@@ -268,6 +268,7 @@ def make_diagram(
             meshcat,
             MeshcatVisualizerParams(publish_period=0.04),
         )
+        handles.visualizer.set_name("meshcat_visualizer")
     handles.diagram = builder.Build()
     handles.diagram.set_name("drake_push")
     return handles

@@ -18,7 +18,6 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
-from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, Rgba
@@ -27,6 +26,7 @@ from pydrake.systems.framework import EventStatus
 
 from drake_push.control.monitor import detect_chatter, detect_limit_cycle
 from drake_push.control.rollout import pose_error
+from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
 
@@ -57,7 +57,10 @@ class EpisodeResult:
     chatter: bool
     chatter_pushes: int
     trajectory: list[list[float]]
+    #: The first plan (from the start): feasible, message, path, grid.
     plan: dict
+    #: The path being followed when the run ended (after any re-plans).
+    final_plan: list[list[float]] = field(default_factory=list)
     contexts_met: dict[str, int] = field(default_factory=dict)
     blocked_pushes: int = 0
     lifted_pushes: int = 0
@@ -121,8 +124,8 @@ def draw_scene(handles: PushingDiagram, path: np.ndarray | None = None) -> None:
 
 def run_episode(
     scenario: Scenario,
-    controller: str = "learned",
-    seed: int = 0,
+    controller: str | None = None,
+    seed: int | None = None,
     *,
     meshcat: Meshcat | None = None,
     html: str | os.PathLike | None = None,
@@ -135,19 +138,47 @@ def run_episode(
 
     Args:
         scenario: the task.
-        controller: ``handcoded``, ``geometric`` or ``learned``.
-        seed: the episode's seed (support feet, sensing and push noise).
+        controller: ``handcoded``, ``geometric`` or ``learned`` (default
+            ``learned``, or ``handles``' own).
+        seed: the episode's seed: support feet, sensing and push noise
+            (default 0, or ``handles``' own).
         meshcat: draw into it; with ``html`` the run is recorded.
         html: write a self-contained Meshcat playback here (needs a Meshcat;
             one is made if ``meshcat`` is None).
         progress: called with a line of text every few pushes.
         max_pushes, max_sim_time: the budget (default: the scenario's ``run``).
-        handles: a diagram already built by :func:`make_diagram`.
+        handles: a diagram already built by :func:`make_diagram` for this
+            scenario (its controller, seed and Meshcat are used).
+
+    Raises:
+        ValueError: ``handles`` were built for another scenario, controller
+            or seed than the ones given.
+
+    The trajectory's angles are unwrapped (continuous over the run, starting
+    from the scenario's start angle); ``final_pose``'s angle is wrapped to
+    (-pi, pi].
     """
     wall_start = time.perf_counter()
-    if html is not None and meshcat is None:
-        meshcat = Meshcat()
-    if handles is None:
+    if handles is not None:
+        given = {"controller": controller, "seed": seed}
+        built = {"controller": handles.controller, "seed": handles.seed}
+        for name, value in given.items():
+            if value is not None and value != built[name]:
+                raise ValueError(
+                    f"run_episode: {name}={value!r}, but the handles were built with "
+                    f"{name}={built[name]!r}; build them again with make_diagram"
+                )
+        if handles.scenario is not scenario:
+            raise ValueError("run_episode: the handles were built for another scenario")
+        controller, seed = handles.controller, handles.seed
+        meshcat = handles.meshcat if meshcat is None else meshcat
+        if html is not None and handles.visualizer is None:
+            raise ValueError("run_episode: html needs handles built with a Meshcat")
+    else:
+        controller = "learned" if controller is None else controller
+        seed = 0 if seed is None else int(seed)
+        if html is not None and meshcat is None:
+            meshcat = Meshcat()
         handles = make_diagram(scenario, meshcat, controller=controller, seed=seed)
     build_time = time.perf_counter() - wall_start
     max_pushes = scenario.run.max_pushes if max_pushes is None else int(max_pushes)
@@ -169,6 +200,12 @@ def run_episode(
         build_time_s=build_time,
     )
     if not plan.feasible:
+        if meshcat is not None:
+            draw_scene(handles)
+            if html is not None:
+                # No motion to record: the playback shows the scene as it is.
+                handles.diagram.ForcedPublish(handles.create_context())
+                write_text_atomically(html, meshcat.StaticHtml())
         error = pose_error(scenario.start, scenario.goal)
         return EpisodeResult(
             **base, success=False, stop_reason="no_path", final_pose=scenario.start.tolist(),
@@ -205,7 +242,9 @@ def run_episode(
         t = root_context.get_time()
         pose = sensor.true_pose(sensor_context)
         if status["steps"] % every == 0:
-            trajectory.append([t, float(pose[0]), float(pose[1]), float(pose[2])])
+            previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
+            theta = previous + (float(pose[2]) - previous + math.pi) % (2 * math.pi) - math.pi
+            trajectory.append([t, float(pose[0]), float(pose[1]), theta])
             status["max_tilt"] = max(status["max_tilt"], sensor.tilt(sensor_context))
         status["steps"] += 1
         state = executor.executor_state(executor_context)
@@ -273,7 +312,9 @@ def run_episode(
         status["reason"] = "max_sim_time"
     t_end = context.get_time()
     pose = sensor.true_pose(sensor_context)
-    trajectory.append([t_end, float(pose[0]), float(pose[1]), float(pose[2])])
+    previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
+    last_theta = previous + (float(pose[2]) - previous + math.pi) % (2 * math.pi) - math.pi
+    trajectory.append([t_end, float(pose[0]), float(pose[1]), last_theta])
     state = executor.executor_state(executor_context)
     plan_state = planner_system.plan_state(planner_context)
     if visualizer is not None and html is not None:
@@ -282,7 +323,7 @@ def run_episode(
     if meshcat is not None:
         draw_scene(handles, plan_state.path)
     if html is not None:
-        write_atomically(Path(html), meshcat.StaticHtml())
+        write_text_atomically(html, meshcat.StaticHtml())
     contexts: dict[str, int] = {}
     for record in state.log:
         contexts[str(record.context)] = contexts.get(str(record.context), 0) + 1
@@ -302,26 +343,13 @@ def run_episode(
         chatter_pushes=int(status["chatter"]),
         trajectory=trajectory,
         contexts_met=contexts,
+        final_plan=plan_state.path.tolist(),
         blocked_pushes=sum(r.blocked for r in state.log),
         lifted_pushes=sum(r.lifted for r in state.log),
         real_time_factor=float(t_end / sim_wall) if sim_wall > 0 else 0.0,
         support_changes=support_changes,
         max_tilt_deg=math.degrees(status["max_tilt"]),
     )
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Writes ``text`` to ``path`` through a temporary file in the same
-    folder, so a failed run never leaves half a file."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        temporary.write_text(text)
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    finally:
-        if temporary.exists():
-            temporary.unlink()
 
 
 def _episode_job(job: tuple[str, str, int, dict]) -> dict:
@@ -379,4 +407,4 @@ def _failed(job: tuple, error: object) -> dict:
     return {"scenario": job[0], "controller": job[1], "seed": job[2], "error": message}
 
 
-__all__ = ["EpisodeResult", "draw_scene", "run_episode", "run_episodes", "write_atomically"]
+__all__ = ["EpisodeResult", "draw_scene", "run_episode", "run_episodes"]
