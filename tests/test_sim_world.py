@@ -1,0 +1,422 @@
+"""The simulated world (drake_push.sim.world): the part's mass properties,
+the three feet's static load shares, strictly hydroelastic contact, a part
+that rests when nobody pushes it, and the friction pairs Drake ends up with.
+
+Oracles: Drake's own solid-box inertias for a part made of rectangles,
+shapely's centroid, a hand-solved barycentric system for the load shares,
+and Drake's ``CalcContactFrictionFromSurfaceProperties`` for the pairs.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import yaml
+from pydrake.math import RotationMatrix
+from pydrake.multibody.plant import CalcContactFrictionFromSurfaceProperties, ContactModel
+from pydrake.multibody.tree import CalcSpatialInertia, SpatialInertia
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+from shapely.geometry import Polygon as ShapelyPolygon
+
+from drake_push.polygon import Polygon, rotation
+from drake_push.scenario import Scenario, ScenarioError, scenario_from_dict
+from drake_push.sim.diagram import make_diagram, sample_feet
+from drake_push.sim.world import (
+    START_CLEARANCE,
+    add_world,
+    part_pose_transform,
+    planar_pose,
+    prism_inertia,
+)
+
+from .conftest import ROOT
+
+SCENARIOS = ROOT / "scenarios"
+GRAVITY = 9.81
+
+#: The paper's L as two disjoint rectangles ``(x0, x1, y0, y1)``, in the
+#: frame of its vertex list (corner at the origin).
+L_VERTICES = [[0.0, 0.0], [0.10, 0.0], [0.10, 0.03], [0.03, 0.03], [0.03, 0.08], [0.0, 0.08]]
+L_RECTANGLES = [(0.0, 0.10, 0.0, 0.03), (0.0, 0.03, 0.03, 0.08)]
+
+
+def scenario_variant(name: str, **sections) -> Scenario:
+    """Scenario file ``name`` with top-level sections replaced (deep-copied)."""
+    data = yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())
+    data.update(copy.deepcopy(sections))
+    return scenario_from_dict(data, f"{name}_variant.yaml")
+
+
+def build_world(scenario, seed: int = 0):
+    builder = DiagramBuilder()
+    feet = None if scenario.physics.supports == "uniform" else sample_feet(scenario, seed)
+    world = add_world(builder, scenario, feet)
+    return world, builder.Build()
+
+
+def boxes_inertia(
+    rectangles, height: float, mass: float, offset=(0.0, 0.0), angle: float = 0.0
+) -> np.ndarray:
+    """6x6 spatial inertia about the origin of prisms over disjoint
+    rectangles (mass shared by area), each moved by ``offset`` then turned
+    by ``angle`` about the origin: Drake's solid boxes, shifted and summed
+    (spatial inertias about one point in one frame add)."""
+    areas = np.array([(x1 - x0) * (y1 - y0) for x0, x1, y0, y1 in rectangles])
+    R = RotationMatrix.MakeZRotation(angle)
+    total = np.zeros((6, 6))
+    for (x0, x1, y0, y1), area in zip(rectangles, areas):
+        box = SpatialInertia.SolidBoxWithMass(mass * area / areas.sum(), x1 - x0, y1 - y0, height)
+        centre = np.array([(x0 + x1) / 2 + offset[0], (y0 + y1) / 2 + offset[1], height / 2])
+        p_OC = R.matrix() @ centre
+        # Shift(p_CO) moves the about-point from the box centre C to O.
+        total += box.ReExpress(R).Shift(-p_OC).CopyToFullMatrix6()
+    return total
+
+
+# --- Mass properties -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "offset, angle",
+    [((0.0, 0.0), 0.0), ((-0.037, 0.021), 0.0), ((0.02, -0.05), 0.7), ((0.11, 0.04), -2.3)],
+    ids=["corner_frame", "off_centre", "off_centre_turned", "far_frame_turned"],
+)
+def test_prism_inertia_of_a_non_convex_part_matches_drakes_solid_boxes(offset, angle):
+    """An L whose frame is away from its centre of mass (and turned): the
+    polygon formula equals two of Drake's solid boxes, shifted and summed."""
+    height, mass = 0.03, 0.2
+    vertices = (np.array(L_VERTICES) + offset) @ rotation(angle).T
+    polygon = Polygon(vertices)
+    assert not polygon.is_convex
+    ours = prism_inertia(polygon, height, mass)
+    oracle = boxes_inertia(L_RECTANGLES, height, mass, offset, angle)
+    assert ours.get_mass() == pytest.approx(mass, rel=1e-12)
+    # 6x6 spatial inertia about the part frame's origin: rotational entries
+    # ~1e-4 kg m^2, so 1e-12 is a relative error of about 1e-8.
+    np.testing.assert_allclose(ours.CopyToFullMatrix6(), oracle, atol=1e-12)
+    # The centre of mass is shapely's area centroid, half-way up.
+    centroid = ShapelyPolygon(vertices).centroid
+    np.testing.assert_allclose(ours.get_com(), [centroid.x, centroid.y, height / 2], atol=1e-12)
+
+
+@pytest.mark.parametrize("supports", ["three_point", "uniform"])
+def test_the_plant_part_has_the_prisms_mass_and_inertia(supports):
+    scenario = scenario_variant("l_shape_free_a", physics={"supports": supports})
+    world, _ = build_world(scenario)
+    body = world.part_body
+    assert body.default_mass() == pytest.approx(scenario.object.mass, rel=1e-12)
+    # shapes.L is the L moved so that its centroid is the frame's origin.
+    centroid = ShapelyPolygon(L_VERTICES).centroid
+    oracle = boxes_inertia(
+        L_RECTANGLES, scenario.object.height, scenario.object.mass, (-centroid.x, -centroid.y)
+    )
+    np.testing.assert_allclose(body.default_com(), [0.0, 0.0, 0.015], atol=1e-12)
+    np.testing.assert_allclose(
+        body.default_spatial_inertia().CopyToFullMatrix6(), oracle, atol=1e-12
+    )
+
+
+def test_the_parts_collision_pieces_carry_the_inertia_it_is_given():
+    """The convex prisms registered for contact, filled at the part's
+    density (Drake integrates each mesh), add up to the body's inertia: the
+    geometry that touches is the body that moves."""
+    scenario = scenario_variant("clutter_t")  # the T: two convex pieces
+    world, diagram = build_world(scenario)
+    inspector = world.scene_graph.model_inspector()
+    pieces = [
+        g
+        for g in world.plant.GetCollisionGeometriesForBody(world.part_body)
+        if inspector.GetName(g).startswith("part::part_")
+    ]
+    assert len(pieces) == len(scenario.part.convex_pieces) >= 2
+    density = scenario.object.mass / (scenario.part.area * scenario.object.height)
+    total = np.zeros((6, 6))
+    for g in pieces:
+        assert inspector.GetPoseInFrame(g).IsExactlyIdentity()
+        total += CalcSpatialInertia(inspector.GetShape(g), density).CopyToFullMatrix6()
+    np.testing.assert_allclose(
+        total, world.part_body.default_spatial_inertia().CopyToFullMatrix6(), atol=1e-10
+    )
+
+
+# --- Resting on three feet -------------------------------------------------
+
+
+def settle(scenario, seed: int, duration: float):
+    """The part set at its start with the pusher held clear above it, then
+    simulated for ``duration``. Returns (world, plant context, X_WP at t=0)."""
+    world, diagram = build_world(scenario, seed)
+    plant = world.plant
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    X0 = part_pose_transform(scenario.start, world.part_z + START_CLEARANCE)
+    plant.SetFreeBodyPose(plant_context, world.part_body, X0)
+    lifted = np.array([*scenario.start[:2], world.part_z + scenario.object.height + 0.03])
+    plant.SetPositions(plant_context, world.pusher, lifted)
+    plant.get_desired_state_input_port(world.pusher).FixValue(
+        plant_context, np.concatenate([lifted, np.zeros(3)])
+    )
+    Simulator(diagram, context).AdvanceTo(duration)
+    return world, plant_context, X0
+
+
+def foot_loads(world, plant_context) -> np.ndarray:
+    """Normal force (N) of the table on each foot, from the contact results."""
+    plant = world.plant
+    inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
+    results = plant.get_contact_results_output_port().Eval(plant_context)
+    assert results.num_point_pair_contacts() == 0
+    loads = np.zeros(3)
+    for i in range(results.num_hydroelastic_contacts()):
+        info = results.hydroelastic_contact_info(i)
+        surface = info.contact_surface()
+        names = {inspector.GetName(surface.id_M()), inspector.GetName(surface.id_N())}
+        assert "table" in names, names
+        (foot,) = names - {"table"}
+        k = int(foot.removeprefix("part::foot_"))
+        loads[k] += abs(info.F_Ac_W().translational()[2])
+    return loads
+
+
+def barycentric_weights(triangle: np.ndarray, point) -> np.ndarray:
+    """Solve sum w_i p_i = point, sum w_i = 1."""
+    A = np.vstack([np.asarray(triangle).T, np.ones(3)])
+    return np.linalg.solve(A, [point[0], point[1], 1.0])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("name", ["l_shape_free_a", "clutter_t", "gap_rotation"])
+def test_static_load_shares_are_the_centre_of_mass_barycentric_weights(name, seed):
+    scenario = scenario_variant(name)
+    world, plant_context, _ = settle(scenario, seed, 0.5)
+    loads = foot_loads(world, plant_context)
+    # Equilibrium: the feet carry the weight (1 %).
+    assert loads.sum() == pytest.approx(scenario.object.mass * GRAVITY, rel=0.01)
+    centroid = ShapelyPolygon(scenario.part.vertices).centroid
+    expected = barycentric_weights(world.feet.points, (centroid.x, centroid.y))
+    assert expected.min() > 0  # the centre of mass is inside the feet's triangle
+    np.testing.assert_allclose(loads / loads.sum(), expected, atol=0.02)
+
+
+@pytest.mark.parametrize("supports", ["three_point", "uniform"])
+def test_the_part_rests_when_nobody_pushes(supports):
+    """Released a hair above its supports, the part settles and stays: under
+    0.5 mm and 1 mrad of planar drift in 1 s, flat within 1 degree (unequally
+    loaded feet sink unequally into the compliant table: ~0.4 degree)."""
+    scenario = scenario_variant("l_shape_free_a", physics={"supports": supports})
+    world, plant_context, X0 = settle(scenario, 0, 1.0)
+    X = world.plant.EvalBodyPoseInWorld(plant_context, world.part_body)
+    start, end = planar_pose(X0), planar_pose(X)
+    assert np.linalg.norm(end[:2] - start[:2]) < 5e-4
+    assert abs(end[2] - start[2]) < 1e-3
+    assert np.degrees(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1, 1))) < 1.0
+    # Settled on its supports: sunk less than 1 mm into the compliant table.
+    assert 0.0 < world.part_z - X.translation()[2] < 1e-3
+    v = world.plant.EvalBodySpatialVelocityInWorld(plant_context, world.part_body)
+    assert np.linalg.norm(v.translational()) < 1e-3  # m/s
+
+
+def test_swapped_feet_carry_the_part_with_their_own_shares():
+    """With several sets of feet (``physics.resample_supports_every``) only
+    the active set touches the table: moved to set 2, the load shares are
+    set 2's barycentric weights; a reset brings set 0 back."""
+    scenario = scenario_variant("l_shape_free_a")
+    feet = [sample_feet(scenario, 5, index) for index in range(3)]
+    builder = DiagramBuilder()
+    world = add_world(builder, scenario, feet)
+    diagram = builder.Build()
+    assert world.feet is feet[0] and len(world.foot_collision_ids) == 3
+    plant = world.plant
+    context = diagram.CreateDefaultContext()
+    world.set_active_feet(context, 2, 0)
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.SetFreeBodyPose(
+        plant_context,
+        world.part_body,
+        part_pose_transform(scenario.start, world.part_z + START_CLEARANCE),
+    )
+    lifted = np.array([*scenario.start[:2], 0.08])
+    plant.SetPositions(plant_context, world.pusher, lifted)
+    plant.get_desired_state_input_port(world.pusher).FixValue(
+        plant_context, np.concatenate([lifted, np.zeros(3)])
+    )
+    Simulator(diagram, context).AdvanceTo(0.5)
+    inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
+    results = plant.get_contact_results_output_port().Eval(plant_context)
+    ids = {g: k for k, g in enumerate(world.foot_collision_ids[2])}
+    loads = np.zeros(3)
+    for i in range(results.num_hydroelastic_contacts()):
+        info = results.hydroelastic_contact_info(i)
+        surface = info.contact_surface()
+        (foot,) = {surface.id_M(), surface.id_N()} & set(ids)  # only set 2 touches
+        loads[ids[foot]] += abs(info.F_Ac_W().translational()[2])
+    assert loads.sum() == pytest.approx(scenario.object.mass * GRAVITY, rel=0.01)
+    expected = barycentric_weights(feet[2].points, (0.0, 0.0))
+    np.testing.assert_allclose(loads / loads.sum(), expected, atol=0.02)
+    # Set 0's shares are more than twice the tolerance away: they would not match.
+    assert np.abs(expected - barycentric_weights(feet[0].points, (0.0, 0.0))).max() > 0.04
+    # The model keeps set 0: a default context has it back.
+    diagram.SetDefaultContext(context)
+    inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
+    active = [
+        [inspector.GetProximityProperties(g) is not None for g in ids_]
+        for ids_ in world.foot_collision_ids
+    ]
+    assert active == [[True] * 3, [False] * 3, [False] * 3]
+
+
+# --- Strict hydroelastic contact while pushing -----------------------------
+
+
+@pytest.fixture(scope="module", params=["three_point", "uniform"])
+def first_push(request):
+    """Steps a whole pushing diagram until 0.4 s after the pusher first
+    touches the part; per step: point-pair count, hydroelastic pairs (by
+    geometry name), the part's pose."""
+    scenario = scenario_variant("l_shape_free_a", physics={"supports": request.param})
+    handles = make_diagram(scenario, controller="handcoded", seed=0)
+    context = handles.create_context()
+    plant = handles.world.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    simulator = Simulator(handles.diagram, context)
+    record = {"times": [], "point_pairs": [], "pairs": [], "poses": [], "first_touch": None}
+
+    def monitor(root_context):
+        results = plant.get_contact_results_output_port().Eval(plant_context)
+        inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
+        pairs = set()
+        for i in range(results.num_hydroelastic_contacts()):
+            surface = results.hydroelastic_contact_info(i).contact_surface()
+            pairs.add(frozenset(inspector.GetName(g) for g in (surface.id_M(), surface.id_N())))
+        record["point_pairs"].append(results.num_point_pair_contacts())
+        record["pairs"].append(pairs)
+        record["poses"].append(plant.EvalBodyPoseInWorld(plant_context, handles.world.part_body))
+        t = root_context.get_time()
+        record["times"].append(t)
+        touching = any(
+            "pusher::rod" in p and any(n.startswith("part::part_") for n in p) for p in pairs
+        )
+        if touching and record["first_touch"] is None:
+            record["first_touch"] = t
+        if record["first_touch"] is not None and t > record["first_touch"] + 0.4:
+            return EventStatus.ReachedTermination(handles.diagram, "pushed")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    simulator.AdvanceTo(5.0)
+    return handles, record
+
+
+def test_contact_is_strictly_hydroelastic_while_pushing(first_push):
+    handles, record = first_push
+    assert handles.scenario.physics.plant_config["contact_model"] == "hydroelastic"
+    assert handles.world.plant.get_contact_model() == ContactModel.kHydroelastic
+    assert record["first_touch"] is not None, "the pusher never touched the part in 5 s"
+    assert max(record["point_pairs"]) == 0
+    # Released 10 um above the table, the part stands on it from the second step on.
+    assert all(p for t, p in zip(record["times"], record["pairs"]) if t >= 0.01)
+    rod_pairs = [q for pairs in record["pairs"] for q in pairs if "pusher::rod" in q]
+    # 0.4 s of pushing at 5 ms steps, hydroelastic throughout; the rod, riding
+    # 2 mm above the table, touches only the part.
+    assert len(rod_pairs) >= 60
+    assert all(next(iter(q - {"pusher::rod"})).startswith("part::part_") for q in rod_pairs)
+
+
+def test_a_pushed_part_slides_flat_on_the_table(first_push):
+    """While in contact, the part moves (the push does something) but stays
+    on the table: tilt under 2 degrees, height within 1 mm of resting."""
+    handles, record = first_push
+    poses = record["poses"]
+    rest = poses[record["times"].index(record["first_touch"])]
+    end = poses[-1]
+    assert np.linalg.norm(end.translation()[:2] - rest.translation()[:2]) > 1e-3
+    z = np.array([X.translation()[2] for X in poses[1:]])
+    tilt = np.degrees([np.arccos(np.clip(X.rotation().matrix()[2, 2], -1, 1)) for X in poses])
+    assert np.abs(z - handles.world.part_z).max() < 1e-3
+    assert tilt.max() < 2.0
+
+
+# --- Friction pairs ---------------------------------------------------------
+
+
+def pair_friction(inspector, name_a: str, name_b: str) -> float:
+    ids = {
+        inspector.GetName(g): g
+        for g in inspector.GetAllGeometryIds()
+        if inspector.GetProximityProperties(g) is not None  # collision, not visual
+    }
+    a, b = (
+        inspector.GetProximityProperties(ids[n]).GetProperty("material", "coulomb_friction")
+        for n in (name_a, name_b)
+    )
+    return CalcContactFrictionFromSurfaceProperties(a, b).dynamic_friction()
+
+
+FRICTION = {"pusher_part": 0.25, "part_table": 0.45, "part_obstacle": 0.35}
+
+
+@pytest.mark.parametrize(
+    "supports, support_geometry",
+    [
+        ("three_point", "part::foot_0"),
+        pytest.param(
+            "uniform",
+            "part::part_0",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="world.py add_world: with uniform support the part's own pieces "
+                "(coefficient pusher_part) touch the table (coefficient part_table), so the "
+                "pair is their harmonic mean, not part_table",
+            ),
+        ),
+    ],
+)
+def test_each_contact_pair_gets_the_scenarios_friction(supports, support_geometry):
+    scenario = scenario_variant(
+        "corridor_turns", physics={"supports": supports, "friction": FRICTION}
+    )
+    world, _ = build_world(scenario)
+    inspector = world.scene_graph.model_inspector()
+    assert pair_friction(inspector, "pusher::rod", "part::part_0") == pytest.approx(0.25, abs=1e-12)
+    assert pair_friction(inspector, "part::part_0", "wall_1_0") == pytest.approx(0.35, abs=1e-12)
+    assert pair_friction(inspector, "part::part_1", "rim_east") == pytest.approx(0.35, abs=1e-12)
+    assert pair_friction(inspector, support_geometry, "table") == pytest.approx(0.45, abs=1e-12)
+
+
+@pytest.mark.parametrize("part_obstacle", [0.4, 0.55])
+def test_an_unreachable_obstacle_friction_is_a_scenario_error(part_obstacle):
+    """Drake combines two coefficients harmonically, so with the part's own
+    coefficient 0.2 no obstacle coefficient gives a pair of 0.4 or more."""
+    scenario = scenario_variant(
+        "corridor_turns", physics={"friction": {"pusher_part": 0.2, "part_obstacle": part_obstacle}}
+    )
+    with pytest.raises(ScenarioError, match=r"physics\.friction\.part_obstacle"):
+        build_world(scenario)
+    with pytest.raises(ScenarioError, match="harmonically"):
+        make_diagram(scenario, controller="handcoded")
+
+
+def test_just_below_the_limit_the_obstacle_pair_is_reached():
+    scenario = scenario_variant(
+        "corridor_turns", physics={"friction": {"pusher_part": 0.2, "part_obstacle": 0.39}}
+    )
+    world, _ = build_world(scenario)
+    inspector = world.scene_graph.model_inspector()
+    assert pair_friction(inspector, "part::part_0", "wall_2_0") == pytest.approx(0.39, abs=1e-12)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="world.py _partner_friction: the ScenarioError names the key but not the "
+    "scenario file (scenario.py promises both)",
+)
+def test_the_friction_error_names_the_file():
+    scenario = scenario_variant(
+        "corridor_turns", physics={"friction": {"pusher_part": 0.2, "part_obstacle": 0.5}}
+    )
+    with pytest.raises(ScenarioError, match="corridor_turns_variant.yaml"):
+        build_world(scenario)
