@@ -198,8 +198,20 @@ def command_run(args) -> int:
     return EXIT_OK if result.success else EXIT_NO_PATH
 
 
+class _ArgumentError(Exception):
+    """argparse's complaint about the command line, reported in one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line and exit status 2,
+    returned from :func:`main` rather than raised as ``SystemExit``."""
+
+    def error(self, message: str):
+        raise _ArgumentError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="drake-push",
         description="Push a polygonal part to a goal among obstacles: plan, run, compare.",
     )
@@ -261,7 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _ArgumentError as error:
+        print(error, file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         return args.handler(args)
     except (ScenarioError, UsageError, GridTooLargeError) as error:

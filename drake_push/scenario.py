@@ -254,6 +254,16 @@ _TOP_KEYS = {
 }
 
 
+def _looks_numeric(text: str) -> bool:
+    """A number with an exponent that YAML 1.1 left as text (``1e-9``)."""
+    if "e" not in text.lower():
+        return False
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
 class _Reader:
     """Checks values, raising ScenarioError with the file and key path."""
 
@@ -282,6 +292,14 @@ class _Reader:
         return value
 
     def number(self, key: str, value: Any, positive: bool = False) -> float:
+        if isinstance(value, str) and _looks_numeric(value):
+            mantissa, exponent = f"{float(value):e}".split("e")
+            mantissa = mantissa.rstrip("0") + ("0" if mantissa.rstrip("0").endswith(".") else "")
+            self.fail(
+                key,
+                f"must be a number, got the text {value!r}: YAML reads an exponent as a "
+                f"number only with a decimal point and a signed exponent; write {mantissa}e{exponent}",
+            )
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(key, f"must be a number, got {value!r}")
         if not math.isfinite(value):
@@ -462,6 +480,13 @@ def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bo
     return cls(**values)
 
 
+def _nonnegative(r: _Reader, key: str, value: Any) -> float:
+    number = r.number(key, value)
+    if number < 0:
+        r.fail(key, f"must be >= 0, got {value!r}")
+    return number
+
+
 def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     defaults = PhysicsSettings()
     r.mapping("physics", p, {f: False for f in defaults.__dataclass_fields__})
@@ -472,7 +497,9 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     for name, raw in raw_plant.items():
         key, kind = f"physics.plant.{name}", PLANT_CONFIG_FIELDS[name]
         if kind is float:
-            plant[name] = r.number(key, raw, positive=name == "time_step")
+            plant[name] = r.number(key, raw, positive=name != "sap_near_rigid_threshold")
+            if plant[name] < 0:
+                r.fail(key, f"must be >= 0, got {raw!r}")
         elif kind is bool:
             if not isinstance(raw, bool):
                 r.fail(key, f"must be true or false, got {raw!r}")
@@ -499,7 +526,9 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
         ),
         friction=friction,
         hydroelastic_modulus=moduli,
-        dissipation=r.number("physics.dissipation", p.get("dissipation", defaults.dissipation)),
+        dissipation=_nonnegative(
+            r, "physics.dissipation", p.get("dissipation", defaults.dissipation)
+        ),
         obstacle_height=r.number(
             "physics.obstacle_height", p.get("obstacle_height", defaults.obstacle_height), True
         ),

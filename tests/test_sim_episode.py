@@ -51,7 +51,6 @@ def wrap(angle: float) -> float:
 
 CONTROLLERS = ("learned", "handcoded", "geometric")
 #: Runs seen to tip the part onto its body (see test_the_part_slides_without_tipping).
-TIPPING = {("gap_rotation", "geometric")}
 
 
 @pytest.fixture(
@@ -97,21 +96,11 @@ def test_the_part_stays_on_the_table(short_run):
     assert placed[..., 1].max() <= ymax + PENETRATION
 
 
-def test_the_part_slides_without_tipping(short_run, request):
+def test_the_part_slides_without_tipping(short_run):
     """On three 3 mm feet the part's body meets the table at a tilt of about
     4 degrees (an edge 4 cm beyond the feet); pushed, it should stay well
     below that (the learned runs stay under 1.5 degrees)."""
     scenario, handles, result = short_run
-    if (scenario.name, handles.controller) in TIPPING:
-        request.applymarker(
-            pytest.mark.xfail(
-                strict=True,
-                reason="the rectangle tips 4.7 degrees onto its body (foot_1 lifts, part_0 "
-                "touches the table at t = 9.35-9.43 s): the rod is a 12 cm cylinder, so its "
-                "contact spans the part's whole side (centroid at a median 12 mm, up to 32 mm "
-                "above the table), not the 2 mm PUSH_HEIGHT (world.py rod geometry)",
-            )
-        )
     assert result.max_tilt_deg < 3.0
 
 
@@ -262,11 +251,6 @@ def first_simulation(l_task):
     return handles, context, samples, log
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="diagram.py PushingDiagram.set_initial_state: SetDefaultContext leaves the "
-    "context's time where the last run ended, so a re-run starts at t = 3 s",
-)
 def test_resetting_the_context_reruns_the_episode_bit_identically(first_simulation):
     handles, context, samples, log = first_simulation
     handles.set_initial_state(context)
@@ -403,6 +387,8 @@ BAD_PHYSICS = {
         "physics.friction.part_obstacle",
     ),
 }
+# Values that Drake itself would refuse with a RuntimeError; the scenario
+# reader refuses them first.
 UNCHECKED_PHYSICS = {
     "negative_dissipation": ("{dissipation: -1}", "physics.dissipation"),
     "zero_penetration_allowance": (
@@ -418,21 +404,7 @@ UNCHECKED_PHYSICS = {
 
 @pytest.mark.parametrize(
     "physics, key",
-    [pytest.param(*v, id=k) for k, v in BAD_PHYSICS.items()]
-    + [
-        pytest.param(
-            *v,
-            id=k,
-            marks=pytest.mark.xfail(
-                strict=True,
-                raises=(RuntimeError, AssertionError),
-                reason="scenario.py _physics_settings accepts the value; Drake then raises "
-                "RuntimeError from add_world (AddMultibodyPlant / AddContactMaterial), "
-                "which the CLI does not catch: a traceback and exit status 1",
-            ),
-        )
-        for k, v in UNCHECKED_PHYSICS.items()
-    ],
+    [pytest.param(*v, id=k) for k, v in {**BAD_PHYSICS, **UNCHECKED_PHYSICS}.items()],
 )
 def test_a_bad_physics_key_exits_2_naming_it_and_writes_nothing(physics, key, tmp_path, capsys):
     out = tmp_path / "out.json"
@@ -453,11 +425,6 @@ def test_an_unknown_controller_exits_2_naming_it_and_writes_nothing(tmp_path, ca
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.yaml"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="cli.py main: argparse's own errors (here an unknown --controller) print the "
-    "multi-line usage before the error, and raise SystemExit instead of returning 2",
-)
 def test_an_unknown_controller_is_reported_in_one_line(tmp_path, capsys):
     args = ["run", scenario_file(tmp_path, "{}"), "--controller", "bogus"]
     assert main(args) == 2

@@ -196,12 +196,6 @@ def test_theta_wraps_round(k, blocked_k, bit):
         assert context_code(local_context(free, GRID, pose)) == 1 << bit
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="context_sensor.py local_context rounds with np.rint (half to even) while "
-    "Grid.cell_of uses floor(x + 0.5): a pose half-way between cells 2 and 3 is in cell 3 "
-    "for the planner and the episode monitor but gets cell 2's context",
-)
 def test_the_context_is_that_of_the_grids_own_cell():
     grid = Grid(x0=0.0, y0=0.0, theta0=0.0, cell_size=0.5, shape=(6, 3, 8))
     free = np.ones(grid.shape, bool)

@@ -363,16 +363,9 @@ FRICTION = {"pusher_part": 0.25, "part_table": 0.45, "part_obstacle": 0.35}
     "supports, support_geometry",
     [
         ("three_point", "part::foot_0"),
-        pytest.param(
-            "uniform",
-            "part::part_0",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="world.py add_world: with uniform support the part's own pieces "
-                "(coefficient pusher_part) touch the table (coefficient part_table), so the "
-                "pair is their harmonic mean, not part_table",
-            ),
-        ),
+        # Uniform support: the part stands on thin base slabs with the table's
+        # coefficient; its sides (above them) have the pusher's.
+        ("uniform", "part::part_base_0"),
     ],
 )
 def test_each_contact_pair_gets_the_scenarios_friction(supports, support_geometry):
@@ -409,11 +402,6 @@ def test_just_below_the_limit_the_obstacle_pair_is_reached():
     assert pair_friction(inspector, "part::part_0", "wall_2_0") == pytest.approx(0.39, abs=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="world.py _partner_friction: the ScenarioError names the key but not the "
-    "scenario file (scenario.py promises both)",
-)
 def test_the_friction_error_names_the_file():
     scenario = scenario_variant(
         "corridor_turns", physics={"friction": {"pusher_part": 0.2, "part_obstacle": 0.5}}

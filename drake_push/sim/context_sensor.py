@@ -32,9 +32,11 @@ def local_context(
     Returns:
         ``(K,)`` 0/1 floats, 1 where the neighbour is blocked or off the table.
     """
-    i = np.rint((pose[0] - grid.x0) / grid.cell_size)
-    j = np.rint((pose[1] - grid.y0) / grid.cell_size)
-    k = np.rint((pose[2] - grid.theta0) / grid.dtheta)
+    # Rounded as Grid.cell_of rounds (floor(x + 1/2)), so that the context
+    # is that of the cell the planner and the monitor see.
+    i = np.floor((pose[0] - grid.x0) / grid.cell_size + 0.5)
+    j = np.floor((pose[1] - grid.y0) / grid.cell_size + 0.5)
+    k = np.floor((pose[2] - grid.theta0) / grid.dtheta + 0.5)
     cell = np.array([i, j, k], dtype=np.int64) + neighbours
     nx, ny, nk = free.shape
     inside = (cell[:, 0] >= 0) & (cell[:, 0] < nx) & (cell[:, 1] >= 0) & (cell[:, 1] < ny)

@@ -122,6 +122,7 @@ class PushingDiagram:
     def set_initial_state(self, context: Context) -> None:
         """Resets ``context`` to the start of the episode."""
         self.diagram.SetDefaultContext(context)
+        context.SetTime(0.0)
         plant = self.world.plant
         plant_context = plant.GetMyMutableContextFromRoot(context)
         start = self.scenario.start
@@ -230,7 +231,9 @@ def make_diagram(
     )
     switching = builder.AddNamedSystem(
         "switching_controller",
-        SwitchingController(controllers, controller, seed, rules, EXECUTOR_PERIOD),
+        SwitchingController(
+            controllers, controller, seed, rules, EXECUTOR_PERIOD, sensor.context_output.size()
+        ),
     )
     handles = PushingDiagram(
         None, world, scenario, first_plan, planner, seed, controller, None, meshcat

@@ -226,27 +226,28 @@ def run_episode(
     active = handles.planner.active
     grid = active.grid
     tolerance = scenario.tolerance
-    dt = scenario.physics.time_step
-    every = max(1, int(round(TRAJECTORY_PERIOD / dt)))
 
     trajectory: list[list[float]] = []
     cells: list[tuple[int, int, int]] = []
     distances: list[float] = []
     positions: list[np.ndarray] = []
-    status = {"reason": "", "pushes": 0, "steps": 0, "limit_cycle": False, "chatter": 0}
+    status = {"reason": "", "pushes": 0, "limit_cycle": False, "chatter": 0}
     status["max_tilt"] = 0.0
+    status["next_sample"] = 0.0
     resample_every = scenario.physics.resample_supports_every if feet is not None else 0
     last_report = [time.perf_counter()]
 
     def monitor(root_context) -> EventStatus:
         t = root_context.get_time()
         pose = sensor.true_pose(sensor_context)
-        if status["steps"] % every == 0:
+        if t >= status["next_sample"] - 1e-9:
+            status["next_sample"] = (
+                math.floor(t / TRAJECTORY_PERIOD + 1e-6) + 1
+            ) * TRAJECTORY_PERIOD
             previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
             theta = previous + (float(pose[2]) - previous + math.pi) % (2 * math.pi) - math.pi
             trajectory.append([t, float(pose[0]), float(pose[1]), theta])
             status["max_tilt"] = max(status["max_tilt"], sensor.tilt(sensor_context))
-        status["steps"] += 1
         state = executor.executor_state(executor_context)
         if state.pushes != status["pushes"]:
             status["pushes"] = state.pushes
@@ -313,7 +314,11 @@ def run_episode(
     t_end = context.get_time()
     pose = sensor.true_pose(sensor_context)
     previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
+    if trajectory and trajectory[-1][0] >= t_end - 1e-12 and len(trajectory) > 1:
+        previous = trajectory[-2][3]
     last_theta = previous + (float(pose[2]) - previous + math.pi) % (2 * math.pi) - math.pi
+    if trajectory and trajectory[-1][0] >= t_end - 1e-12:
+        trajectory.pop()  # sampled at the very end already: keep one row
     trajectory.append([t_end, float(pose[0]), float(pose[1]), last_theta])
     state = executor.executor_state(executor_context)
     plan_state = planner_system.plan_state(planner_context)

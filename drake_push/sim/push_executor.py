@@ -39,7 +39,9 @@ class PushRecord:
             were true, world ``(x, y)``.
         direction: the push direction actually driven, world unit ``(x, y)``.
         blocked: the approach point was unreachable (in an obstacle or a
-            rim, or off the table): nothing was done.
+            rim, or off the table, or no clear start behind the part within
+            ten approach lengths): nothing was done, for 0.1 s. It still
+            counts as a push (an attempt) against the budget.
         lifted: the pusher lifted clear to reach the approach point.
     """
 
@@ -207,10 +209,12 @@ class PushExecutor(LeafSystem):
         u = rotation(error) @ (action.vector / max(length, 1e-12))
         touching = pusher_start(polygon, action.point[None], radius)[0]
         back = APPROACH
+        clear = False
         while back < 10 * APPROACH:
             candidate = touching - back * u
             clear = boundary_distance(polygon, candidate[None])[0] >= radius
-            if clear and not polygon.contains(candidate[None])[0]:
+            clear = clear and not polygon.contains(candidate[None])[0]
+            if clear:
                 break
             back += APPROACH
         R = rotation(estimate[2])
@@ -230,7 +234,7 @@ class PushExecutor(LeafSystem):
             direction=(float(u_world[0]), float(u_world[1])),
         )
         low, high = self._push_height, self._lift_height
-        if not (self._reachable(start) and self._reachable(end)):
+        if not (clear and self._reachable(start) and self._reachable(end)):
             wait = (time + 0.1, *here)
             return ((time, *here), wait), PushRecord(**record, blocked=True)
         corners = [here]

@@ -70,6 +70,7 @@ class SwitchingController(LeafSystem):
         seed: int,
         rules: Mapping[int, str] | None = None,
         period: float = 0.05,
+        context_size: int = 6,
     ):
         super().__init__()
         if default not in controllers:
@@ -83,7 +84,7 @@ class SwitchingController(LeafSystem):
         self.segment_input = self.DeclareAbstractInputPort(
             "segment", AbstractValue.Make(Segment((0.0,) * 3, (0.0,) * 3))
         )
-        self.context_input = self.DeclareVectorInputPort("context", 6)
+        self.context_input = self.DeclareVectorInputPort("context", context_size)
         self.push_command_output = self.DeclareAbstractOutputPort(
             "push_command",
             lambda: AbstractValue.Make(PushCommand(None, (0.0, 0.0, 0.0))),

@@ -71,6 +71,7 @@ from pydrake.multibody.tree import (
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_push.mechanics.supports import SupportDistribution
+from drake_push.planning.cspace import erode_convex
 from drake_push.polygon import Polygon
 from drake_push.scenario import Scenario, ScenarioError
 
@@ -89,6 +90,11 @@ PUSHER_EFFORT_LIMIT = 200.0
 #: Rim wall height and thickness (m); the pusher works inside or above them.
 RIM_HEIGHT = 0.02
 RIM_THICKNESS = 0.02
+#: Height (m) of the pusher's colliding tip, from the rod's bottom.
+PUSHER_TIP_LENGTH = 0.012
+#: Uniform support: the base slabs' thickness and inset from the sides (m).
+BASE_THICKNESS = 0.001
+BASE_INSET = 0.001
 #: The part starts this far above its resting height (a face exactly on a
 #: compliant surface at t = 0 aborted Drake).
 START_CLEARANCE = 1e-5
@@ -223,11 +229,11 @@ def _mesh_data(text: str, name: str) -> InMemoryMesh:
     return InMemoryMesh(mesh_file=MemoryFile(text, ".obj", name))
 
 
-def _partner_friction(own: float, pair: float, what: str) -> float:
+def _partner_friction(own: float, pair: float, what: str, source: str) -> float:
     """The coefficient ``b`` with Drake's combination ``2ab/(a+b) == pair``."""
     if pair >= 2 * own:
         raise ScenarioError(
-            f"physics.friction.{what}: {pair} cannot be reached with the part's own "
+            f"{source}: physics.friction.{what}: {pair} cannot be reached with the part's own "
             f"coefficient {own} (Drake combines coefficients harmonically; the pair value "
             "must be below twice the part's pusher_part coefficient)"
         )
@@ -268,9 +274,9 @@ def add_world(
     physics = scenario.physics
     try:
         config = MultibodyPlantConfig(**physics.plant_config)
-    except (TypeError, ValueError) as error:
+        plant, scene_graph = AddMultibodyPlant(config, builder)
+    except (TypeError, ValueError, RuntimeError) as error:
         raise ScenarioError(f"{scenario.source}: physics.plant: {error}") from None
-    plant, scene_graph = AddMultibodyPlant(config, builder)
     plant.set_name("plant")
     scene_graph.set_name("scene_graph")
     friction = physics.friction
@@ -278,7 +284,9 @@ def add_world(
     dissipation = physics.dissipation
     # Per-geometry coefficients that give the stated pair values.
     mu_part = friction.pusher_part
-    mu_obstacle = _partner_friction(mu_part, friction.part_obstacle, "part_obstacle")
+    mu_obstacle = _partner_friction(
+        mu_part, friction.part_obstacle, "part_obstacle", scenario.source
+    )
     world_body = plant.world_body()
 
     xmin, ymin, xmax, ymax = scenario.bounds
@@ -322,12 +330,23 @@ def add_world(
     part_props = _proximity(mu_part, None, dissipation, 0.005)
     uniform = feet is None
     part_z = 0.0 if uniform else 2 * physics.foot_radius
+    # With uniform support the part stands on thin base slabs with a finely
+    # triangulated bottom (a coarse rigid face acts like a few point
+    # supports), inset so that only the sides above them meet the pusher,
+    # obstacles and rims: each surface then has its own pair's friction.
+    side_bottom = BASE_THICKNESS if uniform else 0.0
+    if uniform:
+        base_props = _proximity(friction.part_table, None, dissipation, 0.005)
+        for k, piece in enumerate(pushed.polygon.convex_pieces):
+            inset = erode_convex(piece, BASE_INSET)
+            if inset is None:
+                continue
+            name = f"part_base_{k}"
+            shape = Mesh(_mesh_data(prism_obj(inset, 0.0, BASE_THICKNESS, 0.004), name))
+            plant.RegisterCollisionGeometry(body, RigidTransform(), shape, name, base_props)
     for k, piece in enumerate(pushed.polygon.convex_pieces):
         name = f"part_{k}"
-        if uniform:
-            shape = Mesh(_mesh_data(prism_obj(piece, 0.0, pushed.height, 0.004), name))
-        else:
-            shape = Convex(_mesh_data(prism_obj(piece, 0.0, pushed.height), name))
+        shape = Convex(_mesh_data(prism_obj(piece, side_bottom, pushed.height), name))
         plant.RegisterCollisionGeometry(body, RigidTransform(), shape, name, part_props)
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, name, PART_COLOUR)
     feet_sets: tuple[SupportDistribution, ...] = ()
@@ -372,11 +391,14 @@ def add_world(
         joint = plant.AddJoint(joint)
         actuator = plant.AddJointActuator(joint.name(), joint, PUSHER_EFFORT_LIMIT)
         actuator.set_controller_gains(PUSHER_GAINS)
-    # The rod's frame is its bottom centre; the cylinder's own frame is its middle.
+    # The rod's frame is its bottom centre; a cylinder's own frame is its
+    # middle. Only the rod's tip collides: pushing with the whole rod would
+    # spread the contact up the part's side and tip it over its feet.
     X_rod_cylinder = RigidTransform([0, 0, length / 2])
+    X_rod_tip = RigidTransform([0, 0, PUSHER_TIP_LENGTH / 2])
     pusher_props = _proximity(mu_part, moduli.pusher, dissipation, radius / 2)
     plant.RegisterCollisionGeometry(
-        rod, X_rod_cylinder, Cylinder(radius, length), "rod", pusher_props
+        rod, X_rod_tip, Cylinder(radius, PUSHER_TIP_LENGTH), "rod", pusher_props
     )
     plant.RegisterVisualGeometry(
         rod, X_rod_cylinder, Cylinder(radius, length), "rod", PUSHER_COLOUR
