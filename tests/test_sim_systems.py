@@ -24,7 +24,13 @@ from drake_push.shapes import SHAPES
 from drake_push.sim.context_sensor import ContextSensor, context_code, local_context
 from drake_push.sim.diagram import make_diagram
 from drake_push.sim.planner_system import PlannerSystem, PlanState, align_angle
-from drake_push.sim.push_executor import APPROACH, RETRACT, PushExecutor, interpolate
+from drake_push.sim.push_executor import (
+    APPROACH,
+    MAX_APPROACH,
+    RETRACT,
+    PushExecutor,
+    interpolate,
+)
 from drake_push.sim.switching_controller import PushCommand, SwitchingController
 
 from .conftest import ROOT
@@ -529,9 +535,11 @@ def test_a_lifted_pusher_lowers_only_at_the_approach_point(action):
     np.testing.assert_allclose(w[first_low - 1, 1:3], approach, atol=1e-15)
     assert w[first_low - 1, 3] == LIFT_HEIGHT
     # ... which is clear of the estimated part (shapely as the oracle) ...
+    # (by the pusher's radius and the sensing margin, so that it cannot land
+    # on the true part) ...
     part = ShapelyPolygon(L_PART.placed(ESTIMATE))
-    assert part.distance(ShapelyPoint(approach)) >= RADIUS - 1e-9
-    assert part.distance(ShapelyPoint(approach)) <= 10 * APPROACH
+    assert part.distance(ShapelyPoint(approach)) >= RADIUS + executor._sensing_margin - 1e-9
+    assert part.distance(ShapelyPoint(approach)) <= MAX_APPROACH + RADIUS
     # ... and every low waypoint lies on the push line from there.
     u = np.array(record.direction)
     low = low_points(waypoints)[:, 1:3] - approach
@@ -546,15 +554,24 @@ def test_a_lifted_pusher_lowers_only_at_the_approach_point(action):
     assert np.linalg.norm(travel) >= length + APPROACH - 1e-12
     line = LineString([approach, end])
     assert line.distance(ShapelyPoint(record.contact_point)) <= RADIUS + 1e-9
-    # The push leaves the approach point after the dwell there.
+    # After the dwell at the approach point the pusher closes in at travel
+    # speed to the sensing margin short of the estimated contact, then
+    # pushes on at push speed.
     (i,) = [
         k
         for k in range(len(w) - 1)
         if np.allclose(w[k, 1:4], [*approach, PUSH_HEIGHT])
         and not np.allclose(w[k + 1, 1:3], approach)
     ]
+    margin = executor._sensing_margin
+    back = np.linalg.norm(travel) - length
+    fast = back - margin
+    if fast > 0:
+        assert w[i + 1, 0] - w[i, 0] == pytest.approx(max(fast / 0.3, 0.02), rel=1e-12)
+        i += 1
     duration = w[i + 1, 0] - w[i, 0]
-    assert duration == pytest.approx(np.linalg.norm(travel) / 0.05, rel=1e-12)
+    assert duration == pytest.approx((min(back, margin) + length) / 0.05, rel=1e-12)
+    np.testing.assert_allclose(w[i + 1, 1:3], end, atol=1e-12)
     np.testing.assert_allclose(w[-1, 1:3], end - RETRACT * u, atol=1e-12)
     contact = np.array(ESTIMATE[:2]) + rotation(ESTIMATE[2]) @ action.point
     np.testing.assert_allclose(record.contact_point, contact, atol=1e-12)
@@ -648,7 +665,7 @@ def test_interpolate_follows_a_planned_push():
     # Half-way along the push the pusher moves at push speed along the push.
     w = np.array(waypoints)
     low = np.flatnonzero(np.abs(w[:, 3] - PUSH_HEIGHT) < 1e-12)
-    i = low[1]  # the push starts after the dwell at the approach point
+    i = low[-4]  # the push proper: the segment before the dwell and the retract
     state = interpolate(waypoints, (w[i, 0] + w[i + 1, 0]) / 2)
     np.testing.assert_allclose(state[3:5], 0.05 * np.array(record.direction), atol=1e-12)
     assert state[5] == 0.0

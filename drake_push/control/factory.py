@@ -5,9 +5,11 @@ This module is pure numpy; it imports no pydrake.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from drake_push.control.actions import build_forward_table, generate_actions
+from drake_push.control.actions import ForwardTable, build_forward_table, generate_actions
 from drake_push.control.controllers import (
     Controller,
     GeometricController,
@@ -24,6 +26,24 @@ CONTROLLER_NAMES = ("handcoded", "geometric", "learned")
 #: Pressure distributions the learned controller's forward table averages
 #: over (the paper's model of the part's unknown support).
 TABLE_DISTRIBUTIONS = 100
+
+
+@functools.lru_cache(maxsize=16)
+def learned_table(
+    polygon: Polygon, mu_contact: float, pusher_radius: float, table_seed: int
+) -> ForwardTable:
+    """The learned controller's forward table (the paper's k = 4, l = 5,
+    d = 2 cm actions over :data:`TABLE_DISTRIBUTIONS` pressure
+    distributions), built once per process for each set of arguments: a
+    sweep's episodes share it (tables and controllers are immutable)."""
+    actions = generate_actions(polygon, pusher_radius=pusher_radius)
+    supports = sample_three_point_supports(
+        polygon, TABLE_DISTRIBUTIONS, np.random.default_rng(table_seed)
+    )
+    table = build_forward_table(polygon, actions, supports, mu_contact, pusher_radius)
+    for array in (table.samples, table.actions.points, table.actions.vectors):
+        array.setflags(write=False)  # shared by every caller
+    return table
 
 
 def make_controller(
@@ -52,10 +72,8 @@ def make_controller(
     if name == "geometric":
         return GeometricController(polygon, mu_contact=mu_contact, pusher_radius=pusher_radius)
     if name == "learned":
-        actions = generate_actions(polygon, pusher_radius=pusher_radius)
-        supports = sample_three_point_supports(
-            polygon, TABLE_DISTRIBUTIONS, np.random.default_rng(table_seed)
+        return LearnedController.from_table(
+            polygon,
+            learned_table(polygon, float(mu_contact), float(pusher_radius), int(table_seed)),
         )
-        table = build_forward_table(polygon, actions, supports, mu_contact, pusher_radius)
-        return LearnedController.from_table(polygon, table)
     raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLER_NAMES)}")

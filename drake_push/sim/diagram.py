@@ -40,11 +40,17 @@ from drake_push.sim.world import (
 #: Random stream of the support feet's positions.
 SUPPORT_STREAM = 1
 #: Feet are drawn more strictly than the controllers' model distributions:
-#: a thin triangle, or a centre of mass near its edge, lets the part tip.
-FOOT_MIN_LOAD_SHARE = 0.12
-FOOT_MIN_AREA_FRACTION = 0.12
+#: the pusher's force, above the table, and the feet's friction, on it, make
+#: a tipping moment; with every foot carrying at least a fifth of the weight
+#: the centre of mass sits far enough inside the feet's triangle that pushes
+#: do not unload a foot (at 0.12, feet lifted and parts rocked by 1-6 deg).
+FOOT_MIN_LOAD_SHARE = 0.2
+FOOT_MIN_AREA_FRACTION = 0.15
 #: How high the pusher's bottom rides when pushing (m above the table).
 PUSH_HEIGHT = 0.002
+#: The pusher lowers this much further from the estimated part than the
+#: sensing error (m).
+SENSING_MARGIN_EXTRA = 0.002
 #: Periods of the systems (s): multiples of the plant step.
 SENSOR_PERIOD = 0.05
 PLANNER_PERIOD = 0.05
@@ -253,6 +259,7 @@ def make_diagram(
             scenario.pusher.travel_speed,
             scenario.noise.direction,
             period=EXECUTOR_PERIOD,
+            sensing_margin=scenario.noise.position + SENSING_MARGIN_EXTRA,
         ),
     )
     builder.Connect(plant.get_body_poses_output_port(), sensor.body_poses_input)

@@ -16,8 +16,12 @@ from drake_push.sim.switching_controller import PushCommand
 
 #: Random stream of the push-direction error.
 DIRECTION_STREAM = 3
-#: How far behind the contact point a push starts (m), as in the rollout.
+#: How far behind the contact point a push starts at least (m), as in the
+#: rollout; further (in steps of APPROACH_STEP, up to MAX_APPROACH) until the
+#: pusher clears the estimated part by the sensing margin.
 APPROACH = 0.015
+APPROACH_STEP = 0.005
+MAX_APPROACH = 0.15
 #: How far the pusher backs off after a push (m).
 RETRACT = 0.008
 #: Pause at the corners of the pusher's path (s), so the PD settles.
@@ -107,10 +111,13 @@ class PushExecutor(LeafSystem):
 
     Each push: from where the pusher is, move (low if the straight way is
     clear of the estimated part and the obstacles, else lifted to
-    ``lift_height``) to the approach point, ``APPROACH`` behind the action's
-    contact point along the push (further if that would overlap the
-    estimated part), lower to ``push_height``, drive the push's length plus
-    the approach along the action's direction turned by an error uniform in
+    ``lift_height``) to the approach point, at least ``APPROACH`` behind the
+    action's contact point along the push and ``sensing_margin`` (the
+    sensing error plus a little) clear of the estimated part, so that it
+    cannot land on the true one; lower to ``push_height``; close in at
+    travel speed to ``sensing_margin`` short of the estimated contact, then
+    at push speed drive on through the push's length, along the action's
+    direction turned by an error uniform in
     ``[-direction_noise, direction_noise]`` (``default_rng([seed, 3, k])``
     for push ``k``), and back off ``RETRACT``. The pusher is placed by the
     *estimated* pose, so it touches the true part wherever it meets it.
@@ -141,6 +148,7 @@ class PushExecutor(LeafSystem):
         direction_noise: float = np.radians(10.0),
         clearance: float = 0.005,
         period: float = 0.01,
+        sensing_margin: float = 0.012,
     ):
         super().__init__()
         self._polygon = polygon
@@ -154,6 +162,7 @@ class PushExecutor(LeafSystem):
         self._travel_speed = float(travel_speed)
         self._direction_noise = float(direction_noise)
         self._clearance = float(clearance)
+        self._sensing_margin = float(sensing_margin)
         q0 = np.asarray(initial_position, dtype=np.float64)
         self._initial = ExecutorState(((0.0, float(q0[0]), float(q0[1]), float(q0[2])),))
         self.push_command_input = self.DeclareAbstractInputPort(
@@ -208,15 +217,17 @@ class PushExecutor(LeafSystem):
         length = float(np.linalg.norm(action.vector))
         u = rotation(error) @ (action.vector / max(length, 1e-12))
         touching = pusher_start(polygon, action.point[None], radius)[0]
+        # Lower where the disc clears the *estimated* part by the sensing
+        # margin, so that it cannot land on the true part.
         back = APPROACH
         clear = False
-        while back < 10 * APPROACH:
+        while back <= MAX_APPROACH:
             candidate = touching - back * u
-            clear = boundary_distance(polygon, candidate[None])[0] >= radius
-            clear = clear and not polygon.contains(candidate[None])[0]
+            margin = boundary_distance(polygon, candidate[None])[0] - radius
+            clear = margin >= self._sensing_margin and not polygon.contains(candidate[None])[0]
             if clear:
                 break
-            back += APPROACH
+            back += APPROACH_STEP
         R = rotation(estimate[2])
         start = estimate[:2] + R @ (touching - back * u)
         end = estimate[:2] + R @ (touching + length * u)
@@ -249,7 +260,14 @@ class PushExecutor(LeafSystem):
             waypoints.append((t, *map(float, b)))
         t += DWELL
         waypoints.append((t, *map(float, corners[-1])))
-        t += (back + length) / self._push_speed
+        # Close in at travel speed to the sensing margin short of the
+        # estimated contact; from there on, contact may come: push speed.
+        fast = back - self._sensing_margin
+        if fast > 0:
+            slow = estimate[:2] + R @ (touching - self._sensing_margin * u)
+            t += max(fast / self._travel_speed, 0.02)
+            waypoints.append((t, float(slow[0]), float(slow[1]), low))
+        t += (min(back, self._sensing_margin) + length) / self._push_speed
         waypoints.append((t, float(end[0]), float(end[1]), low))
         t += DWELL
         waypoints.append((t, float(end[0]), float(end[1]), low))

@@ -86,12 +86,16 @@ FOOT_COLOUR = np.array([0.1, 0.1, 0.1, 1.0])
 #: Pusher PD gains and effort limit (``../shared/drake-notes.md``: stable at
 #: 5-10 ms steps with the plant's implicit PD; an explicit PD system was not).
 PUSHER_GAINS = PdControllerGains(p=2000.0, d=80.0)
-PUSHER_EFFORT_LIMIT = 200.0
+#: Effort limits (N) of the x, y joints (several times the force any push
+#: needs) and of the z joint: a lowering pusher that meets something presses
+#: with at most a fraction of a part's weight.
+PUSHER_EFFORT_LIMIT = 50.0
+PUSHER_LIFT_EFFORT_LIMIT = 2.0
 #: Rim wall height and thickness (m); the pusher works inside or above them.
 RIM_HEIGHT = 0.02
 RIM_THICKNESS = 0.02
 #: Height (m) of the pusher's colliding tip, from the rod's bottom.
-PUSHER_TIP_LENGTH = 0.012
+PUSHER_TIP_LENGTH = 0.008
 #: Uniform support: the base slabs' thickness and inset from the sides (m).
 BASE_THICKNESS = 0.001
 BASE_INSET = 0.001
@@ -389,7 +393,8 @@ def add_world(
     ]
     for joint in joints:
         joint = plant.AddJoint(joint)
-        actuator = plant.AddJointActuator(joint.name(), joint, PUSHER_EFFORT_LIMIT)
+        limit = PUSHER_LIFT_EFFORT_LIMIT if joint.name() == "pusher_z" else PUSHER_EFFORT_LIMIT
+        actuator = plant.AddJointActuator(joint.name(), joint, limit)
         actuator.set_controller_gains(PUSHER_GAINS)
     # The rod's frame is its bottom centre; a cylinder's own frame is its
     # middle. Only the rod's tip collides: pushing with the whole rod would
