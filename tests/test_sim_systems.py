@@ -27,7 +27,6 @@ from drake_push.sim.planner_system import PlannerSystem, PlanState, align_angle
 from drake_push.sim.push_executor import (
     APPROACH,
     MAX_APPROACH,
-    RETRACT,
     PushExecutor,
     interpolate,
 )
@@ -546,7 +545,7 @@ def test_a_lifted_pusher_lowers_only_at_the_approach_point(action):
     assert np.abs(low[:, 0] * u[1] - low[:, 1] * u[0]).max() < 1e-12
     # The push: along the driven direction, the action's length plus the
     # approach, at push speed, its line passing the contact point at the
-    # pusher's radius; then back off RETRACT.
+    # pusher's radius; then back off RETRACT plus the sensing margin.
     end = low_points(waypoints)[-2, 1:3]
     travel = end - approach
     np.testing.assert_allclose(travel / np.linalg.norm(travel), u, atol=1e-12)
@@ -564,15 +563,20 @@ def test_a_lifted_pusher_lowers_only_at_the_approach_point(action):
         and not np.allclose(w[k + 1, 1:3], approach)
     ]
     margin = executor._sensing_margin
-    back = np.linalg.norm(travel) - length
-    fast = back - margin
-    if fast > 0:
+    if not np.allclose(w[i + 1, 1:3], end, atol=1e-12):
+        # The fast part ends where the disc stops clearing the whole
+        # estimated part by the sensing margin (sampled every millimetre).
+        slow = w[i + 1, 1:3]
+        assert part.distance(ShapelyPoint(slow)) >= RADIUS + margin - 1e-9
+        beyond = slow + 0.0015 * u
+        assert part.distance(ShapelyPoint(beyond)) < RADIUS + margin
+        fast = np.linalg.norm(slow - approach)
         assert w[i + 1, 0] - w[i, 0] == pytest.approx(max(fast / 0.3, 0.02), rel=1e-12)
         i += 1
     duration = w[i + 1, 0] - w[i, 0]
-    assert duration == pytest.approx((min(back, margin) + length) / 0.05, rel=1e-12)
+    assert duration == pytest.approx(np.linalg.norm(end - w[i, 1:3]) / 0.05, rel=1e-9)
     np.testing.assert_allclose(w[i + 1, 1:3], end, atol=1e-12)
-    np.testing.assert_allclose(w[-1, 1:3], end - RETRACT * u, atol=1e-12)
+    np.testing.assert_allclose(w[-1, 1:3], end - executor.retract_distance * u, atol=1e-12)
     contact = np.array(ESTIMATE[:2]) + rotation(ESTIMATE[2]) @ action.point
     np.testing.assert_allclose(record.contact_point, contact, atol=1e-12)
 

@@ -22,7 +22,8 @@ DIRECTION_STREAM = 3
 APPROACH = 0.015
 APPROACH_STEP = 0.005
 MAX_APPROACH = 0.15
-#: How far the pusher backs off after a push (m).
+#: How far the pusher backs off after a push (m), beyond the sensing margin:
+#: far enough that a low move along the part clears it (see _clear_path).
 RETRACT = 0.008
 #: Pause at the corners of the pusher's path (s), so the PD settles.
 DWELL = 0.04
@@ -119,7 +120,7 @@ class PushExecutor(LeafSystem):
     at push speed drive on through the push's length, along the action's
     direction turned by an error uniform in
     ``[-direction_noise, direction_noise]`` (``default_rng([seed, 3, k])``
-    for push ``k``), and back off ``RETRACT``. The pusher is placed by the
+    for push ``k``), and back off ``RETRACT`` plus the sensing margin. The pusher is placed by the
     *estimated* pose, so it touches the true part wherever it meets it.
 
     Ports:
@@ -146,7 +147,7 @@ class PushExecutor(LeafSystem):
         push_speed: float = 0.05,
         travel_speed: float = 0.3,
         direction_noise: float = np.radians(10.0),
-        clearance: float = 0.005,
+        clearance: float = 0.003,
         period: float = 0.01,
         sensing_margin: float = 0.012,
     ):
@@ -228,11 +229,15 @@ class PushExecutor(LeafSystem):
             if clear:
                 break
             back += APPROACH_STEP
+        # The disc must sweep from there to the contact without crossing the
+        # (estimated) part: a start found beyond another of its edges (past
+        # a notch's side, say) would drive the pusher through it.
+        clear = clear and self._sweep_clear(candidate, touching)
         R = rotation(estimate[2])
         start = estimate[:2] + R @ (touching - back * u)
         end = estimate[:2] + R @ (touching + length * u)
         u_world = R @ u
-        retract = end - RETRACT * u_world
+        retract = end - self.retract_distance * u_world
         contact = estimate[:2] + R @ action.point
         record = dict(
             time=time,
@@ -260,20 +265,46 @@ class PushExecutor(LeafSystem):
             waypoints.append((t, *map(float, b)))
         t += DWELL
         waypoints.append((t, *map(float, corners[-1])))
-        # Close in at travel speed to the sensing margin short of the
-        # estimated contact; from there on, contact may come: push speed.
-        fast = back - self._sensing_margin
+        # Close in at travel speed while the disc clears the whole estimated
+        # part by the sensing margin; from there on contact may come (on the
+        # target edge or another: a notch's side), so: push speed.
+        fast = self._fast_approach(touching - back * u, u, back)
         if fast > 0:
-            slow = estimate[:2] + R @ (touching - self._sensing_margin * u)
+            slow = estimate[:2] + R @ (touching - (back - fast) * u)
             t += max(fast / self._travel_speed, 0.02)
             waypoints.append((t, float(slow[0]), float(slow[1]), low))
-        t += (min(back, self._sensing_margin) + length) / self._push_speed
+        t += (back - fast + length) / self._push_speed
         waypoints.append((t, float(end[0]), float(end[1]), low))
         t += DWELL
         waypoints.append((t, float(end[0]), float(end[1]), low))
-        t += max(RETRACT / self._travel_speed, 0.02)
+        t += max(self.retract_distance / self._travel_speed, 0.02)
         waypoints.append((t, float(retract[0]), float(retract[1]), low))
         return tuple(waypoints), PushRecord(**record, lifted=lifted)
+
+    def _fast_approach(self, start: np.ndarray, u: np.ndarray, back: float) -> float:
+        """How far (m) the disc can move from ``start`` along ``u`` (part
+        frame) while clearing the part by the sensing margin."""
+        steps = np.arange(0.0, back + 1e-12, 0.001)
+        points = start + steps[:, None] * u
+        near = boundary_distance(self._polygon, points) < self._radius + self._sensing_margin
+        if not near.any():
+            return float(back)
+        first = int(np.argmax(near))
+        return float(steps[first - 1]) if first > 0 else 0.0
+
+    def _sweep_clear(self, start: np.ndarray, touching: np.ndarray) -> bool:
+        """The disc moving from ``start`` to ``touching`` (part frame) stays
+        outside the part until it touches it there."""
+        count = max(2, int(np.ceil(np.linalg.norm(touching - start) / 0.001)) + 1)
+        points = start + np.linspace(0.0, 1.0, count)[:, None] * (touching - start)
+        distance = boundary_distance(self._polygon, points)
+        inside = self._polygon.contains(points)
+        return bool(np.all(distance >= self._radius * (1 - 1e-6)) and not inside.any())
+
+    @property
+    def retract_distance(self) -> float:
+        """How far the pusher backs off along the push after it (m)."""
+        return RETRACT + self._sensing_margin
 
     def _reachable(self, point: np.ndarray) -> bool:
         """The pusher, lowered at ``point``, is inside the table's rims and
@@ -289,7 +320,8 @@ class PushExecutor(LeafSystem):
 
     def _clear_path(self, a: np.ndarray, b: np.ndarray, estimate: np.ndarray) -> bool:
         """Whether the pusher can move low from ``a`` to ``b``: every point
-        of the way is reachable and ``clearance`` clear of the estimated part
+        of the way is reachable and clears the estimated part by the sensing
+        margin plus ``clearance`` (the true part may be that far off)
         (the two ends, where the pusher stands by the part, are not tested)."""
         a, b = np.asarray(a[:2]), np.asarray(b[:2])
         count = max(3, int(np.ceil(np.linalg.norm(b - a) / 0.003)) + 1)
@@ -297,6 +329,8 @@ class PushExecutor(LeafSystem):
         local = (points - estimate[:2]) @ rotation(estimate[2])  # into the part frame
         if self._polygon.contains(local).any():
             return False
-        if (boundary_distance(self._polygon, local) < self._radius + self._clearance).any():
+        # The true part may be the sensing error away from the estimate.
+        margin = self._radius + self._sensing_margin + self._clearance
+        if (boundary_distance(self._polygon, local) < margin).any():
             return False
         return all(self._reachable(p) for p in points[:: max(1, count // 20)])
