@@ -1,7 +1,8 @@
 """Benchmark of the Drake world: whole pushing episodes, an external check of
 the simulated physics, and simulation speed.
 
-Prints, as Markdown, three parts (``--parts`` picks some of them):
+Prints, as Markdown, three parts (``--parts`` picks some of them; a fourth,
+``timestep``, runs only when asked):
 
 * ``success``: the paper's two L-shape tasks (``scenarios/l_shape_free_a.yaml``
   and ``l_shape_free_b.yaml``) at the paper's noise (the scenarios' defaults:
@@ -23,6 +24,9 @@ Prints, as Markdown, three parts (``--parts`` picks some of them):
   plant steps of 2, 5 and 10 ms, beside the four published surfaces, their
   mean, and the quasi-static model (``simulate_push`` on
   ``uniform_supports(square, 20)``, as in ``bench_mechanics.py``).
+* ``timestep``: the learned controller's episodes on both L tasks at plant
+  steps of 5 ms (the default) and 10 ms, same seeds: success, pushes, speed,
+  tilt and final error.
 * ``speed``: whole ``l_shape_free_a`` episodes with the learned controller, in
   this one process, one at a time (nothing else of this script runs
   meanwhile), ``--speed-seeds`` seeds, each without and with recording
@@ -455,6 +459,51 @@ def bench_success(seeds: int, workers: int) -> dict:
 # ---------------------------------------------------------------------- main
 
 
+def bench_time_step(seeds: int, workers: int) -> dict:
+    """The learned controller's L-task episodes at plant steps of 5 and 10 ms
+    (the same seeds, so the same feet and noise draws)."""
+    import yaml
+
+    from drake_push.sim.episode import run_episodes
+
+    folder = Path(tempfile.mkdtemp(prefix="bench_sim_dt_"))
+    jobs, keys = [], []
+    for task in L_TASKS:
+        data = yaml.safe_load(scenario_path(task).read_text())
+        for dt in (0.005, 0.01):
+            data.setdefault("physics", {})["plant"] = {"time_step": dt}
+            path = folder / f"{task}_{dt * 1000:g}ms.yaml"
+            path.write_text(yaml.safe_dump(data))
+            for seed in range(seeds):
+                jobs.append((path, "learned", seed))
+                keys.append((task, dt))
+    log(f"time step: {len(jobs)} episodes over {workers} workers")
+    started = time.perf_counter()
+    results = run_episodes(jobs, workers)
+    total = time.perf_counter() - started
+    print(f"## Plant time step on whole episodes (learned controller, {seeds} seeds)\n")
+    print(f"({load()}; {len(jobs)} episodes over {workers} workers in {total:.0f} s)\n")
+    print(
+        "| task | dt | success | pushes (median) | sim/wall (median, 2 workers) "
+        "| part tilt deg (max) | final error mm (median) |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    rows = {}
+    for key, result in zip(keys, results):
+        rows.setdefault(key, []).append(result)
+    for (task, dt), group in rows.items():
+        ok = [r for r in group if "error" not in r]
+        print(
+            f"| {task} | {dt * 1000:g} ms | {sum(r['success'] for r in ok)}/{len(group)} "
+            f"| {median([r['pushes'] for r in ok], '{:.0f}')} "
+            f"| {median([r['real_time_factor'] for r in ok], '{:.2f}')} "
+            f"| {max(r['max_tilt_deg'] for r in ok):.2f} "
+            f"| {median([1000 * r['final_error']['position'] for r in ok])} |"
+        )
+    print()
+    return {"results": results, "total_wall_s": total}
+
+
 def header() -> None:
     import pydrake
 
@@ -486,13 +535,15 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="worker processes (success)")
     parser.add_argument("--speed-seeds", type=int, default=3, help="seeds of the speed part")
     parser.add_argument(
-        "--parts", default="yu,speed,success", help="comma-separated: yu, speed, success"
+        "--parts",
+        default="yu,speed,success",
+        help="comma-separated: yu, speed, success, timestep (not run by default)",
     )
     parser.add_argument("--quick", action="store_true", help="2 seeds, 1 speed seed, Yu at 5 ms")
     parser.add_argument("--json", type=Path, help="write every raw result here")
     args = parser.parse_args()
     parts = {p.strip() for p in args.parts.split(",") if p.strip()}
-    unknown = parts - {"yu", "speed", "success"}
+    unknown = parts - {"yu", "speed", "success", "timestep"}
     if unknown:
         parser.error(f"unknown parts: {', '.join(sorted(unknown))}")
     if args.quick:
@@ -507,6 +558,8 @@ def main() -> None:
         out["speed"] = bench_speed(args.speed_seeds)
     if "success" in parts:
         out["success"] = bench_success(args.seeds, args.workers)
+    if "timestep" in parts:
+        out["timestep"] = bench_time_step(args.seeds, args.workers)
     total = time.perf_counter() - started
     print(f"Whole benchmark: {total:.0f} s wall.")
     log(f"done in {total:.0f} s")
