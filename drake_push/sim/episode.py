@@ -29,6 +29,7 @@ from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
+from drake_push.sim.planner_system import align_angle
 
 #: Random stream of the choice of feet set at each re-sampling.
 SUPPORT_CHANGE_STREAM = 5
@@ -245,7 +246,7 @@ def run_episode(
                 math.floor(t / TRAJECTORY_PERIOD + 1e-6) + 1
             ) * TRAJECTORY_PERIOD
             previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
-            theta = previous + (float(pose[2]) - previous + math.pi) % (2 * math.pi) - math.pi
+            theta = float(align_angle(pose, previous)[2])
             trajectory.append([t, float(pose[0]), float(pose[1]), theta])
             status["max_tilt"] = max(status["max_tilt"], sensor.tilt(sensor_context))
         state = executor.executor_state(executor_context)
@@ -316,7 +317,7 @@ def run_episode(
     previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
     if trajectory and trajectory[-1][0] >= t_end - 1e-12 and len(trajectory) > 1:
         previous = trajectory[-2][3]
-    last_theta = previous + (float(pose[2]) - previous + math.pi) % (2 * math.pi) - math.pi
+    last_theta = float(align_angle(pose, previous)[2])
     if trajectory and trajectory[-1][0] >= t_end - 1e-12:
         trajectory.pop()  # sampled at the very end already: keep one row
     trajectory.append([t_end, float(pose[0]), float(pose[1]), last_theta])
