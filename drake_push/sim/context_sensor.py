@@ -8,6 +8,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_push.planning.cspace import Grid
+from drake_push.sim.world import planar_pose
 
 #: The six orthogonal neighbours of a cell, in the order of the context's bits.
 ORTHOGONAL_NEIGHBOURS = np.array(
@@ -117,10 +118,7 @@ class ContextSensor(LeafSystem):
         )
 
     def true_pose(self, context) -> np.ndarray:
-        X = self.body_poses_input.Eval(context)[self._body]
-        R = X.rotation().matrix()
-        p = X.translation()
-        return np.array([p[0], p[1], np.arctan2(R[1, 0], R[0, 0])])
+        return planar_pose(self.body_poses_input.Eval(context)[self._body])
 
     def tilt(self, context) -> float:
         """Angle (rad) between the part's z axis and the world's: 0 while it
