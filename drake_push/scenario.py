@@ -37,7 +37,18 @@ Optional keys added by this project (all with defaults):
 
 ``run``
     ``max_pushes`` (default 300) and ``max_sim_time`` (s, default 900): the
-    episode's budget.
+    episode's budget; ``max_traps`` (default 5): trap states met before the
+    run gives up.
+
+``context``
+    The local context (``--controller context``): ``neighbourhood``
+    (``orthogonal``: the 6 cells sharing a face, the paper's; ``full``: all
+    26 around; ``deep``: the orthogonal cells one and two cells away, 12),
+    read on its own grid of ``cell_size`` (m, default 0.01) and
+    ``theta_slices`` (default 32); ``orientation_sectors`` (default 1: one
+    rule per context code, as in the paper; more gives the same code at
+    different orientations separate rules); ``trial_samples`` (default 2:
+    trials per action when a rule is learnt).
 
 This module is pure numpy; it imports no pydrake.
 """
@@ -206,6 +217,22 @@ class RunSettings:
 
     max_pushes: int = 300
     max_sim_time: float = 900.0
+    max_traps: int = 5
+
+
+#: Neighbourhoods a context can be read with (see ``drake_push.sim.context_sensor``).
+NEIGHBOURHOODS = ("orthogonal", "full", "deep")
+
+
+@dataclass(frozen=True)
+class ContextSettings:
+    """How the local context is sensed and its rules learnt."""
+
+    neighbourhood: str = "orthogonal"
+    cell_size: float = 0.01
+    theta_slices: int = 32
+    orientation_sectors: int = 1
+    trial_samples: int = 2
 
 
 @dataclass(frozen=True)
@@ -224,6 +251,7 @@ class Scenario:
     pusher: PusherSettings = field(default_factory=PusherSettings)
     noise: NoiseSettings = field(default_factory=NoiseSettings)
     run: RunSettings = field(default_factory=RunSettings)
+    context: ContextSettings = field(default_factory=ContextSettings)
     description: str = ""
     source: str = "<dict>"
 
@@ -251,6 +279,7 @@ _TOP_KEYS = {
     "pusher": False,
     "noise": False,
     "run": False,
+    "context": False,
 }
 
 
@@ -402,6 +431,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     pusher = _dataclass_from(r, "pusher", data.get("pusher") or {}, PusherSettings)
     noise = _dataclass_from(r, "noise", data.get("noise") or {}, NoiseSettings, nonnegative=True)
     run = _dataclass_from(r, "run", data.get("run") or {}, RunSettings)
+    context = _context_settings(r, data.get("context") or {})
 
     scenario = Scenario(
         name=name,
@@ -416,6 +446,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
         pusher=pusher,
         noise=noise,
         run=run,
+        context=context,
         description=description,
         source=source,
     )
@@ -460,6 +491,20 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         if weight < 0:
             r.fail("planner.rotation_weight", f"must be >= 0, got {weight!r}")
     return PlannerSettings(levels=levels, rotation_weight=weight)
+
+
+def _context_settings(r: _Reader, c: Any) -> ContextSettings:
+    r.mapping("context", c, {f: False for f in ContextSettings.__dataclass_fields__})
+    neighbourhood = c.get("neighbourhood", "orthogonal")
+    if neighbourhood not in NEIGHBOURHOODS:
+        r.fail("context.neighbourhood",
+               f"must be one of {', '.join(NEIGHBOURHOODS)}, got {neighbourhood!r}")  # fmt: skip
+    numbers = {k: v for k, v in c.items() if k != "neighbourhood"}
+    settings = _dataclass_from(r, "context", numbers, ContextSettings)
+    if settings.theta_slices < 4:
+        r.fail("context.theta_slices", f"must be >= 4, got {settings.theta_slices!r}")
+    return ContextSettings(neighbourhood, settings.cell_size, settings.theta_slices,
+                           settings.orientation_sectors, settings.trial_samples)  # fmt: skip
 
 
 def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bool = False):

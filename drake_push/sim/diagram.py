@@ -20,15 +20,18 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
+from drake_push.control.context import ContextController, RuleLibrary, part_signature
 from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTROLLER_NAMES, make_controller
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
+from drake_push.planning.cspace import CSpace, build_cspace, make_grid
 from drake_push.planning.planner import Planner, PlanResult
 from drake_push.scenario import Scenario
-from drake_push.sim.context_sensor import ContextSensor
+from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
 from drake_push.sim.planner_system import PlannerSystem
 from drake_push.sim.push_executor import PushExecutor
-from drake_push.sim.switching_controller import SwitchingController
+from drake_push.sim.switching_controller import CONTEXT, SwitchingController
+from drake_push.sim.trials import TrialLearner, TrialWorld
 from drake_push.sim.world import (
     RIM_HEIGHT,
     START_CLEARANCE,
@@ -55,11 +58,16 @@ SENSING_MARGIN_EXTRA = 0.002
 SENSOR_PERIOD = 0.05
 PLANNER_PERIOD = 0.05
 EXECUTOR_PERIOD = 0.01
+#: Every controller name ``make_diagram`` (and ``drake-push run``) takes.
+ALL_CONTROLLERS = CONTROLLER_NAMES + (CONTEXT,)
 
 
-def sample_feet(scenario: Scenario, seed: int, index: int = 0) -> SupportDistribution:
-    """The three support points (part frame) of set ``index`` of episode ``seed``."""
-    words = [int(seed), SUPPORT_STREAM] + ([int(index)] if index else [])
+def sample_feet(
+    scenario: Scenario, seed: int, index: int = 0, stream: int = SUPPORT_STREAM
+) -> SupportDistribution:
+    """The three support points (part frame) of set ``index`` of episode
+    ``seed`` (``stream``: the random stream; trials use their own)."""
+    words = [int(seed), int(stream)] + ([int(index)] if index else [])
     rng = np.random.default_rng(words)
     polygon = scenario.part
     d = sample_three_point_supports(
@@ -87,6 +95,8 @@ class PushingDiagram:
         seed: the episode's seed.
         controller: the default controller's name.
         visualizer: the ``MeshcatVisualizer``, or ``None``.
+        context_cspace: the C-space the local context is read on.
+        learner: the rule learner (``controller="context"`` only).
     """
 
     diagram: Diagram
@@ -98,6 +108,8 @@ class PushingDiagram:
     controller: str
     visualizer: MeshcatVisualizer | None
     meshcat: Meshcat | None
+    context_cspace: CSpace | None = None
+    learner: TrialLearner | None = None
 
     def subsystem(self, name: str):
         return self.diagram.GetSubsystemByName(name)
@@ -162,6 +174,7 @@ def make_diagram(
     first_plan: PlanResult | None = None,
     planner: Planner | None = None,
     table_seed: int = 0,
+    library: RuleLibrary | None = None,
 ) -> PushingDiagram:
     """Builds the pushing system for ``scenario``.
 
@@ -169,7 +182,8 @@ def make_diagram(
         scenario: the task, with its physics, pusher, noise and run settings.
         meshcat: draw (and record) into this Meshcat; the caller makes it.
         controller: the name of the default controller (one of
-            ``handcoded``, ``geometric``, ``learned``, or a key of
+            ``handcoded``, ``geometric``, ``learned``, ``context`` (the
+            local-context switching controller), or a key of
             ``controllers``).
         seed: the episode's seed: support feet, sensing and push noise.
         controllers: controllers by name (default: the one named
@@ -179,18 +193,23 @@ def make_diagram(
         first_plan, planner: a plan already made for this scenario (and its
             planner), to skip planning again.
         table_seed: seeds the learned controller's forward table.
+        library: the context rules known at the start (``context`` only);
+            the run's library, grown by what it learns, is in the switching
+            controller's state.
 
     Raises:
         ValueError: for an unknown controller name.
     """
+    local_context = controller == CONTEXT and controllers is None
     if controllers is None:
-        if controller not in CONTROLLER_NAMES:
+        if controller not in ALL_CONTROLLERS:
             raise ValueError(
-                f"unknown controller {controller!r}; known: {', '.join(CONTROLLER_NAMES)}"
+                f"unknown controller {controller!r}; known: {', '.join(ALL_CONTROLLERS)}"
             )
+        base = "learned" if local_context else controller
         controllers = {
-            controller: make_controller(
-                controller,
+            base: make_controller(
+                base,
                 scenario.part,
                 scenario.physics.friction.pusher_part,
                 scenario.pusher.radius,
@@ -213,17 +232,24 @@ def make_diagram(
         feet = [sample_feet(scenario, seed, index) for index in range(sets)]
     world = add_world(builder, scenario, feet)
     plant = world.plant
-    active = planner.active
+    settings = scenario.context
+    context_cspace = build_cspace(
+        scenario.part,
+        [o.polygon for o in scenario.obstacles],
+        scenario.bounds,
+        make_grid(scenario.bounds, settings.cell_size, settings.theta_slices, scenario.goal),
+    )
     sensor = builder.AddNamedSystem(
         "context_sensor",
         ContextSensor(
             int(world.part_body.index()),
-            active.cspace.free,
-            active.grid,
+            context_cspace.free,
+            context_cspace.grid,
             seed,
             scenario.noise.position,
             scenario.noise.angle,
             SENSOR_PERIOD,
+            NEIGHBOURHOODS[settings.neighbourhood],
         ),
     )
     planner_system = builder.AddNamedSystem(
@@ -235,14 +261,8 @@ def make_diagram(
             tolerance=scenario.tolerance.position,
         ),
     )
-    switching = builder.AddNamedSystem(
-        "switching_controller",
-        SwitchingController(
-            controllers, controller, seed, rules, EXECUTOR_PERIOD, sensor.context_output.size()
-        ),
-    )
     handles = PushingDiagram(
-        None, world, scenario, first_plan, planner, seed, controller, None, meshcat
+        None, world, scenario, first_plan, planner, seed, controller, None, meshcat, context_cspace
     )  # type: ignore[arg-type]
     executor = builder.AddNamedSystem(
         "push_executor",
@@ -262,6 +282,28 @@ def make_diagram(
             sensing_margin=scenario.noise.position + SENSING_MARGIN_EXTRA,
         ),
     )
+    context_controller = learner = None
+    if local_context:
+        free = controllers["learned"]
+        mu, radius = scenario.physics.friction.pusher_part, scenario.pusher.radius
+        context_controller = ContextController(
+            free, part_signature(scenario.part, mu, radius), settings.neighbourhood,
+            settings.orientation_sectors,
+        )  # fmt: skip
+        learner = TrialLearner(
+            TrialWorld(scenario, settings.trial_samples, seed, PUSH_HEIGHT),
+            free.table.actions, executor, handles.lift_height, mu, radius,
+        )  # fmt: skip
+        handles.learner = learner
+    switching = builder.AddNamedSystem(
+        "switching_controller",
+        SwitchingController(
+            controllers, controller, seed, rules, EXECUTOR_PERIOD, sensor.context_output.size(),
+            context_controller, learner, library,
+        ),  # fmt: skip
+    )
+    if local_context:
+        builder.Connect(executor.executor_state_output, switching.executor_state_input)
     builder.Connect(plant.get_body_poses_output_port(), sensor.body_poses_input)
     builder.Connect(sensor.estimated_pose_output, planner_system.estimated_pose_input)
     builder.Connect(sensor.estimated_pose_output, switching.estimated_pose_input)

@@ -48,6 +48,8 @@ class PushRecord:
             ten approach lengths): nothing was done, for 0.1 s. It still
             counts as a push (an attempt) against the budget.
         lifted: the pusher lifted clear to reach the approach point.
+        rule: the context rule that chose it (local-context controller).
+        predicted_trap: that rule predicted no push would make progress.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -64,6 +66,8 @@ class PushRecord:
     direction: tuple[float, float]
     blocked: bool = False
     lifted: bool = False
+    rule: str = ""
+    predicted_trap: bool = False
 
 
 @dataclass(frozen=True)
@@ -244,6 +248,8 @@ class PushExecutor(LeafSystem):
             action=action,
             controller=command.controller,
             context=command.context,
+            rule=command.rule,
+            predicted_trap=command.predicted_trap,
             pose_estimate=tuple(map(float, estimate)),
             direction_error=float(error),
             contact_point=(float(contact[0]), float(contact[1])),

@@ -3,7 +3,7 @@ context and the current segment, and emits the next push."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,6 +11,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from drake_push.control.actions import Action
+from drake_push.control.context import ContextController, ContextKey, ContextRule, RuleLibrary
 from drake_push.control.controllers import Controller
 from drake_push.planning.types import Segment
 from drake_push.sim.context_sensor import context_code
@@ -18,6 +19,8 @@ from drake_push.sim.planner_system import align_angle
 
 #: Random stream of the controllers' own choices.
 CONTROLLER_STREAM = 4
+#: The name of the local-context controller.
+CONTEXT = "context"
 
 
 @dataclass(frozen=True)
@@ -30,6 +33,10 @@ class PushCommand:
             segment); the executor places the pusher by it.
         controller: the name of the controller that chose it.
         context: the local context code it was chosen in.
+        rule: the context rule used (``str(ContextKey)``; empty for the
+            free-space controllers).
+        predicted_trap: the context controller predicts that no available
+            push makes progress here.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -40,27 +47,46 @@ class PushCommand:
     pose_estimate: tuple[float, float, float]
     controller: str = ""
     context: int = 0
+    rule: str = ""
+    predicted_trap: bool = False
 
 
 class SwitchingController(LeafSystem):
     """Chooses a controller by local context and emits its push.
 
-    ``rules`` maps a context code (:func:`context_code`) to the name of a
-    controller in ``controllers``; contexts without a rule use ``default``.
-    In free space all contexts share one controller; the local-context
-    method gives each context its own.
+    Two modes:
+
+    * **Fixed rules** (the free-space controllers): ``rules`` maps a context
+      code (:func:`context_code`) to the name of a controller in
+      ``controllers``; contexts without a rule use ``default``.
+    * **Local context** (``context_controller`` given; the paper's method):
+      each context (code, and orientation sector if asked for) has its own
+      rule, a forward table, in the rule library held in this system's
+      state. ``find_control`` looks the context's rule up; when there is
+      none, ``learn_rule`` (the ``learner``) builds one from trials, once,
+      and the library grows. The all-free context uses the free-space table.
 
     Ports:
         input ``estimated_pose``: ``(x, y, theta)``.
         input ``segment``: the planner's current :class:`Segment` (abstract).
         input ``context``: the local context bits.
+        input ``executor_state``: the executor's state (abstract; local
+            context mode only): rules are learnt only for contexts met when
+            the executor is idle and about to ask for a push.
         output ``push_command``: a :class:`PushCommand` (abstract), computed
-            when the executor asks for it (pull-driven).
+            when the executor asks for it (pull-driven). In local-context
+            mode it is empty (``action=None``: the executor waits one period)
+            while the context's rule is still to be learnt.
+        output ``rule_library`` (local-context mode): the
+            :class:`RuleLibrary` (abstract).
 
-    State: none. The controllers are stateless (``act(estimate, segment,
-    rng)``); their randomness comes from ``default_rng([seed, 4, k])`` with
-    ``k`` the time in steps of ``period``, so a command is a pure function of
-    its inputs and the time.
+    State: none in fixed-rule mode. In local-context mode one abstract
+    :class:`RuleLibrary`, changed by a periodic unrestricted update every
+    ``period`` seconds, offset by half a period from the executor's ticks so
+    that a rule learnt for the sensed context is there when the executor
+    next asks. The controllers' randomness comes from ``default_rng([seed,
+    4, k])`` with ``k`` the time in steps of ``period``, so a command is a
+    pure function of its inputs, the library and the time.
     """
 
     def __init__(
@@ -71,51 +97,110 @@ class SwitchingController(LeafSystem):
         rules: Mapping[int, str] | None = None,
         period: float = 0.05,
         context_size: int = 6,
+        context_controller: ContextController | None = None,
+        learner: Callable[[ContextKey, np.ndarray], ContextRule] | None = None,
+        library: RuleLibrary | None = None,
     ):
         super().__init__()
-        if default not in controllers:
+        self._context_controller = context_controller
+        if context_controller is not None:
+            if learner is None:
+                raise ValueError("the local-context controller needs a learner")
+            default = CONTEXT
+        elif default not in controllers:
             raise ValueError(f"default controller {default!r} is not among {sorted(controllers)}")
         self._controllers = dict(controllers)
         self._default = default
         self._rules = dict(rules or {})
         self._seed = int(seed)
         self._period = float(period)
+        self._learner = learner
         self.estimated_pose_input = self.DeclareVectorInputPort("estimated_pose", 3)
         self.segment_input = self.DeclareAbstractInputPort(
             "segment", AbstractValue.Make(Segment((0.0,) * 3, (0.0,) * 3))
         )
         self.context_input = self.DeclareVectorInputPort("context", context_size)
+        prerequisites = {
+            self.time_ticket(),
+            self.estimated_pose_input.ticket(),
+            self.segment_input.ticket(),
+            self.context_input.ticket(),
+        }
+        self._library_state = None
+        if context_controller is not None:
+            from drake_push.sim.push_executor import ExecutorState  # (it imports this module)
+
+            self.executor_state_input = self.DeclareAbstractInputPort(
+                "executor_state", AbstractValue.Make(ExecutorState(((0.0, 0.0, 0.0, 0.0),)))
+            )
+            self._initial_library = library or RuleLibrary()
+            self._library_state = self.DeclareAbstractState(
+                AbstractValue.Make(self._initial_library)
+            )
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period, period / 2, self._learn)
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+            self.rule_library_output = self.DeclareStateOutputPort(
+                "rule_library", self._library_state
+            )
+            prerequisites.add(self.abstract_state_ticket(self._library_state))
         self.push_command_output = self.DeclareAbstractOutputPort(
             "push_command",
             lambda: AbstractValue.Make(PushCommand(None, (0.0, 0.0, 0.0))),
             self._calc_command,
-            prerequisites_of_calc={
-                self.time_ticket(),
-                self.estimated_pose_input.ticket(),
-                self.segment_input.ticket(),
-                self.context_input.ticket(),
-            },
+            prerequisites_of_calc=prerequisites,
         )
 
     @property
     def controller_names(self) -> tuple[str, ...]:
-        return tuple(self._controllers)
+        return (CONTEXT,) if self._context_controller is not None else tuple(self._controllers)
+
+    @property
+    def initial_library(self) -> RuleLibrary | None:
+        """The rules known at the start (local-context mode)."""
+        return self._initial_library if self._library_state is not None else None
+
+    @property
+    def context_controller(self) -> ContextController | None:
+        return self._context_controller
+
+    def library(self, context) -> RuleLibrary:
+        """The rule library in ``context`` (local-context mode)."""
+        return context.get_abstract_state(self._library_state).get_value()
 
     def choose(self, context_bits: np.ndarray) -> str:
-        """The controller's name for a context."""
+        """The controller's name for a context (fixed-rule mode)."""
+        if self._context_controller is not None:
+            return CONTEXT
         return self._rules.get(context_code(context_bits), self._default)
 
+    def context_key(self, estimate: np.ndarray, context_bits: np.ndarray) -> ContextKey:
+        return self._context_controller.key(context_code(context_bits), float(estimate[2]))
+
     def command(
-        self, estimate: np.ndarray, segment: Segment, context_bits: np.ndarray, time: float
+        self,
+        estimate: np.ndarray,
+        segment: Segment,
+        context_bits: np.ndarray,
+        time: float,
+        library: RuleLibrary | None = None,
     ) -> PushCommand:
         """The command for these inputs (what the output port holds)."""
-        name = self.choose(context_bits)
         pose = align_angle(estimate, segment.start[2])
+        code = context_code(context_bits)
+        if self._context_controller is not None:
+            key = self.context_key(estimate, context_bits)
+            library = library or RuleLibrary()
+            if self._context_controller.needs_rule(library, key):
+                return PushCommand(None, tuple(map(float, pose)), CONTEXT, code, str(key))
+            decision = self._context_controller.decide(library, key, pose, segment)
+            return PushCommand(decision.action, tuple(map(float, pose)), CONTEXT, code,
+                               str(key), decision.predicted_trap)  # fmt: skip
+        name = self.choose(context_bits)
         rng = np.random.default_rng(
             [self._seed, CONTROLLER_STREAM, int(round(time / self._period))]
         )
         action = self._controllers[name].act(pose, segment, rng)
-        return PushCommand(action, tuple(map(float, pose)), name, context_code(context_bits))
+        return PushCommand(action, tuple(map(float, pose)), name, code)
 
     def _calc_command(self, context, output) -> None:
         output.set_value(
@@ -124,5 +209,23 @@ class SwitchingController(LeafSystem):
                 self.segment_input.Eval(context),
                 self.context_input.Eval(context),
                 context.get_time(),
+                self.library(context) if self._library_state is not None else None,
             )
         )
+
+    def _initialize(self, context, state) -> None:
+        state.get_mutable_abstract_state(self._library_state).set_value(self._initial_library)
+
+    def _learn(self, context, state) -> None:
+        """``learn_rule`` for the sensed context if it has no rule and the
+        executor is about to ask for a push."""
+        executor = self.executor_state_input.Eval(context)
+        if context.get_time() < executor.end_time - self._period / 2:
+            return  # a push is under way: contexts met mid-push are not acted in
+        estimate = self.estimated_pose_input.Eval(context)
+        key = self.context_key(estimate, self.context_input.Eval(context))
+        library = self.library(context)
+        if not self._context_controller.needs_rule(library, key):
+            return
+        rule = self._learner(key, np.array(estimate, dtype=np.float64))
+        state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
