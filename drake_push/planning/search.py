@@ -111,6 +111,26 @@ def seed(source, g, key, parent, state, heap, pos, heap_size):
 
 
 @numba.njit(cache=True)
+def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
+    """Opens several source cells at once, each at its own initial distance:
+    the search then runs from a virtual source joined to each by an edge of
+    that cost, so closed cells hold the least (initial cost + grid distance)
+    over the sources. ``sources`` must be distinct free cells."""
+    heap_size[0] = 0
+    for m in range(sources.shape[0]):
+        c = sources[m]
+        g[c] = costs[m]
+        key[c] = costs[m]
+        parent[c] = c
+        state[c] = OPEN
+        p = heap_size[0]
+        heap[p] = c
+        pos[c] = p
+        heap_size[0] = p + 1
+        _sift_up(heap, pos, key, p)
+
+
+@numba.njit(cache=True)
 def run(
     free, shape, offsets, cost, target, g, key, parent, state, heap, pos, heap_size, s, wd, counters
 ):
@@ -287,7 +307,8 @@ def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
 
 
 class GridSearch:
-    """A resumable A* from one source cell over a grid's free cells.
+    """A resumable A* from one source cell (or several, each with an initial
+    distance) over a grid's free cells.
 
     Holds the search's arrays (distances, parents, the indexed open list);
     :meth:`reach` closes a target cell, resuming where the last call stopped
@@ -299,10 +320,15 @@ class GridSearch:
         free: flat (nx * ny * n_theta,) bool, True where a cell is free.
         shape: (nx, ny, n_theta).
         cell_size: m; dtheta: rad; rotation_weight: m/rad (the metric).
-        source: flat index of the source cell (must be free).
+        source: flat index of the source cell (must be free), or an array of
+            distinct source cells.
+        source_cost: with an array of sources, each one's initial distance
+            (default 0). The heuristic stays consistent, so closed cells
+            still hold exact distances: the least initial distance plus grid
+            distance over the sources; parent walks end at a source.
     """
 
-    def __init__(self, free, shape, cell_size, dtheta, rotation_weight, source):
+    def __init__(self, free, shape, cell_size, dtheta, rotation_weight, source, source_cost=None):
         n = int(np.prod(shape))
         self.free = free
         self.shape = np.asarray(shape, dtype=np.int64)
@@ -321,16 +347,37 @@ class GridSearch:
         self.heap_size = np.zeros(1, dtype=np.int64)
         self.counters = np.zeros(1, dtype=np.int64)
         self.target = -2  # no target keyed yet
-        seed(
-            source,
-            self.distance,
-            self.key,
-            self.parent,
-            self.state,
-            self.heap,
-            self.pos,
-            self.heap_size,
-        )
+        if np.ndim(source) == 0:
+            seed(
+                int(source),
+                self.distance,
+                self.key,
+                self.parent,
+                self.state,
+                self.heap,
+                self.pos,
+                self.heap_size,
+            )
+        else:
+            sources = np.asarray(source, dtype=np.int64)
+            costs = (
+                np.zeros(len(sources))
+                if source_cost is None
+                else np.asarray(source_cost, dtype=np.float64)
+            )
+            if len(sources) == 0 or len(costs) != len(sources):
+                raise ValueError("give at least one source and one cost per source")
+            seed_many(
+                sources,
+                costs,
+                self.distance,
+                self.key,
+                self.parent,
+                self.state,
+                self.heap,
+                self.pos,
+                self.heap_size,
+            )
 
     @property
     def expansions(self) -> int:
