@@ -11,6 +11,14 @@ The path metric is translation plus ``rotation_weight`` (m/rad) times the
 absolute rotation. Paths are the search's cell path shortened by straight
 shortcuts that an exact voxel traversal proves free; each straight run is a
 :class:`~drake_push.planning.types.Segment`.
+
+A free cell is free over its whole extent, so a start or goal *touching* an
+obstacle (a block slid against a wall, a peg at the bottom of its slot, a
+re-plan from a part in contact) usually sits in a blocked cell. Such a pose
+is *connected*: one straight segment, checked by the exact
+:class:`~drake_push.planning.collision.CollisionChecker`, joins it to a free
+cell nearby (within :data:`CONNECT_CELLS` cells and :data:`CONNECT_SLICES`
+slices). A connection never crosses an obstacle, so it never invents a path.
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_push.planning import search
+from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import CSpace, Grid, build_cspace, build_surely_blocked, make_grid
 from drake_push.planning.types import Segment
 from drake_push.scenario import Scenario
@@ -30,6 +39,18 @@ from drake_push.scenario import Scenario
 PRECHECK_CELLS = 200_000
 #: The largest grid a level may have (about 40 bytes of memory a cell).
 MAX_CELLS = 60_000_000
+#: How far a connection from a pose in a blocked cell may reach: cells
+#: either side in x and y ...
+CONNECT_CELLS = 3
+#: ... and theta slices either side.
+CONNECT_SLICES = 2
+#: How deep (m) a start pose may penetrate an obstacle and still be
+#: connected: the paper's sensing error (1 cm), since a re-plan starts from
+#: a noisy estimate of a part that may be in contact. Deeper, the estimate is
+#: not of a part in contact, and the pose gets no plan.
+START_PENETRATION = 0.01
+#: Connections checked at a time: the nearest usually connects.
+CONNECT_BATCH = 8
 
 
 class GridTooLargeError(ValueError):
@@ -65,8 +86,16 @@ class PlanResult:
             at this resolution), proven on an inner C-space.
         reason: why there is no path: ``"start_blocked"`` or
             ``"goal_blocked"`` (that pose's cell is blocked at this
-            resolution), ``"unreachable"`` (the search ran out of cells),
-            ``"proven"``; empty when feasible.
+            resolution and no free cell nearby connects to it),
+            ``"unreachable"`` (the search ran out of cells), ``"proven"``;
+            empty when feasible.
+        start_connected: the start's cell is blocked; the first segment is
+            its connection to a free cell (checked by the exact collision
+            checker, not the grid; it may start inside an obstacle when the
+            start itself penetrates one, see :data:`START_PENETRATION`).
+        goal_connected: the goal's cell is blocked; the last segment is the
+            connection from a free cell to the exact goal, collision-free by
+            the exact checker.
     """
 
     feasible: bool
@@ -84,6 +113,8 @@ class PlanResult:
     jit_load_s: float = 0.0
     proven_infeasible: bool = False
     reason: str = ""
+    start_connected: bool = False
+    goal_connected: bool = False
 
     @property
     def translation(self) -> float:
@@ -108,6 +139,7 @@ class PlanResult:
             "path": self.path.tolist(),
             "segments": [s.to_dict() for s in self.segments],
             "cell_path": self.cell_path.tolist(),
+            "connections": {"start": self.start_connected, "goal": self.goal_connected},
             "length": self.length if self.feasible else None,
             "translation_m": self.translation if self.feasible else None,
             "rotation_rad": self.rotation if self.feasible else None,
@@ -126,6 +158,23 @@ class PlanResult:
 
 class GridPlanner:
     """One grid level: the C-space and a resumable search from the goal.
+
+    When the goal's cell is blocked, the search starts instead from every
+    free cell nearby whose straight segment to the goal is collision-free
+    (exact checker), each at an initial distance equal to that segment's
+    length. Seeding them all, rather than the nearest one, keeps the
+    navigation function exact: every closed cell holds the least, over the
+    connecting cells, of grid distance plus connection, so a part arriving
+    from any side ends at the connection on that side instead of detouring
+    to the one nearest the goal.
+
+    Attributes:
+        goal_free: the goal's own cell is free.
+        goal_connected: it is not, and the search starts from connecting
+            cells (:attr:`goal_sources`) instead.
+        goal_sources: flat indices of the cells the search starts from;
+            goal_source_costs: their connection lengths (0 for a free goal
+            cell).
 
     Args:
         scenario: the task (part, obstacles, bounds, goal).
@@ -159,10 +208,15 @@ class GridPlanner:
         self.search_s = 0.0
         self._free = self.cspace.free.reshape(-1)
         self._shape = np.array(grid.shape, dtype=np.int64)
+        self._checker = CollisionChecker.from_scenario(scenario)
         goal_cell = grid.cell_of(scenario.goal)
         self.goal_free = goal_cell is not None and bool(self.cspace.free[goal_cell])
-        self._search = (
-            search.GridSearch(
+        self.goal_connected = False
+        self._search = None
+        if self.goal_free:
+            self.goal_sources = np.array([grid.flat(goal_cell)], dtype=np.int64)
+            self.goal_source_costs = np.zeros(1)
+            self._search = search.GridSearch(
                 self._free,
                 grid.shape,
                 grid.cell_size,
@@ -170,9 +224,21 @@ class GridPlanner:
                 self.rotation_weight,
                 grid.flat(goal_cell),
             )
-            if self.goal_free
-            else None
-        )
+        else:
+            flat, centres, lengths = self._nearby_free(scenario.goal)
+            usable = _segments_clear(self._checker, scenario.goal, centres, floor=0.0)
+            self.goal_sources, self.goal_source_costs = flat[usable], lengths[usable]
+            if len(self.goal_sources):
+                self.goal_connected = True
+                self._search = search.GridSearch(
+                    self._free,
+                    grid.shape,
+                    grid.cell_size,
+                    grid.dtheta,
+                    self.rotation_weight,
+                    self.goal_sources,
+                    self.goal_source_costs,
+                )
 
     @property
     def grid(self) -> Grid:
@@ -220,22 +286,86 @@ class GridPlanner:
         return float((self._search.state == search.CLOSED).sum() / max(1, self._free.sum()))
 
     def distance_to_goal(self, pose: Sequence[float]) -> float:
-        """Grid distance from the pose's cell to the goal (inf if none)."""
-        cell = self._reach(pose)
-        return float(self._search.distance[cell]) if cell is not None else np.inf
-
-    def _reach(self, pose: Sequence[float]) -> int | None:
-        """Closes the pose's cell in the search; its flat index, or None when
-        the cell is blocked or cannot reach the goal."""
+        """Grid distance from the pose's cell to the goal; for a pose in a
+        blocked cell (a part in contact), its connection's length plus the
+        connecting cell's distance (see :meth:`start_connection`). Inf if
+        there is no path."""
+        if self._search is None:
+            return np.inf
         cell = self.grid.cell_of(pose)
-        if cell is None or self._search is None or not self.cspace.free[cell]:
-            return None
-        target = self.grid.flat(cell)
+        if cell is not None and self.cspace.free[cell]:
+            target = self.grid.flat(cell)
+            return float(self._search.distance[target]) if self._reach(target) else np.inf
+        connection = self.start_connection(pose)
+        return connection[1] if connection is not None else np.inf
+
+    def _reach(self, target: int) -> bool:
+        """Closes the free cell ``target`` (flat index) in the search; False
+        when it cannot reach the goal."""
         if not self._search.closed(target):
             started = time.perf_counter()
             self._search.reach(target)
             self.search_s += time.perf_counter() - started
-        return target if self._search.closed(target) else None
+        return self._search.closed(target)
+
+    def _nearby_free(self, pose: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The free cells near ``pose`` (see :func:`_nearby_cells`): flat
+        indices, centres (theta unwrapped to the pose's) and metric
+        distances to the pose, ordered by distance, then index."""
+        _, flat, centres, lengths = _nearby_cells(self.grid, pose, self.rotation_weight)
+        free = self._free[flat]
+        return flat[free], centres[free], lengths[free]
+
+    def start_connection(self, pose: Sequence[float]) -> tuple[int, float, np.ndarray] | None:
+        """How a pose whose cell is blocked joins the navigation function.
+
+        Among the free cells near the pose that reach the goal and whose
+        straight segment from the pose is acceptable (collision-free by the
+        exact checker when the pose is; when the pose penetrates by at most
+        :data:`START_PENETRATION`, never deeper than the pose), the one least
+        in connection length plus its distance to the goal; ties go to the
+        lower cell index. Candidates are tried in order of a lower bound on
+        that sum (the sum itself for cells already closed), and the search
+        is resumed only for those that could still win; the result is the
+        same minimum whatever the search had explored, so once the search is
+        complete, the answer is a pure function of the pose.
+
+        Returns:
+            (flat index of the cell, connection length + its distance, the
+            cell's centre with theta unwrapped to the pose's), or None.
+        """
+        if self._search is None:
+            return None
+        pose = np.asarray(pose, dtype=np.float64)
+        flat, centres, lengths = self._nearby_free(pose)
+        if not len(flat):
+            return None
+        floor = _connection_floor(self._checker, pose, START_PENETRATION)
+        if floor is None:
+            return None
+        # Each candidate's sum where its distance is known (closed cells),
+        # else a lower bound on it: the metric distance from its centre to
+        # the goal (grid paths are never shorter, connections included).
+        bound = lengths + _metric(centres, self.scenario.goal, self.rotation_weight)
+        closed = self._search.state[flat] == search.CLOSED
+        bound[closed] = lengths[closed] + self._search.distance[flat[closed]]
+        order = np.lexsort((flat, bound))
+        usable = np.zeros(len(flat), dtype=np.bool_)
+        checked = 0  # candidates (in that order) whose segment has been checked
+        best = None
+        for rank, m in enumerate(order):
+            if best is not None and bound[m] > best[1] + 1e-12:
+                break  # no later candidate can beat the best one
+            if rank >= checked:  # a few at a time: most queries need only the first
+                batch = order[checked : checked + CONNECT_BATCH]
+                usable[batch] = _segments_clear(self._checker, pose, centres[batch], floor)
+                checked += len(batch)
+            if not usable[m] or not self._reach(int(flat[m])):
+                continue
+            total = float(lengths[m] + self._search.distance[flat[m]])
+            if best is None or (total, flat[m]) < (best[1], best[0]):
+                best = (int(flat[m]), total, centres[m])
+        return best
 
     def plan_from(self, pose: Sequence[float]) -> PlanResult:
         """The path from ``pose`` to the goal on this grid.
@@ -248,21 +378,32 @@ class GridPlanner:
         g = self.grid
         search_before = self.search_s
         cell = g.cell_of(pose)
-        if not self.goal_free:
+        if self._search is None:
             return self._none(
-                "the goal's cell is blocked at this resolution", search_before, "goal_blocked"
-            )
-        if cell is None or not self.cspace.free[cell]:
-            return self._none(
-                "the start's cell is blocked at this resolution", search_before, "start_blocked"
-            )
-        target = self._reach(pose)
-        if target is None:
-            return self._none(
-                "no collision-free path at this resolution: the search from the goal "
-                f"exhausted its {self.expansions} reachable cells",
+                "the goal's cell is blocked at this resolution and no free cell nearby "
+                "connects to the goal",
                 search_before,
+                "goal_blocked",
             )
+        start_connected = cell is None or not self.cspace.free[cell]
+        if start_connected:
+            connection = self.start_connection(pose)
+            if connection is None:
+                return self._none(
+                    "the start's cell is blocked at this resolution and no free cell nearby "
+                    "that reaches the goal connects to it",
+                    search_before,
+                    "start_blocked",
+                )
+            target = connection[0]
+        else:
+            target = g.flat(cell)
+            if not self._reach(target):
+                return self._none(
+                    "no collision-free path at this resolution: the search from the goal "
+                    f"exhausted its {self.expansions} reachable cells",
+                    search_before,
+                )
         started = time.perf_counter()
         cells = self._search.path(target)
         count = len(cells)
@@ -280,10 +421,26 @@ class GridPlanner:
         theta[2:] = theta[1] + np.cumsum(dk) * g.dtheta
         points = np.concatenate([pose[None, :2], centres[:, :2]])
         points = np.column_stack([points, theta])
-        path = self._shorten(points)
+        if start_connected:
+            # The grid knows nothing of the connection: shorten from its cell.
+            path = np.concatenate([pose[None], self._shorten(points[1:])])
+        else:
+            path = self._shorten(points)
         if len(path) > 1 and np.allclose(path[0], path[1]):
             path = path[1:]
+        if self.goal_connected:
+            goal = self.scenario.goal
+            # The goal's own angle, on the turn nearest the path's (exact, so
+            # that the plan ends where asked, not a rounding error away).
+            turn = 2 * np.pi * np.round((path[-1, 2] - goal[2]) / (2 * np.pi))
+            end = np.array([goal[0], goal[1], goal[2] + turn])
+            path = np.concatenate([path, end[None]])
         self.search_s += time.perf_counter() - started
+        connected = [
+            name
+            for name, flag in (("start", start_connected), ("goal", self.goal_connected))
+            if flag
+        ]
         segments = tuple(
             Segment(tuple(map(float, a)), tuple(map(float, b))) for a, b in zip(path[:-1], path[1:])
         )
@@ -299,7 +456,10 @@ class GridPlanner:
             search_s=self.search_s - search_before,
             expansions=self.expansions,
             message=f"path of {len(segments)} segment{'s' if len(segments) != 1 else ''} on a {g.cell_size * 1000:g} mm / "
-            f"{g.shape[2]}-slice grid",
+            f"{g.shape[2]}-slice grid"
+            + (f" ({' and '.join(connected)} connected to a free cell)" if connected else ""),
+            start_connected=start_connected,
+            goal_connected=self.goal_connected,
         )
 
     def _shorten(self, points: np.ndarray, passes: int = 4) -> np.ndarray:
@@ -383,6 +543,12 @@ def warm_up() -> float:
     planner = GridPlanner(tiny, 0.02, 8)
     planner.plan_from(tiny.start)
     planner.complete()
+    # A goal in a blocked cell seeds the search from several cells.
+    sources = np.flatnonzero(planner._free)[:2]
+    g = planner.grid
+    search.GridSearch(
+        planner._free, g.shape, g.cell_size, g.dtheta, 0.1, sources, np.zeros(2)
+    ).complete()
     _WARM = True
     return time.perf_counter() - started
 
@@ -392,18 +558,127 @@ def _metric_length(path: np.ndarray, rotation_weight: float) -> float:
     return float(np.hypot(d[:, 0], d[:, 1]).sum() + rotation_weight * np.abs(d[:, 2]).sum())
 
 
-def _cell_free(scenario: Scenario, grid: Grid, pose: Sequence[float]) -> bool:
-    """Whether the pose's cell of ``grid`` is free, without building the
-    whole C-space: the same test on a grid of that one cell column."""
-    cell = grid.cell_of(pose)
-    if cell is None:
-        return False
-    centre = grid.centre(cell)
-    column = Grid(centre[0], centre[1], grid.theta0, grid.cell_size, (1, 1, grid.shape[2]))
-    cspace = build_cspace(
-        scenario.part, [o.polygon for o in scenario.obstacles], scenario.bounds, column
+def _metric(poses: np.ndarray, pose: Sequence[float], rotation_weight: float) -> np.ndarray:
+    """(M,) the planner's metric from each of ``poses`` (M, 3) to ``pose``."""
+    d = np.asarray(poses, dtype=np.float64) - np.asarray(pose, dtype=np.float64)
+    return np.hypot(d[:, 0], d[:, 1]) + rotation_weight * np.abs(wrap_angle(d[:, 2]))
+
+
+def _nearby_cells(
+    grid: Grid, pose: Sequence[float], rotation_weight: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The cells a pose may connect to: within :data:`CONNECT_CELLS` cells in
+    x and y and :data:`CONNECT_SLICES` slices (fewer on a grid too coarse
+    to hold that many distinct ones) of the pose's cell, on the grid.
+
+    Returns:
+        (M, 3) cell indices, (M,) flat indices, (M, 3) centres with theta
+        unwrapped to the nearest turn of the pose's, and (M,) metric
+        distances from the pose; ordered by distance, then flat index.
+    """
+    s, (nx, ny, nk) = grid.cell_size, grid.shape
+    i = int(np.floor((pose[0] - grid.x0) / s + 0.5))
+    j = int(np.floor((pose[1] - grid.y0) / s + 0.5))
+    k = int(np.floor((pose[2] - grid.theta0) / grid.dtheta + 0.5))
+    r, q = CONNECT_CELLS, min(CONNECT_SLICES, (nk - 1) // 2)
+    di, dj, dk = (
+        a.ravel()
+        for a in np.meshgrid(
+            np.arange(-r, r + 1), np.arange(-r, r + 1), np.arange(-q, q + 1), indexing="ij"
+        )
     )
-    return bool(cspace.free[0, 0, cell[2]])
+    ci, cj, ck = i + di, j + dj, (k + dk) % nk
+    inside = (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny)
+    ci, cj, ck = ci[inside], cj[inside], ck[inside]
+    theta = grid.theta0 + ck * grid.dtheta
+    centres = np.column_stack(
+        [grid.x0 + ci * s, grid.y0 + cj * s, pose[2] + wrap_angle(theta - pose[2])]
+    )
+    flat = (ci * ny + cj) * nk + ck
+    lengths = _metric(centres, pose, rotation_weight)
+    order = np.lexsort((flat, lengths))
+    return (
+        np.column_stack([ci, cj, ck])[order],
+        flat[order],
+        centres[order],
+        lengths[order],
+    )
+
+
+def _connection_floor(
+    checker: CollisionChecker, pose: Sequence[float], penetration: float
+) -> float | None:
+    """The least clearance a connection from ``pose`` may pass through.
+
+    A collision-free pose needs a collision-free segment (floor 0). A pose
+    that penetrates by at most ``penetration`` (a noisy estimate of a part
+    in contact) needs a segment that never goes deeper than the pose itself
+    (floor: its own clearance), so that a connection backs out of contact
+    and never crosses an obstacle. A deeper pose connects nowhere (None).
+    """
+    own = float(checker.clearance(pose)[0])
+    if own < -penetration:
+        return None
+    return min(own, 0.0)
+
+
+def _segments_clear(
+    checker: CollisionChecker, pose: Sequence[float], centres: np.ndarray, floor: float
+) -> np.ndarray:
+    """(M,) whether the straight segment from ``pose`` to each of ``centres``
+    keeps a clearance of at least ``floor``, sampled as
+    :meth:`CollisionChecker.path_in_collision` samples it (no point of the
+    part moves more than 1 mm between samples; see :func:`densify`)."""
+    if not len(centres):
+        return np.zeros(0, dtype=np.bool_)
+    pose = np.asarray(pose, dtype=np.float64)
+    d = np.asarray(centres, dtype=np.float64) - pose
+    travel = np.hypot(d[:, 0], d[:, 1]) + checker.part.bounding_radius * np.abs(d[:, 2])
+    pieces = np.maximum(1, np.ceil(travel / 1e-3)).astype(np.int64)
+    # The samples densify(np.stack([pose, centre]), radius, 1e-3) takes, all
+    # segments at once: the pose, then pieces[m] equal steps.
+    counts = pieces + 1
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    segment = np.repeat(np.arange(len(d)), counts)
+    step = np.arange(counts.sum()) - starts[segment]
+    samples = pose + (step / pieces[segment])[:, None] * d[segment]
+    return np.minimum.reduceat(checker.clearance(samples), starts) >= floor
+
+
+def _cell_free_or_connected(
+    scenario: Scenario,
+    grid: Grid,
+    pose: Sequence[float],
+    rotation_weight: float,
+    penetration: float,
+) -> bool:
+    """Whether a plan on ``grid`` may start or end at ``pose`` (its cell is
+    free, or a free cell nearby connects to it; reaching the goal is not
+    checked), without building the whole C-space: the same tests on a grid
+    of just those cells."""
+    obstacles = [o.polygon for o in scenario.obstacles]
+    s, nk = grid.cell_size, grid.shape[2]
+    cell = grid.cell_of(pose)
+    if cell is not None:
+        centre = grid.centre(cell)
+        column = Grid(centre[0], centre[1], grid.theta0, s, (1, 1, nk))
+        if build_cspace(scenario.part, obstacles, scenario.bounds, column).free[0, 0, cell[2]]:
+            return True
+    cells, _, centres, _ = _nearby_cells(grid, pose, rotation_weight)
+    if not len(cells):
+        return False
+    lo, hi = cells[:, :2].min(0), cells[:, :2].max(0)
+    window = Grid(grid.x0 + lo[0] * s, grid.y0 + lo[1] * s, grid.theta0, s, (*(hi - lo + 1), nk))
+    free = build_cspace(scenario.part, obstacles, scenario.bounds, window).free
+    centres = centres[free[cells[:, 0] - lo[0], cells[:, 1] - lo[1], cells[:, 2]]]
+    checker = CollisionChecker.from_scenario(scenario)
+    floor = _connection_floor(checker, pose, penetration)
+    if floor is None:
+        return False
+    return any(
+        _segments_clear(checker, pose, centres[m : m + CONNECT_BATCH], floor).any()
+        for m in range(0, len(centres), CONNECT_BATCH)
+    )
 
 
 class Planner:
@@ -480,15 +755,22 @@ class Planner:
             # only where building the level would cost more.
             blocked = [
                 name
-                for name, pose in (("start", start), ("goal", scenario.goal))
-                if grid.size > PRECHECK_CELLS and not _cell_free(scenario, grid, pose)
+                for name, pose, penetration in (
+                    ("start", start, START_PENETRATION),
+                    ("goal", scenario.goal, 0.0),
+                )
+                if grid.size > PRECHECK_CELLS
+                and not _cell_free_or_connected(
+                    scenario, grid, pose, self.rotation_weight, penetration
+                )
             ]
             if blocked and index < len(self.levels) - 1:
                 elapsed = time.perf_counter() - started
                 build_total += elapsed
                 record.update(
                     cells=grid.size, build_cspace_s=elapsed, search_s=0.0, expansions=0, feasible=False,
-                    message=f"skipped: the {' and '.join(blocked)} cell is blocked at this resolution",
+                    message=f"skipped: the {' and '.join(blocked)} cell is blocked at this resolution "
+                    "and no free cell nearby connects to it",
                 )  # fmt: skip
             else:
                 planner = self.level(index)
@@ -546,16 +828,21 @@ class Planner:
     def plan_from(self, pose: Sequence[float]) -> PlanResult:
         """Re-plans from ``pose`` on the active level; if the pose's cell is
         blocked there (the pose is closer to an obstacle than that grid can
-        represent), on the first finer level where it is free."""
+        represent) and no nearby free cell connects to it, on the first finer
+        level where one of them does. A connection on the active level is
+        preferred to a finer level: it costs no new level, and keeps the
+        active level's navigation function."""
         result = self.active.plan_from(pose)
         if result.feasible or result.reason != "start_blocked":
             return result
         for index in range(self.active_index + 1, len(self.levels)):
             cell_size, slices = self.levels[index]
-            if index not in self._built and not _cell_free(
+            if index not in self._built and not _cell_free_or_connected(
                 self.scenario,
                 make_grid(self.scenario.bounds, cell_size, slices, self.scenario.goal),
                 pose,
+                self.rotation_weight,
+                START_PENETRATION,
             ):
                 continue
             finer = self.level(index).plan_from(pose)
