@@ -2,9 +2,14 @@
 
     drake-push plan SCENARIO [--json OUT.json] [--plot OUT.png]
                     [--cell-size M --theta-slices N] [--rotation-weight W]
-    drake-push run SCENARIO [--controller handcoded|geometric|learned] [--seed N]
-                   [--json OUT.json] [--html OUT.html] [--meshcat]
+    drake-push run SCENARIO [--controller handcoded|geometric|learned|context] [--seed N]
+                   [--rules RULES.npz] [--json OUT.json] [--html OUT.html] [--meshcat]
                    [--max-pushes K] [--max-sim-time S]
+    drake-push rules RULES.npz
+
+``--rules`` (with ``--controller context``) loads the context rules learnt
+by earlier runs from the file, if it exists, and writes it back with the
+rules this run learnt; ``rules`` lists a library.
 
 SCENARIO is a scenario file, or the name of one in ``scenarios/``.
 
@@ -144,6 +149,14 @@ def command_run(args) -> int:
         raise UsageError(f"--max-sim-time must be positive, got {args.max_sim_time}")
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    rules_path = Path(args.rules) if args.rules else None
+    library = None
+    if rules_path is not None:
+        if args.controller != "context":
+            raise UsageError("--rules needs --controller context (only it uses context rules)")
+        check_writable(rules_path, "--rules")
+        if rules_path.exists():
+            library = _load_library(rules_path)
     scenario = load_scenario(path)
 
     def progress(line: str) -> None:
@@ -170,6 +183,7 @@ def command_run(args) -> int:
         progress=progress,
         max_pushes=args.max_pushes,
         max_sim_time=args.max_sim_time,
+        library=library,
     )
     error = result.final_error
     print(
@@ -180,7 +194,18 @@ def command_run(args) -> int:
         f"{result.replans} re-plans"
         + (", limit cycle" if result.limit_cycle else "")
         + (", chatter" if result.chatter else "")
+        + (f", {result.traps_met} traps ({result.traps_escaped} escaped)" if result.traps_met else "")
     )
+    if result.context_rules:
+        c = result.context_rules
+        progress(
+            f"context rules: {c['known_at_start']} known at the start, {c['learnt']} learnt "
+            f"({c['trials']} trials, {c['learning_time_s']:.1f} s); "
+            f"{len(result.contexts_met)} contexts met"
+        )
+    if rules_path is not None and result.rule_library is not None:
+        result.rule_library.save(rules_path)
+        progress(f"wrote {rules_path} ({len(result.rule_library)} rules)")
     if html_out is not None and html_out.exists():
         progress(f"wrote {html_out}")
     if json_out is not None:
@@ -196,6 +221,31 @@ def command_run(args) -> int:
     if args.meshcat and sys.stdin.isatty():
         input("Meshcat is still serving the run; press Enter to exit. ")
     return EXIT_OK if result.success else EXIT_NO_PATH
+
+
+def _load_library(path: Path):
+    from drake_push.control.context import RuleLibrary
+
+    try:
+        return RuleLibrary.load(path)
+    except ValueError as error:
+        raise UsageError(f"--rules {error}") from None
+
+
+def command_rules(args) -> int:
+    path = Path(args.library)
+    if not path.exists():
+        raise UsageError(f"{path}: no such file")
+    library = _load_library(path)
+    print(f"{path}: {len(library)} context rules")
+    for rule in library.rules:
+        print(
+            f"  part {rule.key.part}  {rule.key.neighbourhood:10s} context {str(rule.key):>8s}  "
+            f"{len(rule.table.actions):3d} actions available  {rule.trials:4d} trials  "
+            f"{rule.learn_time_s:6.1f} s  learnt on {rule.scenario or '?'} at "
+            f"({rule.pose[0]:.3f}, {rule.pose[1]:.3f}, {rule.pose[2]:.2f})"
+        )
+    return EXIT_OK
 
 
 class _ArgumentError(Exception):
@@ -248,9 +298,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="a scenario YAML file, or the name of a built-in scenario")
     r.add_argument(
         "--controller",
-        choices=("handcoded", "geometric", "learned"),
+        choices=("handcoded", "geometric", "learned", "context"),
         default="learned",
-        help="the free-space controller (default: learned)",
+        help="a free-space controller, or context: the local-context switching controller, "
+        "learning a rule per context met (default: learned)",
+    )
+    r.add_argument(
+        "--rules",
+        metavar="RULES.npz",
+        help="context rule library: read if it exists, written back with the rules learnt "
+        "(with --controller context)",
     )
     r.add_argument("--seed", type=int, default=0, help="the episode's seed (default 0)")
     r.add_argument(
@@ -268,6 +325,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.set_defaults(handler=command_run)
+
+    lib = commands.add_parser(
+        "rules",
+        help="list a context rule library",
+        description="List the rules of a library written by drake-push run --rules.",
+    )
+    lib.add_argument("library", help="a .npz file written by drake-push run --rules")
+    lib.set_defaults(handler=command_rules)
     return parser
 
 

@@ -10,7 +10,10 @@ Optional keys added by this project (all with defaults):
 ``planner``
     ``cell_size`` (m) and ``theta_slices`` for one fixed grid, or ``levels``
     (a list of ``[cell_size, theta_slices]``, coarse first) for the
-    coarse-to-fine schedule; ``rotation_weight`` (m/rad) in the path metric.
+    coarse-to-fine schedule; ``rotation_weight`` (m/rad) in the path metric;
+    ``replan`` (``tube``, the default: re-plan from the sensed pose when it
+    leaves a 3 cm tube about the path; ``continual``: re-plan from it at
+    every planner update, the paper's any-time planner).
 
 ``physics``
     The simulated world (``drake-push run``). ``plant``: fields of Drake's
@@ -121,6 +124,7 @@ class PlannerSettings:
 
     levels: tuple[tuple[float, int], ...] = DEFAULT_LEVELS
     rotation_weight: float | None = None
+    replan: str = "tube"
 
 
 #: ``MultibodyPlantConfig`` fields a scenario may set, with their types and the
@@ -461,8 +465,12 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
     r.mapping(
         "planner",
         p,
-        {"cell_size": False, "theta_slices": False, "levels": False, "rotation_weight": False},
-    )
+        {"cell_size": False, "theta_slices": False, "levels": False, "rotation_weight": False,
+         "replan": False},
+    )  # fmt: skip
+    replan = p.get("replan", "tube")
+    if replan not in ("tube", "continual"):
+        r.fail("planner.replan", f"must be tube or continual, got {replan!r}")
     if "levels" in p and ("cell_size" in p or "theta_slices" in p):
         r.fail("planner", "give either 'levels' or 'cell_size' and 'theta_slices', not both")
     levels = DEFAULT_LEVELS
@@ -490,7 +498,7 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         weight = r.number("planner.rotation_weight", weight)
         if weight < 0:
             r.fail("planner.rotation_weight", f"must be >= 0, got {weight!r}")
-    return PlannerSettings(levels=levels, rotation_weight=weight)
+    return PlannerSettings(levels=levels, rotation_weight=weight, replan=replan)
 
 
 def _context_settings(r: _Reader, c: Any) -> ContextSettings:

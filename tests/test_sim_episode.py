@@ -36,6 +36,8 @@ from drake_push.sim.episode import run_episode, run_episodes
 from .conftest import INFEASIBLE, ROOT, SCENARIO_FILES
 
 SCENARIOS = ROOT / "scenarios"
+#: Scenarios where the free-space controllers are trapped from the start.
+TRAPPED_FREE_SPACE = {"corner_trap"}
 #: Simulated seconds of each scenario's short run.
 SHORT_RUN = 10.0
 #: How far the part may press into a compliant obstacle or rim (m).
@@ -124,6 +126,18 @@ def test_the_run_makes_progress_or_reports_no_path(short_run):
         assert result.trajectory == [[0.0, *scenario.start.tolist()]]
         assert result.final_pose == scenario.start.tolist()
         assert result.plan["feasible"] is False
+        return
+    if scenario.name in TRAPPED_FREE_SPACE:
+        # Every push a free-space controller wants needs the pusher between
+        # the part and a rim: none can be made, the run is stuck (a trap,
+        # not a limit cycle) and the recovery's re-plans cannot change that.
+        # (0.1 s per blocked push: 10 s see four 24-push windows.)
+        assert result.stop_reason in ("trapped", "max_sim_time")
+        assert result.traps_met >= 3 and result.traps_escaped == 0 and result.limit_cycles == 0
+        assert result.blocked_pushes >= 0.9 * result.pushes
+        assert len(result.stuck) == result.traps_met and result.replans >= result.traps_met
+        moved = np.linalg.norm(np.array(result.final_pose[:2]) - scenario.start[:2])
+        assert moved < 0.005
         return
     assert result.stop_reason in ("max_sim_time", "success")
     assert result.pushes >= 3

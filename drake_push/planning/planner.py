@@ -23,6 +23,9 @@ slices). A connection never crosses an obstacle, so it never invents a path.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -209,6 +212,12 @@ class GridPlanner:
         self._free = self.cspace.free.reshape(-1)
         self._shape = np.array(grid.shape, dtype=np.int64)
         self._checker = CollisionChecker.from_scenario(scenario)
+        self._setup_search()
+
+    def _setup_search(self) -> None:
+        """The search from the goal's cell, or from the free cells that
+        connect to the goal when its own cell is blocked."""
+        scenario, grid = self.scenario, self.cspace.grid
         goal_cell = grid.cell_of(scenario.goal)
         self.goal_free = goal_cell is not None and bool(self.cspace.free[goal_cell])
         self.goal_connected = False
@@ -239,6 +248,28 @@ class GridPlanner:
                     self.goal_sources,
                     self.goal_source_costs,
                 )
+
+    def avoiding(self, cells: Sequence[Sequence[int]]) -> GridPlanner:
+        """A copy of this level with ``cells`` (``(i, j, k)``) blocked too,
+        except the goal's cell and the cells that connect to it: re-planning
+        around a region where a run got stuck. The copy shares the C-space's
+        grid and starts its own search."""
+        other = copy.copy(self)
+        free = self.cspace.free.copy()
+        keep = set(int(c) for c in self.goal_sources)
+        goal_cell = self.grid.cell_of(self.scenario.goal)
+        if goal_cell is not None:
+            keep.add(self.grid.flat(goal_cell))
+        for cell in cells:
+            cell = tuple(int(v) for v in cell)
+            inside = all(0 <= v < n for v, n in zip(cell, free.shape))
+            if inside and self.grid.flat(cell) not in keep:
+                free[cell] = False
+        other.cspace = dataclasses.replace(self.cspace, free=free)
+        other._free = free.reshape(-1)
+        other.search_s = 0.0
+        other._setup_search()
+        return other
 
     @property
     def grid(self) -> Grid:

@@ -175,6 +175,7 @@ def make_diagram(
     planner: Planner | None = None,
     table_seed: int = 0,
     library: RuleLibrary | None = None,
+    replan: str | None = None,
 ) -> PushingDiagram:
     """Builds the pushing system for ``scenario``.
 
@@ -196,6 +197,8 @@ def make_diagram(
         library: the context rules known at the start (``context`` only);
             the run's library, grown by what it learns, is in the switching
             controller's state.
+        replan: ``tube`` or ``continual`` (default: the scenario's
+            ``planner.replan``).
 
     Raises:
         ValueError: for an unknown controller name.
@@ -259,6 +262,7 @@ def make_diagram(
             first_plan.segments if first_plan.feasible else (),
             PLANNER_PERIOD,
             tolerance=scenario.tolerance.position,
+            replan=scenario.planner.replan if replan is None else replan,
         ),
     )
     handles = PushingDiagram(

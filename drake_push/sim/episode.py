@@ -24,7 +24,8 @@ from pydrake.geometry import Meshcat, Rgba
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from drake_push.control.monitor import detect_chatter, detect_limit_cycle
+from drake_push.control.context import RuleLibrary
+from drake_push.control.monitor import LIMIT_CYCLE_PROGRESS, LIMIT_CYCLE_WINDOW, detect_chatter, detect_limit_cycle
 from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
@@ -35,6 +36,10 @@ from drake_push.sim.planner_system import align_angle
 SUPPORT_CHANGE_STREAM = 5
 #: The true pose is recorded this often (s of simulated time).
 TRAJECTORY_PERIOD = 0.05
+#: A push that moves the part less than this (m) made no headway: with
+#: blocked pushes and predicted traps, more than half such pushes in a stuck
+#: window make it a trap state rather than a limit cycle.
+TRAP_MOVE = 0.002
 
 
 @dataclass
@@ -71,9 +76,28 @@ class EpisodeResult:
     #: with the trajectory): a pushed part should slide, not tip.
     max_tilt_deg: float = 0.0
     real_time_factor: float = 0.0
+    #: Local context (``controller="context"``): rules known at the start,
+    #: learnt in the run (with their trials and wall time), and pushes per
+    #: rule used.
+    context_rules: dict = field(default_factory=dict)
+    #: Trap states met (no push made progress over the limit-cycle window),
+    #: and escaped (the part then got closer to the goal than it had been).
+    traps_met: int = 0
+    traps_escaped: int = 0
+    #: Pushes chosen where the context rule predicted no push makes progress.
+    predicted_traps: int = 0
+    #: Limit cycles met (the run re-plans around them, up to ``run.max_traps``
+    #: stuck states in all), and every stuck state: its push, kind, the best
+    #: distance to the goal before it, and the cells re-planned around.
+    limit_cycles: int = 0
+    stuck: list[dict] = field(default_factory=list)
+    #: The rule library at the end (not in the JSON; ``--rules`` saves it).
+    rule_library: RuleLibrary | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict:
-        return _plain(dict(self.__dict__))
+        data = dict(self.__dict__)
+        data.pop("rule_library")
+        return _plain(data)
 
 
 def _plain(value):
@@ -134,6 +158,7 @@ def run_episode(
     max_pushes: int | None = None,
     max_sim_time: float | None = None,
     handles: PushingDiagram | None = None,
+    library: RuleLibrary | None = None,
 ) -> EpisodeResult:
     """Builds the diagram (unless ``handles`` is given) and runs one episode.
 
@@ -150,6 +175,8 @@ def run_episode(
         max_pushes, max_sim_time: the budget (default: the scenario's ``run``).
         handles: a diagram already built by :func:`make_diagram` for this
             scenario (its controller, seed and Meshcat are used).
+        library: context rules known at the start (``controller="context"``);
+            the result's ``rule_library`` holds them and those learnt.
 
     Raises:
         ValueError: ``handles`` were built for another scenario, controller
@@ -180,7 +207,9 @@ def run_episode(
         seed = 0 if seed is None else int(seed)
         if html is not None and meshcat is None:
             meshcat = Meshcat()
-        handles = make_diagram(scenario, meshcat, controller=controller, seed=seed)
+        handles = make_diagram(
+            scenario, meshcat, controller=controller, seed=seed, library=library
+        )
     build_time = time.perf_counter() - wall_start
     max_pushes = scenario.run.max_pushes if max_pushes is None else int(max_pushes)
     max_sim_time = scenario.run.max_sim_time if max_sim_time is None else float(max_sim_time)
@@ -235,6 +264,8 @@ def run_episode(
     status = {"reason": "", "pushes": 0, "limit_cycle": False, "chatter": 0}
     status["max_tilt"] = 0.0
     status["next_sample"] = 0.0
+    status.update(window_start=0, stuck=[], traps=0)
+    max_traps = scenario.run.max_traps
     resample_every = scenario.physics.resample_supports_every if feet is not None else 0
     last_report = [time.perf_counter()]
 
@@ -267,10 +298,32 @@ def run_episode(
                 np.array(positions),
             ):
                 status["chatter"] += 1
-            if detect_limit_cycle(cells, distances):
-                status["limit_cycle"] = True
-                status["reason"] = "limit_cycle"
-                return EventStatus.ReachedTermination(diagram, "limit cycle")
+            since = status["window_start"]
+            if len(cells) - since > LIMIT_CYCLE_WINDOW and detect_limit_cycle(
+                cells[since:], distances[since:]
+            ):
+                window = log[-LIMIT_CYCLE_WINDOW:]
+                moves = np.linalg.norm(np.diff(np.array(positions[-LIMIT_CYCLE_WINDOW - 1 :]), axis=0), axis=1)
+                stuck = sum(r.blocked or r.predicted_trap for r in window) + int(
+                    (moves < TRAP_MOVE).sum()
+                )
+                trap = stuck >= len(window) / 2
+                status["stuck"].append({
+                    "push": int(state.pushes), "kind": "trap" if trap else "limit_cycle",
+                    "best_distance": float(np.min(distances)),
+                    "cells": sorted(set(cells[-LIMIT_CYCLE_WINDOW:])),
+                })  # fmt: skip
+                if trap:
+                    status["traps"] += 1
+                else:
+                    status["limit_cycle"] = True
+                if len(status["stuck"]) > max_traps:
+                    status["reason"] = "trapped" if trap else "limit_cycle"
+                    return EventStatus.ReachedTermination(diagram, "stuck: " + status["reason"])
+                # Recover: the runner re-plans around the cells gone round in.
+                status["window_start"] = len(cells)
+                status["recover"] = True
+                return EventStatus.ReachedTermination(diagram, "re-plan around a stuck region")
             if state.pushes >= max_pushes:
                 status["reason"] = "max_pushes"
                 return EventStatus.ReachedTermination(diagram, "push budget spent")
@@ -300,7 +353,12 @@ def run_episode(
     active_feet = 0
     while True:
         simulator.AdvanceTo(max_sim_time)
-        if not status.pop("resample", False) or context.get_time() >= max_sim_time:
+        if context.get_time() >= max_sim_time:
+            break
+        if status.pop("recover", False):
+            planner_system.avoid(planner_context, status["stuck"][-1]["cells"])
+            continue
+        if not status.pop("resample", False):
             break
         rng = np.random.default_rng([int(seed), SUPPORT_CHANGE_STREAM, len(support_changes)])
         new = (active_feet + int(rng.integers(1, len(handles.world.feet_sets)))) % len(
@@ -334,8 +392,38 @@ def run_episode(
     for record in state.log:
         contexts[str(record.context)] = contexts.get(str(record.context), 0) + 1
     error = pose_error(pose, scenario.goal)
+    switching = handles.switching_controller
+    final_library, context_rules = None, {}
+    if switching.context_controller is not None:
+        initial = switching.initial_library
+        final_library = switching.library(switching.GetMyContextFromRoot(context))
+        learnt = [r for r in final_library.rules if r.key not in initial]
+        used: dict[str, int] = {}
+        for record in state.log:
+            used[record.rule] = used.get(record.rule, 0) + 1
+        context_rules = {
+            "known_at_start": len(initial),
+            "learnt": len(learnt),
+            "learning_time_s": sum(r.learn_time_s for r in learnt),
+            "trials": sum(r.trials for r in learnt),
+            "learnt_rules": [str(r.key) for r in learnt],
+            "pushes_per_rule": used,
+        }
     return EpisodeResult(
         **base,
+        context_rules=context_rules,
+        rule_library=final_library,
+        predicted_traps=sum(r.predicted_trap for r in state.log),
+        traps_met=int(status["traps"]),
+        limit_cycles=sum(s["kind"] == "limit_cycle" for s in status["stuck"]),
+        stuck=status["stuck"],
+        traps_escaped=sum(
+            s["kind"] == "trap" and (
+                status["reason"] == "success"
+                or min(distances[s["push"]:], default=math.inf) < s["best_distance"] - LIMIT_CYCLE_PROGRESS
+            )
+            for s in status["stuck"]
+        ),  # fmt: skip
         success=status["reason"] == "success",
         stop_reason=status["reason"],
         final_pose=[float(v) for v in pose],
@@ -350,8 +438,8 @@ def run_episode(
         trajectory=trajectory,
         contexts_met=contexts,
         final_plan=plan_state.path.tolist(),
-        blocked_pushes=sum(r.blocked for r in state.log),
-        lifted_pushes=sum(r.lifted for r in state.log),
+        blocked_pushes=sum(r.blocked for r in state.log[: state.pushes]),
+        lifted_pushes=sum(r.lifted for r in state.log[: state.pushes]),
         real_time_factor=float(t_end / sim_wall) if sim_wall > 0 else 0.0,
         support_changes=support_changes,
         max_tilt_deg=math.degrees(status["max_tilt"]),

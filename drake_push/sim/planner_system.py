@@ -29,6 +29,11 @@ def distance_to_segment(pose: np.ndarray, segment: Segment, rotation_weight: flo
     return float(np.linalg.norm((np.asarray(pose) - segment.point(s)) * w))
 
 
+#: When the planner system re-plans: when the estimate leaves the tube
+#: about the path, or at every update.
+REPLAN_MODES = ("tube", "continual")
+
+
 @dataclass(frozen=True)
 class PlanState:
     """The planner system's state.
@@ -38,6 +43,8 @@ class PlanState:
         index: the segment being followed.
         replans: how many times the path was re-planned.
         failed_replans: re-plans that found no path (the old one was kept).
+        avoided: cells ``(i, j, k)`` of the planner's active grid that
+            re-plans treat as blocked (regions where the run got stuck).
     """
 
     def __deepcopy__(self, memo: dict):
@@ -48,6 +55,7 @@ class PlanState:
     index: int = 0
     replans: int = 0
     failed_replans: int = 0
+    avoided: frozenset = frozenset()
 
     @property
     def segment(self) -> Segment | None:
@@ -73,7 +81,14 @@ class PlannerSystem(LeafSystem):
     * if ``e`` is further than ``tube`` (C-space distance, rotation weighted
       by the planner's metric) from the current segment, the path is
       re-planned from ``e`` with :meth:`Planner.plan_from` (the resumable
-      search makes this a parent walk, or a short resumed search).
+      search makes this a parent walk, or a short resumed search);
+    * with ``replan="continual"`` (the paper's any-time planner in
+      continuous operation), the path is re-planned from ``e`` at every
+      update, so the segment to follow always starts where the part is
+      sensed to be (a parent walk on the completed navigation function:
+      0.2-0.8 ms on the built-in scenarios). ``replans`` then counts the
+      updates whose path took another route than the one before (its first
+      segment ends elsewhere).
 
     The :class:`~drake_push.planning.planner.Planner` is immutable setup held
     on ``self``; its active level's navigation function is completed when
@@ -98,12 +113,18 @@ class PlannerSystem(LeafSystem):
         period: float = 0.05,
         tube: float = 0.03,
         tolerance: float = 0.01,
+        replan: str = "tube",
     ):
         super().__init__()
+        if replan not in REPLAN_MODES:
+            raise ValueError(f"replan must be one of {REPLAN_MODES}, got {replan!r}")
+        self._continual = replan == "continual"
         self._planner = planner
         # Levels whose navigation function is complete (a memo: completing
         # a level never changes an answer that a complete level gives).
         self._completed = {planner.active_index}
+        # Active-level planners with stuck cells blocked, by the set (a memo).
+        self._avoiding: dict[frozenset, object] = {}
         self._weight = planner.rotation_weight
         self._tube = float(tube)
         self._tolerance = float(tolerance)
@@ -148,6 +169,22 @@ class PlannerSystem(LeafSystem):
         new path from ``estimate`` if it left the tube."""
         index = plan.index
         segments = plan.segments
+        if self._continual:
+            pose = align_angle(estimate, segments[index].start[2])
+            result = self._plan_from(pose, plan.avoided)
+            if not (result.feasible and result.segments):
+                return PlanState(segments, index, plan.replans, plan.failed_replans + 1,
+                                 plan.avoided)  # fmt: skip
+            new_segments = result.segments
+            w = np.array([1.0, 1.0, self._weight])
+            while len(new_segments) > 1 and np.linalg.norm(new_segments[0].delta * w) <= self._tolerance:
+                new_segments = new_segments[1:]  # a waypoint the part is already at
+            result = type(result)(**{**result.__dict__, "segments": new_segments})
+            route_changed = not np.allclose(
+                result.segments[0].end, segments[index].end, atol=1e-9
+            )
+            return PlanState(result.segments, 0, plan.replans + int(route_changed),
+                             plan.failed_replans, plan.avoided)  # fmt: skip
         pose = align_angle(estimate, segments[index].start[2])
         w = np.array([1.0, 1.0, self._weight])
         while index < len(segments) - 1:
@@ -160,20 +197,55 @@ class PlannerSystem(LeafSystem):
                 break
         pose = align_angle(pose, segments[index].start[2])
         if distance_to_segment(pose, segments[index], self._weight) > self._tube:
-            result = self._plan_from(pose)
+            result = self._plan_from(pose, plan.avoided)
             if result.feasible and result.segments:
-                return PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans)
-            return PlanState(segments, index, plan.replans, plan.failed_replans + 1)
+                return PlanState(
+                    result.segments, 0, plan.replans + 1, plan.failed_replans, plan.avoided
+                )
+            return PlanState(segments, index, plan.replans, plan.failed_replans + 1, plan.avoided)
         if index != plan.index:
-            return PlanState(segments, index, plan.replans, plan.failed_replans)
+            return PlanState(segments, index, plan.replans, plan.failed_replans, plan.avoided)
         return plan
 
-    def _plan_from(self, pose: np.ndarray):
+    def avoid(self, context, cells) -> bool:
+        """Re-plans from the current estimate treating ``cells`` (of the
+        active grid; with those avoided before) as blocked: the recovery
+        from a stuck state. Called by the runner between simulation steps.
+        If no path avoids them, the path from the estimate without them is
+        taken, and the avoided set is cleared. Returns whether a path
+        avoiding the cells was found."""
+        plan = self.plan_state(context)
+        avoided = plan.avoided | frozenset(tuple(int(v) for v in c) for c in cells)
+        estimate = self.estimated_pose_input.Eval(context)
+        reference = plan.segment.start[2] if plan.segments else 0.0
+        pose = align_angle(estimate, reference)
+        result = self._plan_from(pose, avoided)
+        found = result.feasible and bool(result.segments)
+        if not found:
+            avoided = frozenset()
+            result = self._plan_from(pose, avoided)
+        if result.feasible and result.segments:
+            new = PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans, avoided)
+        else:
+            new = PlanState(plan.segments, plan.index, plan.replans, plan.failed_replans + 1, avoided)
+        context.get_mutable_abstract_state(self._state).set_value(new)
+        return found
+
+    def _plan_from(self, pose: np.ndarray, avoided: frozenset = frozenset()):
         """``Planner.plan_from`` as a pure function of ``pose``: a grid level
         is searched to completion before it first answers (on the active
         level that was done at construction), so the answer never depends on
         which earlier queries advanced the search (ties between equal paths
-        would otherwise depend on the search's history)."""
+        would otherwise depend on the search's history). With ``avoided``
+        cells, on the active level with those cells blocked (built and
+        completed once per set)."""
+        if avoided:
+            planner = self._avoiding.get(avoided)
+            if planner is None:
+                planner = self._planner.active.avoiding(sorted(avoided))
+                planner.complete()
+                self._avoiding[avoided] = planner
+            return planner.plan_from(pose)
         result = self._planner.plan_from(pose)
         if not result.feasible:
             return result
