@@ -1,0 +1,226 @@
+"""Benchmark of the local-context method on contact-rich tasks.
+
+Prints, as Markdown (``--parts`` picks some):
+
+* ``table``: the four contact tasks (``wall_slide``, ``gap_turn``,
+  ``peg_in_hole``, ``corner_trap``) at the paper's noise (1 cm position
+  sensing, +/-10 deg push direction), for the controllers ``handcoded``,
+  ``geometric``, ``learned`` and ``context`` over seeds ``0 .. --seeds - 1``,
+  every context episode starting with an empty rule library. Per task and
+  controller: successes, median pushes of the successes, limit cycles,
+  chatter, traps met and escaped, blocked pushes, stop reasons; for the
+  context controller also the contexts met, rules learnt, trials and the
+  wall time spent learning. The paper's claim to test: only the context
+  controller solves the contact tasks, without significant limit cycling
+  or chatter, and it needs about 2^n (n = 3) rules rather than 2^(2n).
+* ``neighbourhoods``: the context controller with the ``orthogonal`` (6),
+  ``deep`` (12) and ``full`` (26) neighbourhoods on ``peg_in_hole`` and
+  ``corner_trap``: do richer contexts help, and what do they cost in rules?
+* ``library``: rules carried from task to task. ``wall_slide`` then
+  ``gap_turn`` (the same 10 cm x 5 cm block) with the library of the first
+  run passed to the second, against the second from an empty library: rules
+  learnt, learning time, and whether the carried rules were used.
+
+Episodes run in ``--workers`` spawned processes
+(:func:`drake_push.sim.episode.run_episodes`); wall times are with every
+worker busy. The load average is printed with each part.
+
+Usage:
+    python benchmarks/bench_context.py [--seeds 5] [--workers 2]
+        [--parts table,neighbourhoods,library] [--json OUT]
+
+Progress goes to stderr; the tables go to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+TASKS = ("wall_slide", "gap_turn", "peg_in_hole", "corner_trap")
+CONTROLLERS = ("handcoded", "geometric", "learned", "context")
+
+
+def log(message: str) -> None:
+    print(f"[bench_context {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def load() -> str:
+    return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def scenario_path(name: str) -> Path:
+    return ROOT / "scenarios" / f"{name}.yaml"
+
+
+def median(values, fmt: str = "{:.0f}") -> str:
+    return fmt.format(float(np.median(values))) if len(values) else "-"
+
+
+def summarise(rows: list[dict]) -> dict:
+    ok = [r for r in rows if "error" not in r]
+    wins = [r for r in ok if r["success"]]
+    reasons: dict[str, int] = {}
+    for r in ok:
+        reasons[r["stop_reason"]] = reasons.get(r["stop_reason"], 0) + 1
+    rules = [r["context_rules"] for r in ok if r.get("context_rules")]
+    return {
+        "episodes": len(rows),
+        "errors": len(rows) - len(ok),
+        "successes": len(wins),
+        "pushes": [r["pushes"] for r in wins],
+        "limit_cycles": sum(r["limit_cycles"] for r in ok),
+        "chatter": sum(r["chatter_pushes"] for r in ok),
+        "traps_met": sum(r["traps_met"] for r in ok),
+        "traps_escaped": sum(r["traps_escaped"] for r in ok),
+        "blocked": sum(r["blocked_pushes"] for r in ok),
+        "all_pushes": sum(r["pushes"] for r in ok),
+        "reasons": reasons,
+        "contexts_met": [len(r["contexts_met"]) for r in ok],
+        "rules_learnt": [c["learnt"] for c in rules],
+        "trials": [c["trials"] for c in rules],
+        "learning_s": [c["learning_time_s"] for c in rules],
+        "wall_s": [r["wall_time_s"] for r in ok],
+    }
+
+
+def print_table(title: str, groups: dict[tuple[str, str], list[dict]], seeds: int) -> dict:
+    print(f"\n### {title}\n")
+    print(
+        "| task | controller | success | median pushes | limit cycles | chatter pushes | "
+        "traps met / escaped | blocked pushes | contexts met | rules learnt | learning s "
+        "| wall s | stop reasons |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out = {}
+    for (task, name), rows in groups.items():
+        s = summarise(rows)
+        out[f"{task}/{name}"] = s
+        context = bool(s["rules_learnt"])
+        print(
+            f"| {task} | {name} | {s['successes']}/{s['episodes']} | {median(s['pushes'])} | "
+            f"{s['limit_cycles']} | {s['chatter']} | {s['traps_met']} / {s['traps_escaped']} | "
+            f"{s['blocked']} of {s['all_pushes']} | {median(s['contexts_met'])} | "
+            + (f"{median(s['rules_learnt'])} ({min(s['rules_learnt'])}-{max(s['rules_learnt'])}) | "
+               f"{median(s['learning_s'])} | " if context else "- | - | ")
+            + f"{median(s['wall_s'])} | "
+            + ", ".join(f"{k} {v}" for k, v in sorted(s["reasons"].items()))
+            + (f", errors {s['errors']}" if s["errors"] else "")
+            + " |"
+        )  # fmt: skip
+    return out
+
+
+def bench_table(seeds: int, workers: int) -> dict:
+    from drake_push.sim.episode import run_episodes
+
+    log(f"table: {len(TASKS)} tasks x {len(CONTROLLERS)} controllers x {seeds} seeds; {load()}")
+    jobs = [(scenario_path(t), c, s) for t in TASKS for c in CONTROLLERS for s in range(seeds)]
+    started = time.perf_counter()
+    results = run_episodes(jobs, workers)
+    log(f"table: {len(jobs)} episodes in {time.perf_counter() - started:.0f} s; {load()}")
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for (path, name, _), result in zip(jobs, results):
+        groups.setdefault((Path(path).stem, name), []).append(result)
+    return print_table(
+        f"Contact tasks, {seeds} seeds, paper's noise (1 cm sensing, +/-10 deg pushes)",
+        groups, seeds,
+    )  # fmt: skip
+
+
+def with_context(name: str, folder: Path, **settings) -> Path:
+    data = yaml.safe_load(scenario_path(name).read_text())
+    data["context"] = {**data.get("context", {}), **settings}
+    target = folder / f"{name}.yaml"
+    target.write_text(yaml.safe_dump(data))
+    return target
+
+
+def bench_neighbourhoods(seeds: int, workers: int) -> dict:
+    from drake_push.sim.episode import run_episodes
+
+    tasks = ("peg_in_hole", "corner_trap")
+    kinds = ("orthogonal", "deep", "full")
+    log(f"neighbourhoods: {len(tasks)} tasks x {len(kinds)} x {seeds} seeds; {load()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        jobs, labels = [], []
+        for kind in kinds:
+            folder = Path(tmp) / kind
+            folder.mkdir()
+            for task in tasks:
+                path = with_context(task, folder, neighbourhood=kind)
+                for seed in range(seeds):
+                    jobs.append((path, "context", seed))
+                    labels.append((task, f"context, {kind}"))
+        results = run_episodes(jobs, workers)
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for label, result in zip(labels, results):
+        groups.setdefault(label, []).append(result)
+    return print_table(f"Neighbourhoods, {seeds} seeds", dict(sorted(groups.items())), seeds)
+
+
+def bench_library(seed: int) -> dict:
+    from drake_push.scenario import load_scenario
+    from drake_push.sim.episode import run_episode
+
+    log(f"library: wall_slide then gap_turn, seed {seed}; {load()}")
+    first = run_episode(load_scenario(scenario_path("wall_slide")), "context", seed)
+    gap = load_scenario(scenario_path("gap_turn"))
+    carried = run_episode(gap, "context", seed, library=first.rule_library)
+    fresh = run_episode(gap, "context", seed)
+    known = {str(r.key) for r in first.rule_library.rules}
+    used = sum(n for rule, n in carried.context_rules["pushes_per_rule"].items() if rule in known)
+    print("\n### Rules carried from task to task (same part)\n")
+    print("| run | success | pushes | rules at start | rules learnt | learning s | pushes by carried rules |")
+    print("|---|---|---|---|---|---|---|")
+    rows = {}
+    for label, r, carried_pushes in (
+        ("wall_slide, empty library", first, "-"),
+        ("gap_turn, wall_slide's library", carried, used),
+        ("gap_turn, empty library", fresh, "-"),
+    ):
+        c = r.context_rules
+        print(
+            f"| {label} | {r.success} | {r.pushes} | {c['known_at_start']} | {c['learnt']} | "
+            f"{c['learning_time_s']:.0f} | {carried_pushes} |"
+        )
+        rows[label] = {**c, "success": r.success, "pushes": r.pushes}
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--parts", default="table,neighbourhoods,library")
+    parser.add_argument("--neighbourhood-seeds", type=int, default=3)
+    parser.add_argument("--json", help="write the figures as JSON here")
+    args = parser.parse_args()
+    parts = args.parts.split(",")
+    import drake
+
+    print(f"## Local context benchmark\n\ndrake {drake.__version__ if hasattr(drake, '__version__') else ''}, "
+          f"{os.cpu_count()} cores, {load()}, command: `python benchmarks/bench_context.py "
+          f"{' '.join(sys.argv[1:])}`")  # fmt: skip
+    figures = {}
+    if "table" in parts:
+        figures["table"] = bench_table(args.seeds, args.workers)
+    if "neighbourhoods" in parts:
+        figures["neighbourhoods"] = bench_neighbourhoods(args.neighbourhood_seeds, args.workers)
+    if "library" in parts:
+        figures["library"] = bench_library(0)
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()

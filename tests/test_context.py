@@ -1,0 +1,320 @@
+"""Local context: neighbourhoods, the rule library, the context controller,
+the switching controller's learning, and trials in the simulated world."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from drake_push.control.actions import ActionSet, ForwardTable
+from drake_push.control.context import (
+    FREE_CONTEXT,
+    ContextController,
+    ContextKey,
+    ContextRule,
+    RuleLibrary,
+    orientation_sector,
+    part_signature,
+    subset_table,
+)
+from drake_push.control.factory import learned_table, make_controller
+from drake_push.planning.cspace import Grid
+from drake_push.planning.types import Segment
+from drake_push.scenario import scenario_from_dict
+from drake_push.shapes import shape
+from drake_push.sim.context_sensor import NEIGHBOURHOODS, context_code, local_context
+from drake_push.sim.push_executor import ExecutorState
+from drake_push.sim.switching_controller import SwitchingController
+
+PEG = shape("peg")
+SIGNATURE = part_signature(PEG, 0.3, 0.005)
+
+# --- Neighbourhoods on hand-made grids --------------------------------------
+
+GRID = Grid(x0=0.0, y0=0.0, theta0=0.0, cell_size=0.01, shape=(7, 7, 8))
+
+
+def centre(i: int, j: int, k: int) -> np.ndarray:
+    return GRID.centre((i, j, k))
+
+
+@pytest.mark.parametrize("name, size", [("orthogonal", 6), ("full", 26), ("deep", 12)])
+def test_each_neighbourhood_reads_each_of_its_cells(name, size):
+    """Blocking one cell at a neighbour's offset sets exactly that bit."""
+    offsets = NEIGHBOURHOODS[name]
+    assert len(offsets) == size == len({tuple(o) for o in offsets})
+    assert not any((o == 0).all() for o in offsets)
+    for bit, offset in enumerate(offsets):
+        free = np.ones(GRID.shape, bool)
+        cell = np.array([3, 3, 4]) + offset
+        free[cell[0], cell[1], cell[2] % 8] = False
+        bits = local_context(free, GRID, centre(3, 3, 4), offsets)
+        assert context_code(bits) == 1 << bit, (name, bit)
+
+
+def test_the_full_neighbourhood_sees_a_diagonal_wall_the_orthogonal_one_misses():
+    free = np.ones(GRID.shape, bool)
+    free[4, 4, :] = False  # a post diagonally next to cell (3, 3)
+    assert context_code(local_context(free, GRID, centre(3, 3, 2), NEIGHBOURHOODS["orthogonal"])) == 0
+    full = local_context(free, GRID, centre(3, 3, 2), NEIGHBOURHOODS["full"])
+    assert full.sum() == 3  # (1, 1, -1), (1, 1, 0), (1, 1, 1)
+
+
+def test_the_deep_neighbourhood_sees_a_wall_two_cells_away():
+    free = np.ones(GRID.shape, bool)
+    free[5, :, :] = False
+    deep = local_context(free, GRID, centre(3, 3, 2), NEIGHBOURHOODS["deep"])
+    assert deep.tolist() == [0] * 6 + [1] + [0] * 5  # only +2 x
+    # Off the table counts as blocked, and theta wraps round.
+    edge = local_context(np.ones(GRID.shape, bool), GRID, centre(0, 3, 7), NEIGHBOURHOODS["deep"])
+    assert edge[[1, 7]].tolist() == [1, 1] and edge.sum() == 2
+
+
+# --- Keys and signatures -------------------------------------------------------
+
+
+def test_a_part_signature_names_the_part_and_its_contact_settings():
+    assert part_signature(PEG, 0.3, 0.005) == SIGNATURE
+    assert part_signature(shape("L"), 0.3, 0.005) != SIGNATURE
+    assert part_signature(PEG, 0.5, 0.005) != SIGNATURE
+    assert part_signature(PEG, 0.3, 0.006) != SIGNATURE
+
+
+@pytest.mark.parametrize(
+    "theta, sectors, expected",
+    [(0.0, 4, 0), (0.7, 4, 0), (0.8, 4, 1), (np.pi, 4, 2), (-np.pi / 2, 4, 3), (-0.1, 4, 0),
+     (3.0, 1, 0), (2 * np.pi + 0.1, 8, 0)],
+)  # fmt: skip
+def test_orientation_sectors_split_the_turn(theta, sectors, expected):
+    assert orientation_sector(theta, sectors) == expected
+
+
+# --- The library -----------------------------------------------------------------
+
+
+def make_rule(code: int, actions: int = 5, seed: int = 0, sector: int = 0) -> ContextRule:
+    rng = np.random.default_rng(seed)
+    table = ForwardTable(
+        ActionSet(
+            rng.normal(size=(actions, 2)), rng.normal(size=(actions, 2)),
+            rng.integers(0, 4, actions), rng.normal(size=actions),
+        ),
+        rng.normal(size=(actions, 2, 3)),
+        0.3,
+        0.005,
+    )  # fmt: skip
+    key = ContextKey(SIGNATURE, "orthogonal", code, sector)
+    return ContextRule(key, table, (0.1, 0.2, 0.3), "peg_in_hole", 2 * actions, 1.5)
+
+
+def test_a_rule_is_found_once_added_and_replaced_not_duplicated():
+    library = RuleLibrary()
+    key = ContextKey(SIGNATURE, "orthogonal", 5)
+    assert library.find_control(key) is None and key not in library
+    grown = library.with_rule(make_rule(5))
+    assert len(library) == 0  # immutable
+    assert grown.find_control(key).trials == 10 and key in grown
+    assert grown.find_control(ContextKey(SIGNATURE, "orthogonal", 5, sector=1)) is None
+    assert grown.find_control(ContextKey(SIGNATURE, "full", 5)) is None
+    again = grown.with_rule(make_rule(5, seed=1))
+    assert len(again) == 1 and again.find_control(key) is not grown.find_control(key)
+    with pytest.raises(ValueError, match="two rules"):
+        RuleLibrary((make_rule(5), make_rule(5, seed=2)))
+
+
+def test_the_library_round_trips_through_its_file(tmp_path):
+    library = RuleLibrary((make_rule(5), make_rule(63, actions=0), make_rule(12, sector=3)))
+    path = tmp_path / "rules.npz"
+    library.save(path)
+    loaded = RuleLibrary.load(path)
+    assert [r.key for r in loaded.rules] == [r.key for r in library.rules]
+    for a, b in zip(library.rules, loaded.rules):
+        np.testing.assert_array_equal(a.table.samples, b.table.samples)
+        np.testing.assert_array_equal(a.table.actions.points, b.table.actions.points)
+        np.testing.assert_array_equal(a.table.actions.vectors, b.table.actions.vectors)
+        np.testing.assert_array_equal(a.table.actions.edges, b.table.actions.edges)
+        assert (a.pose, a.scenario, a.trials, a.learn_time_s) == (b.pose, b.scenario, b.trials, b.learn_time_s)
+        assert (a.table.mu_contact, a.table.pusher_radius) == (b.table.mu_contact, b.table.pusher_radius)
+    assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
+
+
+def test_a_file_that_is_not_a_library_is_refused_by_name(tmp_path):
+    bad = tmp_path / "table.npz"
+    np.savez(bad, samples=np.zeros(3))
+    with pytest.raises(ValueError, match="table.npz: not a rule library"):
+        RuleLibrary.load(bad)
+    text = tmp_path / "notes.npz"
+    text.write_text("hello")
+    with pytest.raises(ValueError, match="notes.npz: not a rule library"):
+        RuleLibrary.load(text)
+
+
+# --- The context controller ------------------------------------------------------
+
+FREE = make_controller("learned", PEG, 0.3, 0.005)
+SEGMENT = Segment((0.20, 0.10, 0.0), (0.20, 0.30, 0.0))
+POSE = np.array([0.20, 0.12, 0.0])
+
+
+def controller() -> ContextController:
+    return ContextController(FREE, SIGNATURE)
+
+
+def test_the_free_context_uses_the_free_space_table():
+    decision = controller().decide(RuleLibrary(), controller().key(FREE_CONTEXT, 0.0), POSE, SEGMENT)
+    assert decision.action == FREE.act(POSE, SEGMENT, np.random.default_rng(0))
+    assert not decision.predicted_trap and decision.gain > 0.5
+
+
+def test_a_context_without_a_rule_is_not_guessed():
+    c = controller()
+    key = c.key(5, 0.0)
+    assert c.needs_rule(RuleLibrary(), key) and not c.needs_rule(RuleLibrary(), c.key(0, 0.0))
+    with pytest.raises(KeyError, match="no rule for context 5"):
+        c.decide(RuleLibrary(), key, POSE, SEGMENT)
+
+
+def test_the_rule_of_the_context_decides_and_a_rule_that_cannot_move_the_part_is_a_trap():
+    c = controller()
+    table = FREE.table
+    # In this "context" only the pushes that move the part sideways work:
+    # the rule's table predicts that and the controller picks one of them,
+    # though free space would push straight on.
+    sideways = np.abs(table.mean[:, 0]) > 2 * np.abs(table.mean[:, 1])
+    rule = ContextRule(c.key(9, 0.0), subset_table(table, sideways))
+    decision = c.decide(RuleLibrary((rule,)), c.key(9, 0.0), POSE, SEGMENT)
+    chosen = np.flatnonzero(
+        np.all(np.isclose(table.actions.points, decision.action.point), axis=1)
+    )
+    assert sideways[chosen].any()
+    assert decision.gain < 0.5  # it knows sideways pushes barely help
+    # A rule whose every push leaves the part where it is: no progress.
+    stuck = ForwardTable(table.actions, np.zeros_like(table.samples), 0.3, 0.005)
+    decision = c.decide(RuleLibrary((ContextRule(c.key(3, 0.0), stuck),)), c.key(3, 0.0), POSE, SEGMENT)
+    assert decision.predicted_trap and decision.gain < 0.05
+    # A rule with no available push at all.
+    empty = ContextRule(c.key(63, 0.0), subset_table(table, np.zeros(len(table.actions), bool)))
+    decision = c.decide(RuleLibrary((empty,)), c.key(63, 0.0), POSE, SEGMENT)
+    assert decision.action is None and decision.predicted_trap
+
+
+# --- The switching controller learns once per context ----------------------------
+
+
+class CountingLearner:
+    def __init__(self):
+        self.calls: list[ContextKey] = []
+
+    def __call__(self, key: ContextKey, pose: np.ndarray) -> ContextRule:
+        self.calls.append(key)
+        return ContextRule(key, FREE.table, tuple(pose))
+
+
+def switching_system(learner, library=None):
+    system = SwitchingController(
+        {"learned": FREE}, "learned", 3, period=0.01, context_controller=controller(),
+        learner=learner, library=library,
+    )  # fmt: skip
+    context = system.CreateDefaultContext()
+    system.estimated_pose_input.FixValue(context, POSE)
+    system.segment_input.FixValue(context, SEGMENT)
+    return system, context
+
+
+def idle(end: float = 0.0) -> ExecutorState:
+    return ExecutorState(((end, 0.0, 0.0, 0.1),))
+
+
+def test_a_rule_learnt_for_a_context_is_reused_not_relearnt():
+    learner = CountingLearner()
+    system, context = switching_system(learner)
+    bits = np.array([1, 0, 1, 0, 0, 0], float)
+    system.context_input.FixValue(context, bits)
+    system.executor_state_input.FixValue(context, idle())
+    # Before the rule exists the command is empty: the executor waits.
+    assert system.push_command_output.Eval(context).action is None
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(0.1)  # ten learning ticks in the same context
+    assert learner.calls == [ContextKey(SIGNATURE, "orthogonal", 5)]
+    library = system.library(context)
+    assert len(library) == 1
+    command = system.push_command_output.Eval(context)
+    assert command.action is not None and command.rule == "5" and command.controller == "context"
+    # Another context is learnt once too; the first is not learnt again.
+    system.context_input.FixValue(context, np.array([0, 0, 0, 1, 0, 0], float))
+    simulator.AdvanceTo(0.2)
+    assert [k.code for k in learner.calls] == [5, 8]
+    # The free context needs no rule.
+    system.context_input.FixValue(context, np.zeros(6))
+    simulator.AdvanceTo(0.3)
+    assert len(learner.calls) == 2
+    assert system.push_command_output.Eval(context).rule == "0"
+
+
+def test_rules_known_at_the_start_are_not_learnt_and_none_is_learnt_mid_push():
+    learner = CountingLearner()
+    known = RuleLibrary((ContextRule(ContextKey(SIGNATURE, "orthogonal", 5), FREE.table),))
+    system, context = switching_system(learner, known)
+    system.context_input.FixValue(context, np.array([1, 0, 1, 0, 0, 0], float))
+    system.executor_state_input.FixValue(context, idle())
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(0.1)
+    assert learner.calls == []
+    system.context_input.FixValue(context, np.array([0, 1, 0, 0, 0, 0], float))
+    system.executor_state_input.FixValue(context, idle(end=10.0))  # a push under way
+    simulator.AdvanceTo(0.3)
+    assert learner.calls == []
+    system.executor_state_input.FixValue(context, idle(end=0.0))
+    simulator.AdvanceTo(0.4)
+    assert [k.code for k in learner.calls] == [2]
+
+
+# --- Trials in the simulated world ----------------------------------------------
+
+WALL_PEG = {
+    "name": "peg_by_a_wall",
+    "bounds": [0.0, 0.0, 0.4, 0.4],
+    "object": {"shape": "peg"},
+    "obstacles": [{"name": "wall", "polygon": [[0.0, 0.30], [0.4, 0.30], [0.4, 0.32], [0.0, 0.32]]}],
+    "start": [0.2, 0.1, 0.0],
+    "goal": [0.2, 0.2, 0.0],
+}
+
+
+@pytest.fixture(scope="module")
+def trial_world():
+    from drake_push.sim.trials import TrialWorld
+
+    return TrialWorld(scenario_from_dict(WALL_PEG), samples=1)
+
+
+def test_trials_in_free_space_agree_with_the_quasi_static_table(trial_world):
+    """Away from the wall the simulated world and the quasi-static model of
+    issue 3 should tell the same story: a trial (on one set of feet) lands
+    within the model's outcomes over its 100 pressure distributions, give or
+    take 3 mm and 0.03 rad."""
+    table = learned_table(PEG, 0.3, 0.005, 0)
+    pose = np.array([0.2, 0.12, 0.3])
+    for a in range(0, len(table.actions), 7):
+        outcome = trial_world.push(pose, table.actions.points[a], table.actions.vectors[a], 0)
+        low, high = table.samples[a].min(0), table.samples[a].max(0)
+        slack = np.array([0.003, 0.003, 0.03])
+        assert np.all(outcome >= low - slack) and np.all(outcome <= high + slack), (a, outcome, low, high)
+
+
+def test_a_push_into_the_wall_barely_moves_the_part(trial_world):
+    # The peg upright, its top 1 mm below the wall; pushed up from below.
+    pose = trial_world.clear_pose(np.array([0.2, 0.30 - 0.04 - 0.001, 0.0]))
+    assert 0.30 - 0.04 - pose[1] < 0.002
+    free = trial_world.push(np.array([0.2, 0.2, 0.0]), np.array([0.0, -0.04]), np.array([0.0, 0.02]), 0)
+    blocked = trial_world.push(pose, np.array([0.0, -0.04]), np.array([0.0, 0.02]), 0)
+    assert free[1] > 0.015
+    assert blocked[1] < 0.002
+
+
+def test_a_pose_in_the_wall_is_moved_clear_for_the_trials(trial_world):
+    inside = np.array([0.2, 0.265, 0.0])  # 5 mm into the wall
+    pose = trial_world.clear_pose(inside)
+    assert trial_world.checker.clearance(pose)[0] >= 0.0005 - 1e-12
+    assert np.linalg.norm(pose[:2] - inside[:2]) < 0.007 and pose[2] == inside[2]
