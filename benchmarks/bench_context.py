@@ -206,9 +206,9 @@ def main() -> None:
     parser.add_argument("--json", help="write the figures as JSON here")
     args = parser.parse_args()
     parts = args.parts.split(",")
-    import drake
+    from importlib.metadata import version
 
-    print(f"## Local context benchmark\n\ndrake {drake.__version__ if hasattr(drake, '__version__') else ''}, "
+    print(f"## Local context benchmark\n\ndrake {version('drake')}, "
           f"{os.cpu_count()} cores, {load()}, command: `python benchmarks/bench_context.py "
           f"{' '.join(sys.argv[1:])}`")  # fmt: skip
     figures = {}

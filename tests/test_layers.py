@@ -18,6 +18,12 @@ PURE_MODULES = [
     "drake_push.planning.collision",
     "drake_push.planning.plots",
     "drake_push.cli",
+    "drake_push.control.actions",
+    "drake_push.control.controllers",
+    "drake_push.control.context",
+    "drake_push.control.factory",
+    "drake_push.control.monitor",
+    "drake_push.mechanics.push",
 ]
 
 

@@ -9,6 +9,11 @@ so that a reader can check a flag by hand:
   in the window is no better than the best seen before it by more than
   ``progress`` (m, in the planner's metric). The part goes round without
   getting closer.
+* **Trap or limit cycle** (:func:`stuck_kind`): a stuck window is a *trap*
+  when at least half of its pushes made no headway: could not be made
+  (blocked), were predicted by the context rule to make no progress, or
+  moved the part less than ``TRAP_MOVE``. No applicable push makes progress
+  there. Otherwise the part moves, but round in a *limit cycle*.
 * **Chatter** (:func:`detect_chatter`): ``run`` consecutive pushes, each
   turning the world push direction by more than ``turn`` from the one
   before (alternating actions), with all their contact points within
@@ -28,6 +33,7 @@ import numpy as np
 LIMIT_CYCLE_WINDOW = 24
 LIMIT_CYCLE_REVISITS = 4
 LIMIT_CYCLE_PROGRESS = 0.01
+TRAP_MOVE = 0.002
 CHATTER_RUN = 6
 CHATTER_TURN = np.radians(120.0)
 CHATTER_RADIUS = 0.02
@@ -58,6 +64,27 @@ def detect_limit_cycle(
         return False
     before = float(np.min(distances[:-window]))
     return float(np.min(distances[-window:])) > before - progress
+
+
+def stuck_kind(blocked: Sequence[bool], predicted_trap: Sequence[bool], moves: Sequence[float],
+               move: float = TRAP_MOVE) -> str:  # fmt: skip
+    """``"trap"`` or ``"limit_cycle"`` for a stuck window (module docstring).
+
+    Args:
+        blocked: per push of the window, it could not be made.
+        predicted_trap: per push, the context rule predicted no progress.
+        moves: per push, how far the part moved (m).
+
+    >>> stuck_kind([True] * 20 + [False] * 4, [False] * 24, [0.01] * 24)
+    'trap'
+    >>> stuck_kind([False] * 24, [False] * 24, [0.01] * 24)
+    'limit_cycle'
+    >>> stuck_kind([False] * 24, [False] * 12 + [True] * 12, [0.0] * 6 + [0.01] * 18)
+    'trap'
+    """
+    blocked, predicted = np.asarray(blocked, bool), np.asarray(predicted_trap, bool)
+    idle = blocked | predicted | (np.asarray(moves, dtype=np.float64) < move)
+    return "trap" if idle.sum() >= len(idle) / 2 else "limit_cycle"
 
 
 def detect_chatter(
@@ -96,4 +123,4 @@ def detect_chatter(
     return bool(np.linalg.norm(p - p[0], axis=1).max() < radius)
 
 
-__all__ = ["detect_chatter", "detect_limit_cycle"]
+__all__ = ["detect_chatter", "detect_limit_cycle", "stuck_kind"]

@@ -25,7 +25,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
 from drake_push.control.context import RuleLibrary
-from drake_push.control.monitor import LIMIT_CYCLE_PROGRESS, LIMIT_CYCLE_WINDOW, detect_chatter, detect_limit_cycle
+from drake_push.control.monitor import (
+    LIMIT_CYCLE_PROGRESS,
+    LIMIT_CYCLE_WINDOW,
+    detect_chatter,
+    detect_limit_cycle,
+    stuck_kind,
+)
 from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
@@ -36,10 +42,6 @@ from drake_push.sim.planner_system import align_angle
 SUPPORT_CHANGE_STREAM = 5
 #: The true pose is recorded this often (s of simulated time).
 TRAJECTORY_PERIOD = 0.05
-#: A push that moves the part less than this (m) made no headway: with
-#: blocked pushes and predicted traps, more than half such pushes in a stuck
-#: window make it a trap state rather than a limit cycle.
-TRAP_MOVE = 0.002
 
 
 @dataclass
@@ -303,11 +305,13 @@ def run_episode(
                 cells[since:], distances[since:]
             ):
                 window = log[-LIMIT_CYCLE_WINDOW:]
-                moves = np.linalg.norm(np.diff(np.array(positions[-LIMIT_CYCLE_WINDOW - 1 :]), axis=0), axis=1)
-                stuck = sum(r.blocked or r.predicted_trap for r in window) + int(
-                    (moves < TRAP_MOVE).sum()
+                moves = np.linalg.norm(
+                    np.diff(np.array(positions[-LIMIT_CYCLE_WINDOW - 1 :]), axis=0), axis=1
                 )
-                trap = stuck >= len(window) / 2
+                kind = stuck_kind(
+                    [r.blocked for r in window], [r.predicted_trap for r in window], moves
+                )
+                trap = kind == "trap"
                 status["stuck"].append({
                     "push": int(state.pushes), "kind": "trap" if trap else "limit_cycle",
                     "best_distance": float(np.min(distances)),
