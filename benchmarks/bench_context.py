@@ -16,6 +16,9 @@ Prints, as Markdown (``--parts`` picks some):
 * ``neighbourhoods``: the context controller with the ``orthogonal`` (6),
   ``deep`` (12) and ``full`` (26) neighbourhoods on ``peg_in_hole`` and
   ``corner_trap``: do richer contexts help, and what do they cost in rules?
+* ``replan``: the context controller with ``planner.replan: tube`` (re-plan
+  when the estimate leaves a 3 cm tube, the default) and ``continual``
+  (re-plan from the estimate at every planner update) on the four tasks.
 * ``library``: rules carried from task to task. ``wall_slide`` then
   ``gap_turn`` (the same 10 cm x 5 cm block) with the library of the first
   run passed to the second, against the second from an empty library: rules
@@ -27,7 +30,7 @@ worker busy. The load average is printed with each part.
 
 Usage:
     python benchmarks/bench_context.py [--seeds 5] [--workers 2]
-        [--parts table,neighbourhoods,library] [--json OUT]
+        [--parts table,neighbourhoods,replan,library] [--neighbourhood-seeds 3] [--json OUT]
 
 Progress goes to stderr; the tables go to stdout.
 """
@@ -137,9 +140,10 @@ def bench_table(seeds: int, workers: int) -> dict:
     )  # fmt: skip
 
 
-def with_context(name: str, folder: Path, **settings) -> Path:
+def with_settings(name: str, folder: Path, section: str, **settings) -> Path:
+    """A copy of scenario ``name`` in ``folder`` with ``section`` updated."""
     data = yaml.safe_load(scenario_path(name).read_text())
-    data["context"] = {**data.get("context", {}), **settings}
+    data[section] = {**data.get(section, {}), **settings}
     target = folder / f"{name}.yaml"
     target.write_text(yaml.safe_dump(data))
     return target
@@ -157,7 +161,7 @@ def bench_neighbourhoods(seeds: int, workers: int) -> dict:
             folder = Path(tmp) / kind
             folder.mkdir()
             for task in tasks:
-                path = with_context(task, folder, neighbourhood=kind)
+                path = with_settings(task, folder, "context", neighbourhood=kind)
                 for seed in range(seeds):
                     jobs.append((path, "context", seed))
                     labels.append((task, f"context, {kind}"))
@@ -166,6 +170,27 @@ def bench_neighbourhoods(seeds: int, workers: int) -> dict:
     for label, result in zip(labels, results):
         groups.setdefault(label, []).append(result)
     return print_table(f"Neighbourhoods, {seeds} seeds", dict(sorted(groups.items())), seeds)
+
+
+def bench_replan(seeds: int, workers: int) -> dict:
+    from drake_push.sim.episode import run_episodes
+
+    log(f"replan: {len(TASKS)} tasks x tube/continual x {seeds} seeds; {load()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        jobs, labels = [], []
+        for mode in ("tube", "continual"):
+            folder = Path(tmp) / mode
+            folder.mkdir()
+            for task in TASKS:
+                path = with_settings(task, folder, "planner", replan=mode)
+                for seed in range(seeds):
+                    jobs.append((path, "context", seed))
+                    labels.append((task, f"context, {mode}"))
+        results = run_episodes(jobs, workers)
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for label, result in zip(labels, results):
+        groups.setdefault(label, []).append(result)
+    return print_table(f"Re-planning: tube vs continual, {seeds} seeds", dict(sorted(groups.items())), seeds)
 
 
 def bench_library(seed: int) -> dict:
@@ -201,7 +226,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--parts", default="table,neighbourhoods,library")
+    parser.add_argument("--parts", default="table,neighbourhoods,replan,library")
     parser.add_argument("--neighbourhood-seeds", type=int, default=3)
     parser.add_argument("--json", help="write the figures as JSON here")
     args = parser.parse_args()
@@ -216,6 +241,8 @@ def main() -> None:
         figures["table"] = bench_table(args.seeds, args.workers)
     if "neighbourhoods" in parts:
         figures["neighbourhoods"] = bench_neighbourhoods(args.neighbourhood_seeds, args.workers)
+    if "replan" in parts:
+        figures["replan"] = bench_replan(args.neighbourhood_seeds, args.workers)
     if "library" in parts:
         figures["library"] = bench_library(0)
     if args.json:

@@ -193,10 +193,12 @@ def test_the_rule_of_the_context_decides_and_a_rule_that_cannot_move_the_part_is
     stuck = ForwardTable(table.actions, np.zeros_like(table.samples), 0.3, 0.005)
     decision = c.decide(RuleLibrary((ContextRule(c.key(3, 0.0), stuck),)), c.key(3, 0.0), POSE, SEGMENT)
     assert decision.predicted_trap and decision.gain < 0.05
-    # A rule with no available push at all.
+    # A rule with no available push at all: a trap, and the free-space push
+    # (which the executor will find blocked), not an endless wait.
     empty = ContextRule(c.key(63, 0.0), subset_table(table, np.zeros(len(table.actions), bool)))
     decision = c.decide(RuleLibrary((empty,)), c.key(63, 0.0), POSE, SEGMENT)
-    assert decision.action is None and decision.predicted_trap
+    assert decision.predicted_trap and decision.gain == 0.0
+    assert decision.action == FREE.act(POSE, SEGMENT, np.random.default_rng(0))
 
 
 # --- The switching controller learns once per context ----------------------------

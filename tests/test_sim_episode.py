@@ -77,8 +77,11 @@ def test_the_trajectory_samples_the_whole_run(short_run):
     if scenario.name in INFEASIBLE:
         return
     assert np.diff(t).max() <= 0.05 + 1e-9  # sampled every 50 ms
-    if not result.success:
+    if result.stop_reason == "max_sim_time":
         assert result.sim_time_s == pytest.approx(SHORT_RUN, abs=1e-9)
+    else:
+        assert result.stop_reason in ("success", "trapped", "limit_cycle")
+        assert result.sim_time_s < SHORT_RUN
     # The last sample is the final pose (its angle may be a turn away:
     # the trajectory's angles are unwrapped, the final pose's wrapped).
     last = result.trajectory[-1][1:]
@@ -131,11 +134,14 @@ def test_the_run_makes_progress_or_reports_no_path(short_run):
         # Every push a free-space controller wants needs the pusher between
         # the part and a rim: none can be made, the run is stuck (a trap,
         # not a limit cycle) and the recovery's re-plans cannot change that.
-        # (0.1 s per blocked push: 10 s see four 24-push windows.)
-        assert result.stop_reason in ("trapped", "max_sim_time")
-        assert result.traps_met >= 3 and result.traps_escaped == 0 and result.limit_cycles == 0
+        # Six blocked pushes in a row make a trap; after run.max_traps
+        # re-plans the next one ends the run.
+        assert result.stop_reason == "trapped"
+        assert result.traps_met == scenario.run.max_traps + 1
+        assert result.traps_escaped == 0 and result.limit_cycles == 0
         assert result.blocked_pushes >= 0.9 * result.pushes
-        assert len(result.stuck) == result.traps_met and result.replans >= result.traps_met
+        assert len(result.stuck) == result.traps_met  # the last ends the run, the rest re-plan
+        assert result.replans >= result.traps_met - 1
         moved = np.linalg.norm(np.array(result.final_pose[:2]) - scenario.start[:2])
         assert moved < 0.005
         return

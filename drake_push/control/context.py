@@ -241,14 +241,15 @@ class ContextDecision:
     """A context controller's push and why.
 
     Attributes:
-        action: the push (``None`` when the rule has no available action).
+        action: the push (when the rule has no available action, the
+            free-space controller's, flagged as a predicted trap).
         key: the rule used.
         predicted_trap: no action of the rule is predicted to make progress.
         gain: fraction of the wanted motion the chosen push is predicted to
             remove (1: all of it; <= 0: none).
     """
 
-    action: Action | None
+    action: Action
     key: ContextKey
     predicted_trap: bool
     gain: float
@@ -304,7 +305,11 @@ class ContextController:
             raise KeyError(f"no rule for context {key}")
         controller = self._controller(rule)
         if len(controller.table.actions) == 0:
-            return ContextDecision(None, key, True, 0.0)
+            # No push can be made here: say so, and ask for the free-space
+            # push (the executor will find it blocked; the run's trap
+            # detection takes it from there) rather than wait for ever.
+            action = self.free.act(pose, segment, np.random.default_rng(0))
+            return ContextDecision(action, key, True, 0.0)
         step = controller.step or float(controller.table.actions.push_length.mean())
         wanted = wanted_motion(pose, segment, step, controller.rotation_weight)
         distance, alpha = controller.scores(wanted)

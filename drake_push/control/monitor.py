@@ -12,8 +12,11 @@ so that a reader can check a flag by hand:
 * **Trap or limit cycle** (:func:`stuck_kind`): a stuck window is a *trap*
   when at least half of its pushes made no headway: could not be made
   (blocked), were predicted by the context rule to make no progress, or
-  moved the part less than ``TRAP_MOVE``. No applicable push makes progress
-  there. Otherwise the part moves, but round in a *limit cycle*.
+  moved the part less than ``TRAP_MOVE`` (in the planner's metric: turning
+  in place counts as moving). No applicable push makes progress
+  there. Otherwise the part moves, but round in a *limit cycle*. A trap is
+  also declared without waiting for a window (:func:`detect_trap_run`) after
+  ``TRAP_RUN`` consecutive pushes that made no headway.
 * **Chatter** (:func:`detect_chatter`): ``run`` consecutive pushes, each
   turning the world push direction by more than ``turn`` from the one
   before (alternating actions), with all their contact points within
@@ -34,6 +37,7 @@ LIMIT_CYCLE_WINDOW = 24
 LIMIT_CYCLE_REVISITS = 4
 LIMIT_CYCLE_PROGRESS = 0.01
 TRAP_MOVE = 0.002
+TRAP_RUN = 6
 CHATTER_RUN = 6
 CHATTER_TURN = np.radians(120.0)
 CHATTER_RADIUS = 0.02
@@ -82,9 +86,29 @@ def stuck_kind(blocked: Sequence[bool], predicted_trap: Sequence[bool], moves: S
     >>> stuck_kind([False] * 24, [False] * 12 + [True] * 12, [0.0] * 6 + [0.01] * 18)
     'trap'
     """
-    blocked, predicted = np.asarray(blocked, bool), np.asarray(predicted_trap, bool)
-    idle = blocked | predicted | (np.asarray(moves, dtype=np.float64) < move)
+    idle = _idle(blocked, predicted_trap, moves, move)
     return "trap" if idle.sum() >= len(idle) / 2 else "limit_cycle"
+
+
+def _idle(blocked, predicted_trap, moves, move: float) -> np.ndarray:
+    blocked, predicted = np.asarray(blocked, bool), np.asarray(predicted_trap, bool)
+    return blocked | predicted | (np.asarray(moves, dtype=np.float64) < move)
+
+
+def detect_trap_run(blocked: Sequence[bool], predicted_trap: Sequence[bool],
+                    moves: Sequence[float], run: int = TRAP_RUN, move: float = TRAP_MOVE) -> bool:  # fmt: skip
+    """Whether the last ``run`` pushes all made no headway (blocked,
+    predicted useless, or moving the part less than ``move``).
+
+    >>> detect_trap_run([False] * 3 + [True] * 6, [False] * 9, [0.01] * 9)
+    True
+    >>> detect_trap_run([True] * 5 + [False], [False] * 6, [0.0] * 5 + [0.01])
+    False
+    """
+    if len(blocked) < run:
+        return False
+    idle = _idle(blocked[-run:], predicted_trap[-run:], moves[-run:], move)
+    return bool(idle.all())
 
 
 def detect_chatter(
@@ -123,4 +147,4 @@ def detect_chatter(
     return bool(np.linalg.norm(p - p[0], axis=1).max() < radius)
 
 
-__all__ = ["detect_chatter", "detect_limit_cycle", "stuck_kind"]
+__all__ = ["detect_chatter", "detect_limit_cycle", "detect_trap_run", "stuck_kind"]

@@ -29,7 +29,9 @@ from drake_push.control.monitor import (
     LIMIT_CYCLE_PROGRESS,
     LIMIT_CYCLE_WINDOW,
     detect_chatter,
+    TRAP_RUN,
     detect_limit_cycle,
+    detect_trap_run,
     stuck_kind,
 )
 from drake_push.control.rollout import pose_error
@@ -263,6 +265,11 @@ def run_episode(
     cells: list[tuple[int, int, int]] = []
     distances: list[float] = []
     positions: list[np.ndarray] = []
+    # How far each push moved the part (m, rotation weighted as the planner's
+    # metric): a push that turns the part in place still makes headway.
+    moves: list[float] = []
+    configs: list[np.ndarray] = [np.array(scenario.start, dtype=np.float64)]
+    weight = handles.planner.rotation_weight
     status = {"reason": "", "pushes": 0, "limit_cycle": False, "chatter": 0}
     status["max_tilt"] = 0.0
     status["next_sample"] = 0.0
@@ -293,6 +300,10 @@ def run_episode(
             cells.append(tuple(int(c) for c in cell) if cell is not None else (-1, -1, -1))
             distances.append(active.distance_to_goal(pose) if cell is not None else math.inf)
             positions.append(pose[:2].copy())
+            previous = configs[-1]
+            turn = abs(float(np.mod(pose[2] - previous[2] + np.pi, 2 * np.pi) - np.pi))
+            moves.append(float(np.linalg.norm(pose[:2] - previous[:2])) + weight * turn)
+            configs.append(pose.copy())
             log = state.log[: state.pushes]
             if detect_chatter(
                 np.array([r.direction for r in log]),
@@ -301,21 +312,26 @@ def run_episode(
             ):
                 status["chatter"] += 1
             since = status["window_start"]
-            if len(cells) - since > LIMIT_CYCLE_WINDOW and detect_limit_cycle(
-                cells[since:], distances[since:]
-            ):
-                window = log[-LIMIT_CYCLE_WINDOW:]
-                moves = np.linalg.norm(
-                    np.diff(np.array(positions[-LIMIT_CYCLE_WINDOW - 1 :]), axis=0), axis=1
-                )
-                kind = stuck_kind(
-                    [r.blocked for r in window], [r.predicted_trap for r in window], moves
-                )
+            recent = len(cells) - since
+            kind, span = None, 0
+            if recent > LIMIT_CYCLE_WINDOW and detect_limit_cycle(cells[since:], distances[since:]):
+                span = LIMIT_CYCLE_WINDOW
+            elif recent >= TRAP_RUN:
+                span = TRAP_RUN
+            if span:
+                window = log[-span:]
+                blocked = [r.blocked for r in window]
+                predicted = [r.predicted_trap for r in window]
+                if span == LIMIT_CYCLE_WINDOW:
+                    kind = stuck_kind(blocked, predicted, moves[-span:])
+                elif detect_trap_run(blocked, predicted, moves[-span:]):
+                    kind = "trap"
+            if kind is not None:
                 trap = kind == "trap"
                 status["stuck"].append({
                     "push": int(state.pushes), "kind": "trap" if trap else "limit_cycle",
                     "best_distance": float(np.min(distances)),
-                    "cells": sorted(set(cells[-LIMIT_CYCLE_WINDOW:])),
+                    "cells": sorted(set(cells[-span:])),
                 })  # fmt: skip
                 if trap:
                     status["traps"] += 1

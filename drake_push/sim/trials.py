@@ -242,7 +242,6 @@ class TrialLearner:
         self.lift_height = float(lift_height)
         self.mu_contact = float(mu_contact)
         self.pusher_radius = float(pusher_radius)
-        self.learnt: list[ContextRule] = []  # what this learner made (for reports)
 
     def available(self, pose: np.ndarray) -> np.ndarray:
         """``(A,)`` whether the executor would make each push from ``pose``
@@ -269,7 +268,6 @@ class TrialLearner:
             key, subset_table(table, available), tuple(map(float, result.pose)),
             self.world.scenario.name, result.trials, time.perf_counter() - started,
         )  # fmt: skip
-        self.learnt.append(rule)
         return rule
 
     __call__ = learn_rule
