@@ -168,7 +168,8 @@ def run_episode(
 
     Args:
         scenario: the task.
-        controller: ``handcoded``, ``geometric`` or ``learned`` (default
+        controller: ``handcoded``, ``geometric``, ``learned`` or
+            ``context`` (the local-context switching controller; default
             ``learned``, or ``handles``' own).
         seed: the episode's seed: support feet, sensing and push noise
             (default 0, or ``handles``' own).
@@ -409,7 +410,7 @@ def run_episode(
     if html is not None:
         write_text_atomically(html, meshcat.StaticHtml())
     contexts: dict[str, int] = {}
-    for record in state.log:
+    for record in state.log[: state.pushes]:  # the pushes made (not one commanded as it ended)
         contexts[str(record.context)] = contexts.get(str(record.context), 0) + 1
     error = pose_error(pose, scenario.goal)
     switching = handles.switching_controller
@@ -419,7 +420,7 @@ def run_episode(
         final_library = switching.library(switching.GetMyContextFromRoot(context))
         learnt = [r for r in final_library.rules if r.key not in initial]
         used: dict[str, int] = {}
-        for record in state.log:
+        for record in state.log[: state.pushes]:
             used[record.rule] = used.get(record.rule, 0) + 1
         context_rules = {
             "known_at_start": len(initial),
@@ -433,7 +434,7 @@ def run_episode(
         **base,
         context_rules=context_rules,
         rule_library=final_library,
-        predicted_traps=sum(r.predicted_trap for r in state.log),
+        predicted_traps=sum(r.predicted_trap for r in state.log[: state.pushes]),
         traps_met=int(status["traps"]),
         limit_cycles=sum(s["kind"] == "limit_cycle" for s in status["stuck"]),
         stuck=status["stuck"],
