@@ -10,6 +10,10 @@ from pydrake.systems.analysis import Simulator
 from drake_push.control.actions import ActionSet, ForwardTable
 from drake_push.control.context import (
     FREE_CONTEXT,
+    NEIGHBOURHOODS,
+    context_code,
+    describe_context,
+    local_context,
     ContextController,
     ContextKey,
     ContextRule,
@@ -23,7 +27,7 @@ from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
 from drake_push.scenario import scenario_from_dict
 from drake_push.shapes import shape
-from drake_push.sim.context_sensor import NEIGHBOURHOODS, context_code, local_context
+
 from drake_push.sim.push_executor import ExecutorState
 from drake_push.sim.switching_controller import SwitchingController
 
@@ -51,6 +55,13 @@ def test_each_neighbourhood_reads_each_of_its_cells(name, size):
         free[cell[0], cell[1], cell[2] % 8] = False
         bits = local_context(free, GRID, centre(3, 3, 4), offsets)
         assert context_code(bits) == 1 << bit, (name, bit)
+
+
+def test_contexts_are_named_by_their_blocked_neighbours():
+    assert describe_context(0b001100) == "+y -y"
+    full = NEIGHBOURHOODS["full"]
+    bit = next(b for b, o in enumerate(full) if tuple(o) == (1, -1, 0))
+    assert describe_context(1 << bit, full) == "+x-y"
 
 
 def test_the_full_neighbourhood_sees_a_diagonal_wall_the_orthogonal_one_misses():

@@ -10,6 +10,9 @@ and the controller of that context is the learned controller inverting that
 table (:class:`~drake_push.control.controllers.LearnedController`), exactly
 as in free space. The all-free context uses the free-space table.
 
+* :func:`local_context` reads a context off a C-space grid (orthogonal,
+  ``deep`` or ``full`` neighbourhoods), :func:`context_code` packs its bits,
+  :func:`describe_context` names them.
 * :class:`ContextKey` names a rule: the part (a signature of its polygon and
   the contact settings, so a library can hold rules for several parts), the
   neighbourhood the context was read with, the context code and, optionally,
@@ -41,8 +44,83 @@ import numpy as np
 from drake_push.control.actions import Action, ActionSet, ForwardTable
 from drake_push.control.controllers import LearnedController, wanted_motion
 from drake_push.files import write_atomically
+from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon
+
+#: The six orthogonal neighbours of a cell, in the order of the context's bits.
+ORTHOGONAL_NEIGHBOURS = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64
+)
+
+#: Every cell around one (the 26 of its 3 x 3 x 3 block).
+FULL_NEIGHBOURS = np.array(
+    [[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)],
+    dtype=np.int64,
+)
+
+#: Neighbourhoods by the names ``context.neighbourhood`` takes: the paper's
+#: orthogonal six, all 26, or the orthogonal ones one and two cells deep.
+NEIGHBOURHOODS = {
+    "orthogonal": ORTHOGONAL_NEIGHBOURS,
+    "full": FULL_NEIGHBOURS,
+    "deep": np.concatenate([ORTHOGONAL_NEIGHBOURS, 2 * ORTHOGONAL_NEIGHBOURS]),
+}
+
+def local_context(
+    free: np.ndarray, grid: Grid, pose: np.ndarray, neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS
+) -> np.ndarray:
+    """Occupancy of the cells at ``neighbours`` offsets from ``pose``'s cell.
+
+    Args:
+        free: ``(nx, ny, ntheta)`` C-space free cells.
+        grid: its grid (theta wraps round).
+        pose: ``(x, y, theta)``.
+        neighbours: ``(K, 3)`` integer cell offsets.
+
+    Returns:
+        ``(K,)`` 0/1 floats, 1 where the neighbour is blocked or off the table.
+    """
+    # Rounded as Grid.cell_of rounds (floor(x + 1/2)), so that the context
+    # is that of the cell the planner and the monitor see.
+    i = np.floor((pose[0] - grid.x0) / grid.cell_size + 0.5)
+    j = np.floor((pose[1] - grid.y0) / grid.cell_size + 0.5)
+    k = np.floor((pose[2] - grid.theta0) / grid.dtheta + 0.5)
+    cell = np.array([i, j, k], dtype=np.int64) + neighbours
+    nx, ny, nk = free.shape
+    inside = (cell[:, 0] >= 0) & (cell[:, 0] < nx) & (cell[:, 1] >= 0) & (cell[:, 1] < ny)
+    blocked = np.ones(len(cell))
+    c = cell[inside]
+    blocked[inside] = ~free[c[:, 0], c[:, 1], c[:, 2] % nk]
+    return blocked
+
+
+def context_code(bits: np.ndarray) -> int:
+    """The context as an integer: bit ``b`` set when neighbour ``b`` is blocked."""
+    return int(sum(1 << b for b, v in enumerate(bits) if v > 0.5))
+
+_AXES = ("x", "y", "theta")
+
+
+def describe_context(code: int, neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS) -> str:
+    """The blocked neighbours of a context code, by name (``"free"`` for 0).
+
+    >>> describe_context(0), describe_context(0b000101), describe_context(0b110000)
+    ('free', '+x +y', '+theta -theta')
+    >>> describe_context(1 << 6, NEIGHBOURHOODS["deep"])
+    '+2x'
+    """
+    if code == 0:
+        return "free"
+    names = []
+    for bit, offset in enumerate(np.asarray(neighbours)):
+        if code >> bit & 1:
+            parts = [("+" if v > 0 else "-") + (f"{abs(v)}" if abs(v) > 1 else "") + axis
+                     for v, axis in zip(offset, _AXES) if v != 0]  # fmt: skip
+            names.append("".join(parts))
+    return " ".join(names)
+
+
 
 #: File format of a saved library (the ``format`` field of its header).
 LIBRARY_FORMAT = "drake_push.rules/1"
@@ -323,6 +401,12 @@ class ContextController:
 
 __all__ = [
     "FREE_CONTEXT",
+    "FULL_NEIGHBOURS",
+    "NEIGHBOURHOODS",
+    "ORTHOGONAL_NEIGHBOURS",
+    "context_code",
+    "describe_context",
+    "local_context",
     "LIBRARY_FORMAT",
     "ContextController",
     "ContextDecision",

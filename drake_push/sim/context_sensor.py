@@ -7,63 +7,27 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from drake_push.control.context import (  # the context's pure math, re-exported
+    FULL_NEIGHBOURS,
+    NEIGHBOURHOODS,
+    ORTHOGONAL_NEIGHBOURS,
+    context_code,
+    local_context,
+)
 from drake_push.planning.cspace import Grid
 from drake_push.sim.world import planar_pose
 
-#: The six orthogonal neighbours of a cell, in the order of the context's bits.
-ORTHOGONAL_NEIGHBOURS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64
-)
-
-#: Every cell around one (the 26 of its 3 x 3 x 3 block).
-FULL_NEIGHBOURS = np.array(
-    [[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)],
-    dtype=np.int64,
-)
-
-#: Neighbourhoods by the names ``context.neighbourhood`` takes: the paper's
-#: orthogonal six, all 26, or the orthogonal ones one and two cells deep.
-NEIGHBOURHOODS = {
-    "orthogonal": ORTHOGONAL_NEIGHBOURS,
-    "full": FULL_NEIGHBOURS,
-    "deep": np.concatenate([ORTHOGONAL_NEIGHBOURS, 2 * ORTHOGONAL_NEIGHBOURS]),
-}
+__all__ = [
+    "FULL_NEIGHBOURS",
+    "NEIGHBOURHOODS",
+    "ORTHOGONAL_NEIGHBOURS",
+    "ContextSensor",
+    "context_code",
+    "local_context",
+]
 
 #: Random streams (the second word of each ``default_rng`` seed).
 SENSOR_STREAM = 2
-
-
-def local_context(
-    free: np.ndarray, grid: Grid, pose: np.ndarray, neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS
-) -> np.ndarray:
-    """Occupancy of the cells at ``neighbours`` offsets from ``pose``'s cell.
-
-    Args:
-        free: ``(nx, ny, ntheta)`` C-space free cells.
-        grid: its grid (theta wraps round).
-        pose: ``(x, y, theta)``.
-        neighbours: ``(K, 3)`` integer cell offsets.
-
-    Returns:
-        ``(K,)`` 0/1 floats, 1 where the neighbour is blocked or off the table.
-    """
-    # Rounded as Grid.cell_of rounds (floor(x + 1/2)), so that the context
-    # is that of the cell the planner and the monitor see.
-    i = np.floor((pose[0] - grid.x0) / grid.cell_size + 0.5)
-    j = np.floor((pose[1] - grid.y0) / grid.cell_size + 0.5)
-    k = np.floor((pose[2] - grid.theta0) / grid.dtheta + 0.5)
-    cell = np.array([i, j, k], dtype=np.int64) + neighbours
-    nx, ny, nk = free.shape
-    inside = (cell[:, 0] >= 0) & (cell[:, 0] < nx) & (cell[:, 1] >= 0) & (cell[:, 1] < ny)
-    blocked = np.ones(len(cell))
-    c = cell[inside]
-    blocked[inside] = ~free[c[:, 0], c[:, 1], c[:, 2] % nk]
-    return blocked
-
-
-def context_code(bits: np.ndarray) -> int:
-    """The context as an integer: bit ``b`` set when neighbour ``b`` is blocked."""
-    return int(sum(1 << b for b, v in enumerate(bits) if v > 0.5))
 
 
 class ContextSensor(LeafSystem):
