@@ -216,6 +216,8 @@ def run_episode(
             scenario, meshcat, controller=controller, seed=seed, library=library
         )
     build_time = time.perf_counter() - wall_start
+    if handles.learner is not None:
+        handles.learner.progress = progress  # learning a rule takes seconds: say so
     max_pushes = scenario.run.max_pushes if max_pushes is None else int(max_pushes)
     max_sim_time = scenario.run.max_sim_time if max_sim_time is None else float(max_sim_time)
     plan = handles.plan

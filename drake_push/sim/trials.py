@@ -32,6 +32,7 @@ obstacles, as :meth:`PushExecutor.plan_push` decides) is *unavailable*.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +40,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
 from drake_push.control.actions import ActionSet, ForwardTable
-from drake_push.control.context import ContextKey, ContextRule, subset_table
+from drake_push.control.context import (
+    NEIGHBOURHOODS,
+    ContextKey,
+    ContextRule,
+    describe_context,
+    subset_table,
+)
 from drake_push.mechanics.push import pusher_start
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
@@ -232,16 +239,21 @@ class TrialLearner:
             which pushes can be made from the trial pose.
         lift_height: where the executor's pusher rides when lifted (m).
         mu_contact, pusher_radius: recorded in the rule's table.
+        progress: called with a line of text when a rule is learnt (it
+            takes seconds: the run would otherwise seem to hang).
     """
 
     def __init__(self, world: TrialWorld, actions: ActionSet, executor, lift_height: float,
-                 mu_contact: float, pusher_radius: float):  # fmt: skip
+                 mu_contact: float, pusher_radius: float,
+                 progress: Callable[[str], None] | None = None):  # fmt: skip
+        self.progress = progress
         self.world = world
         self.actions = actions
         self.executor = executor
         self.lift_height = float(lift_height)
         self.mu_contact = float(mu_contact)
         self.pusher_radius = float(pusher_radius)
+        self.neighbours = NEIGHBOURHOODS[world.scenario.context.neighbourhood]
 
     def available(self, pose: np.ndarray) -> np.ndarray:
         """``(A,)`` whether the executor would make each push from ``pose``
@@ -262,12 +274,20 @@ class TrialLearner:
         started = time.perf_counter()
         pose = self.world.clear_pose(np.asarray(pose, dtype=np.float64))
         available = self.available(pose)
+        if self.progress is not None:
+            self.progress(
+                f"learning the rule of context {key} ({describe_context(key.code, self.neighbours)}) "
+                f"at ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.2f}): {int(available.sum())} of "
+                f"{len(available)} pushes can be made there, {int(available.sum()) * self.world.samples} trials"
+            )
         result = self.world.run(pose, self.actions, available, key=key.code * 64 + key.sector)
         table = ForwardTable(self.actions, result.samples, self.mu_contact, self.pusher_radius)
         rule = ContextRule(
             key, subset_table(table, available), tuple(map(float, result.pose)),
             self.world.scenario.name, result.trials, time.perf_counter() - started,
         )  # fmt: skip
+        if self.progress is not None:
+            self.progress(f"learnt the rule of context {key} in {rule.learn_time_s:.1f} s")
         return rule
 
     __call__ = learn_rule
