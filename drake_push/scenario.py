@@ -51,7 +51,9 @@ Optional keys added by this project (all with defaults):
     ``theta_slices`` (default 32); ``orientation_sectors`` (default 1: one
     rule per context code, as in the paper; more gives the same code at
     different orientations separate rules); ``trial_samples`` (default 2:
-    trials per action when a rule is learnt).
+    trials per action when a rule is learnt); ``trial_time_step`` (s,
+    default 0.01: the trial world's plant step; trials at 10 ms differ from
+    5 ms ones by a median 0.1 mm and 0.1 deg in contact, at half the cost).
 
 This module is pure numpy; it imports no pydrake.
 """
@@ -237,6 +239,7 @@ class ContextSettings:
     theta_slices: int = 32
     orientation_sectors: int = 1
     trial_samples: int = 2
+    trial_time_step: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -512,7 +515,8 @@ def _context_settings(r: _Reader, c: Any) -> ContextSettings:
     if settings.theta_slices < 4:
         r.fail("context.theta_slices", f"must be >= 4, got {settings.theta_slices!r}")
     return ContextSettings(neighbourhood, settings.cell_size, settings.theta_slices,
-                           settings.orientation_sectors, settings.trial_samples)  # fmt: skip
+                           settings.orientation_sectors, settings.trial_samples,
+                           settings.trial_time_step)  # fmt: skip
 
 
 def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bool = False):

@@ -331,3 +331,46 @@ def test_a_pose_in_the_wall_is_moved_clear_for_the_trials(trial_world):
     pose = trial_world.clear_pose(inside)
     assert trial_world.checker.clearance(pose)[0] >= 0.0005 - 1e-12
     assert np.linalg.norm(pose[:2] - inside[:2]) < 0.007 and pose[2] == inside[2]
+
+
+# --- Scenario keys -----------------------------------------------------------------
+
+
+def test_context_settings_default_and_read():
+    scenario = scenario_from_dict(WALL_PEG)
+    assert scenario.context.neighbourhood == "orthogonal" and scenario.context.trial_samples == 2
+    assert scenario.planner.replan == "tube" and scenario.run.max_traps == 5
+    scenario = scenario_from_dict({
+        **WALL_PEG, "context": {"neighbourhood": "deep", "cell_size": 0.005, "theta_slices": 64,
+                                "orientation_sectors": 4, "trial_samples": 1, "trial_time_step": 0.005},
+        "planner": {"replan": "continual"}, "run": {"max_traps": 2},
+    })  # fmt: skip
+    c = scenario.context
+    assert (c.neighbourhood, c.cell_size, c.theta_slices, c.orientation_sectors, c.trial_samples,
+            c.trial_time_step) == ("deep", 0.005, 64, 4, 1, 0.005)  # fmt: skip
+    assert scenario.planner.replan == "continual" and scenario.run.max_traps == 2
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ({"context": {"neighbourhood": "diagonal"}}, r"context\.neighbourhood: must be one of"),
+        ({"context": {"cell_size": 0}}, r"context\.cell_size"),
+        ({"context": {"theta_slices": 2}}, r"context\.theta_slices"),
+        ({"context": {"trial_samples": 0}}, r"context\.trial_samples"),
+        ({"context": {"trial_time_step": -0.01}}, r"context\.trial_time_step"),
+        ({"context": {"cell": 0.01}}, r"context\.cell: unknown key \(did you mean 'cell_size'\?\)"),
+        ({"planner": {"replan": "sometimes"}}, r"planner\.replan: must be tube or continual"),
+        ({"run": {"max_traps": 0}}, r"run\.max_traps"),
+    ],
+)
+def test_bad_context_settings_get_one_clear_error(extra, message):
+    from drake_push.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict({**WALL_PEG, **extra}, source="bad.yaml")
+
+
+def test_the_trial_world_steps_at_its_own_time_step(trial_world):
+    assert trial_world.scenario.physics.time_step == 0.01
+    assert scenario_from_dict(WALL_PEG).physics.time_step == 0.005  # the episode's, untouched

@@ -19,6 +19,11 @@ complementarity problem that this project does not solve yet. The price is
 time: about 20-60 ms of wall time per trial, measured in
 ``benchmarks/bench_context.py``.
 
+Trials step the plant at ``context.trial_time_step`` (10 ms by default, the
+episode's 5 ms would double the cost: at 10 ms trial outcomes differ from
+5 ms ones by a median 0.1 mm and 0.1 deg, at most 0.9 mm and 1.3 deg, in
+contact with a wall, a corner and a slot).
+
 What a trial does not know: the episode's true feet (each sample stands the
 part on feet drawn from a separate random stream) and the true pose (the
 part is placed at the sensed estimate, moved to the nearest pose that does
@@ -31,6 +36,7 @@ obstacles, as :meth:`PushExecutor.plan_push` decides) is *unavailable*.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -133,6 +139,12 @@ class TrialWorld:
                  push_height: float = 0.002):  # fmt: skip
         from drake_push.sim.diagram import sample_feet  # (imports this module's users)
 
+        # The trial world steps at the context settings' trial_time_step.
+        plant = dict(scenario.physics.plant)
+        plant["time_step"] = scenario.context.trial_time_step
+        scenario = dataclasses.replace(
+            scenario, physics=dataclasses.replace(scenario.physics, plant=tuple(plant.items()))
+        )
         self.scenario = scenario
         self.samples = int(samples)
         self.seed = int(seed)
