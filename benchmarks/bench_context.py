@@ -2,8 +2,9 @@
 
 Prints, as Markdown (``--parts`` picks some):
 
-* ``table``: the four contact tasks (``wall_slide``, ``gap_turn``,
-  ``peg_in_hole``, ``corner_trap``) at the paper's noise (1 cm position
+* ``table``: the five contact tasks (``wall_slide``, ``gap_turn``,
+  ``peg_in_hole`` (goal 5 mm short of the slot's bottom),
+  ``peg_in_hole_seated`` (goal on it), ``corner_trap``) at the paper's noise (1 cm position
   sensing, +/-10 deg push direction), for the controllers ``handcoded``,
   ``geometric``, ``learned`` and ``context`` over seeds ``0 .. --seeds - 1``,
   every context episode starting with an empty rule library. Per task and
@@ -14,11 +15,11 @@ Prints, as Markdown (``--parts`` picks some):
   controller solves the contact tasks, without significant limit cycling
   or chatter, and it needs about 2^n (n = 3) rules rather than 2^(2n).
 * ``neighbourhoods``: the context controller with the ``orthogonal`` (6),
-  ``deep`` (12) and ``full`` (26) neighbourhoods on ``peg_in_hole`` and
-  ``corner_trap``: do richer contexts help, and what do they cost in rules?
+  ``deep`` (12) and ``full`` (26) neighbourhoods on ``peg_in_hole_seated``
+  and ``corner_trap``: do richer contexts help, and what do they cost in rules?
 * ``replan``: the context controller with ``planner.replan: tube`` (re-plan
   when the estimate leaves a 3 cm tube, the default) and ``continual``
-  (re-plan from the estimate at every planner update) on the four tasks.
+  (re-plan from the estimate at every planner update) on the five tasks.
 * ``library``: rules carried from task to task. ``wall_slide`` then
   ``gap_turn`` (the same 10 cm x 5 cm block) with the library of the first
   run passed to the second, against the second from an empty library: rules
@@ -49,7 +50,7 @@ import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-TASKS = ("wall_slide", "gap_turn", "peg_in_hole", "corner_trap")
+TASKS = ("wall_slide", "gap_turn", "peg_in_hole", "peg_in_hole_seated", "corner_trap")
 CONTROLLERS = ("handcoded", "geometric", "learned", "context")
 
 
@@ -152,7 +153,7 @@ def with_settings(name: str, folder: Path, section: str, **settings) -> Path:
 def bench_neighbourhoods(seeds: int, workers: int) -> dict:
     from drake_push.sim.episode import run_episodes
 
-    tasks = ("peg_in_hole", "corner_trap")
+    tasks = ("peg_in_hole_seated", "corner_trap")
     kinds = ("orthogonal", "deep", "full")
     log(f"neighbourhoods: {len(tasks)} tasks x {len(kinds)} x {seeds} seeds; {load()}")
     with tempfile.TemporaryDirectory() as tmp:

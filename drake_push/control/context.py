@@ -126,8 +126,9 @@ def describe_context(code: int, neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS) 
 LIBRARY_FORMAT = "drake_push.rules/1"
 #: The all-free context's code: it uses the free-space table.
 FREE_CONTEXT = 0
-#: A predicted trap: the best action of the rule removes less than this
-#: fraction of the wanted motion (weighted squared norm).
+#: A predicted trap: no action of the rule, at any length, is predicted to
+#: remove this fraction of the wanted motion (weighted squared norm; see
+#: :func:`progress_gain`).
 TRAP_GAIN = 0.05
 
 
@@ -323,8 +324,9 @@ class ContextDecision:
             free-space controller's, flagged as a predicted trap).
         key: the rule used.
         predicted_trap: no action of the rule is predicted to make progress.
-        gain: fraction of the wanted motion the chosen push is predicted to
-            remove (1: all of it; <= 0: none).
+        gain: :func:`progress_gain`: the largest fraction of the wanted
+            motion any available push is predicted to remove (1: all of it;
+            0: none).
     """
 
     action: Action
@@ -392,11 +394,38 @@ class ContextController:
         wanted = wanted_motion(pose, segment, step, controller.rotation_weight)
         distance, alpha = controller.scores(wanted)
         best = int(np.argmin(distance))
-        w = np.array([1.0, 1.0, controller.rotation_weight]) ** 2
-        baseline = float((wanted * wanted * w).sum())
-        gain = 1.0 - float(distance[best]) / baseline if baseline > 0 else 0.0
+        gain = progress_gain(controller.table, wanted, controller.rotation_weight)
         action = controller.table.actions[best].scaled(float(alpha[best]))
         return ContextDecision(action, key, gain < TRAP_GAIN, gain)
+
+
+def progress_gain(table: ForwardTable, wanted: np.ndarray, rotation_weight: float) -> float:
+    """The largest fraction of the wanted motion ``w`` that any action of
+    ``table``, at any length up to its own, is predicted to remove:
+    ``1 - min_a min_{0 <= s <= 1} |W (w - s m_a)|^2 / |W w|^2`` (``m_a`` the
+    action's mean outcome, ``W = diag(1, 1, rotation_weight)``). Near 0: no
+    applicable push makes progress (a short push may, which the learned
+    controller's shortest push, a quarter of the full one, may overshoot:
+    so the test allows any length).
+
+    >>> from drake_push.control.actions import ActionSet
+    >>> actions = ActionSet(np.zeros((2, 2)), np.array([[0.02, 0.0], [0.0, 0.02]]), np.zeros(2), np.zeros(2))
+    >>> table = ForwardTable(actions, np.array([[[0.01, 0.0, 0.0]], [[0.0, -0.01, 0.0]]]), 0.3, 0.005)
+    >>> progress_gain(table, np.array([0.005, 0.0, 0.0]), 0.03)  # the first action, half length
+    1.0
+    >>> progress_gain(table, np.array([0.0, 0.01, 0.0]), 0.03)  # both would move it the wrong way
+    0.0
+    """
+    if len(table.actions) == 0:
+        return 0.0
+    w = np.array([1.0, 1.0, rotation_weight]) ** 2
+    baseline = float((wanted * wanted * w).sum())
+    if baseline <= 0.0:
+        return 1.0
+    mean = table.mean
+    scale = np.clip((mean * wanted * w).sum(-1) / np.maximum((mean * mean * w).sum(-1), 1e-300), 0.0, 1.0)
+    residual = ((wanted - scale[:, None] * mean) ** 2 * w).sum(-1)
+    return float(1.0 - residual.min() / baseline)
 
 
 __all__ = [
@@ -415,5 +444,6 @@ __all__ = [
     "RuleLibrary",
     "orientation_sector",
     "part_signature",
+    "progress_gain",
     "subset_table",
 ]
