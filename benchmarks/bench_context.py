@@ -17,6 +17,10 @@ Prints, as Markdown (``--parts`` picks some):
 * ``neighbourhoods``: the context controller with the ``orthogonal`` (6),
   ``deep`` (12) and ``full`` (26) neighbourhoods on ``peg_in_hole_seated``
   and ``corner_trap``: do richer contexts help, and what do they cost in rules?
+* ``variants`` (only when asked for): the context controller with four
+  orientation sectors (a rule per code and quarter turn), and with a 5 mm /
+  64-slice context grid, against the defaults, on ``gap_turn``,
+  ``peg_in_hole_seated`` and ``corner_trap``.
 * ``replan``: the context controller with ``planner.replan: tube`` (re-plan
   when the estimate leaves a 3 cm tube, the default) and ``continual``
   (re-plan from the estimate at every planner update) on the five tasks.
@@ -173,6 +177,33 @@ def bench_neighbourhoods(seeds: int, workers: int) -> dict:
     return print_table(f"Neighbourhoods, {seeds} seeds", dict(sorted(groups.items())), seeds)
 
 
+def bench_variants(seeds: int, workers: int) -> dict:
+    from drake_push.sim.episode import run_episodes
+
+    tasks = ("gap_turn", "peg_in_hole_seated", "corner_trap")
+    variants = {
+        "default (1 cm, 32 slices, 1 sector)": {},
+        "4 orientation sectors": {"orientation_sectors": 4},
+        "5 mm / 64-slice context grid": {"cell_size": 0.005, "theta_slices": 64},
+    }
+    log(f"variants: {len(tasks)} tasks x {len(variants)} x {seeds} seeds; {load()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        jobs, labels = [], []
+        for index, (label, settings) in enumerate(variants.items()):
+            folder = Path(tmp) / str(index)
+            folder.mkdir()
+            for task in tasks:
+                path = with_settings(task, folder, "context", **settings)
+                for seed in range(seeds):
+                    jobs.append((path, "context", seed))
+                    labels.append((task, f"context, {label}"))
+        results = run_episodes(jobs, workers)
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for label, result in zip(labels, results):
+        groups.setdefault(label, []).append(result)
+    return print_table(f"Orientation sectors and context grid, {seeds} seeds", groups, seeds)
+
+
 def bench_replan(seeds: int, workers: int) -> dict:
     from drake_push.sim.episode import run_episodes
 
@@ -242,6 +273,8 @@ def main() -> None:
         figures["table"] = bench_table(args.seeds, args.workers)
     if "neighbourhoods" in parts:
         figures["neighbourhoods"] = bench_neighbourhoods(args.neighbourhood_seeds, args.workers)
+    if "variants" in parts:
+        figures["variants"] = bench_variants(args.neighbourhood_seeds, args.workers)
     if "replan" in parts:
         figures["replan"] = bench_replan(args.neighbourhood_seeds, args.workers)
     if "library" in parts:
