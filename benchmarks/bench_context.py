@@ -222,7 +222,9 @@ def bench_replan(seeds: int, workers: int) -> dict:
     groups: dict[tuple[str, str], list[dict]] = {}
     for label, result in zip(labels, results):
         groups.setdefault(label, []).append(result)
-    return print_table(f"Re-planning: tube vs continual, {seeds} seeds", dict(sorted(groups.items())), seeds)
+    return print_table(
+        f"Re-planning: tube vs continual, {seeds} seeds", dict(sorted(groups.items())), seeds
+    )
 
 
 def bench_library(seed: int) -> dict:
@@ -237,7 +239,9 @@ def bench_library(seed: int) -> dict:
     known = {str(r.key) for r in first.rule_library.rules}
     used = sum(n for rule, n in carried.context_rules["pushes_per_rule"].items() if rule in known)
     print("\n### Rules carried from task to task (same part)\n")
-    print("| run | success | pushes | rules at start | rules learnt | learning s | pushes by carried rules |")
+    print(
+        "| run | success | pushes | rules at start | rules learnt | learning s | pushes by carried rules |"
+    )
     print("|---|---|---|---|---|---|---|")
     rows = {}
     for label, r, carried_pushes in (

@@ -194,7 +194,11 @@ def command_run(args) -> int:
         f"{result.replans} re-plans"
         + (", limit cycle" if result.limit_cycle else "")
         + (", chatter" if result.chatter else "")
-        + (f", {result.traps_met} traps ({result.traps_escaped} escaped)" if result.traps_met else "")
+        + (
+            f", {result.traps_met} traps ({result.traps_escaped} escaped)"
+            if result.traps_met
+            else ""
+        )
     )
     if result.context_rules:
         c = result.context_rules

@@ -11,13 +11,13 @@ from drake_push.control.actions import ActionSet, ForwardTable
 from drake_push.control.context import (
     FREE_CONTEXT,
     NEIGHBOURHOODS,
-    context_code,
-    describe_context,
-    local_context,
     ContextController,
     ContextKey,
     ContextRule,
     RuleLibrary,
+    context_code,
+    describe_context,
+    local_context,
     orientation_sector,
     part_signature,
     subset_table,
@@ -27,7 +27,6 @@ from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
 from drake_push.scenario import scenario_from_dict
 from drake_push.shapes import shape
-
 from drake_push.sim.push_executor import ExecutorState
 from drake_push.sim.switching_controller import SwitchingController
 
@@ -67,7 +66,9 @@ def test_contexts_are_named_by_their_blocked_neighbours():
 def test_the_full_neighbourhood_sees_a_diagonal_wall_the_orthogonal_one_misses():
     free = np.ones(GRID.shape, bool)
     free[4, 4, :] = False  # a post diagonally next to cell (3, 3)
-    assert context_code(local_context(free, GRID, centre(3, 3, 2), NEIGHBOURHOODS["orthogonal"])) == 0
+    assert (
+        context_code(local_context(free, GRID, centre(3, 3, 2), NEIGHBOURHOODS["orthogonal"])) == 0
+    )
     full = local_context(free, GRID, centre(3, 3, 2), NEIGHBOURHOODS["full"])
     assert full.sum() == 3  # (1, 1, -1), (1, 1, 0), (1, 1, 1)
 
@@ -145,8 +146,16 @@ def test_the_library_round_trips_through_its_file(tmp_path):
         np.testing.assert_array_equal(a.table.actions.points, b.table.actions.points)
         np.testing.assert_array_equal(a.table.actions.vectors, b.table.actions.vectors)
         np.testing.assert_array_equal(a.table.actions.edges, b.table.actions.edges)
-        assert (a.pose, a.scenario, a.trials, a.learn_time_s) == (b.pose, b.scenario, b.trials, b.learn_time_s)
-        assert (a.table.mu_contact, a.table.pusher_radius) == (b.table.mu_contact, b.table.pusher_radius)
+        assert (a.pose, a.scenario, a.trials, a.learn_time_s) == (
+            b.pose,
+            b.scenario,
+            b.trials,
+            b.learn_time_s,
+        )
+        assert (a.table.mu_contact, a.table.pusher_radius) == (
+            b.table.mu_contact,
+            b.table.pusher_radius,
+        )
     assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
 
 
@@ -173,7 +182,9 @@ def controller() -> ContextController:
 
 
 def test_the_free_context_uses_the_free_space_table():
-    decision = controller().decide(RuleLibrary(), controller().key(FREE_CONTEXT, 0.0), POSE, SEGMENT)
+    decision = controller().decide(
+        RuleLibrary(), controller().key(FREE_CONTEXT, 0.0), POSE, SEGMENT
+    )
     assert decision.action == FREE.act(POSE, SEGMENT, np.random.default_rng(0))
     assert not decision.predicted_trap and decision.gain > 0.5
 
@@ -195,14 +206,14 @@ def test_the_rule_of_the_context_decides_and_a_rule_that_cannot_move_the_part_is
     sideways = np.abs(table.mean[:, 0]) > 2 * np.abs(table.mean[:, 1])
     rule = ContextRule(c.key(9, 0.0), subset_table(table, sideways))
     decision = c.decide(RuleLibrary((rule,)), c.key(9, 0.0), POSE, SEGMENT)
-    chosen = np.flatnonzero(
-        np.all(np.isclose(table.actions.points, decision.action.point), axis=1)
-    )
+    chosen = np.flatnonzero(np.all(np.isclose(table.actions.points, decision.action.point), axis=1))
     assert sideways[chosen].any()
     assert decision.gain < 0.5  # it knows sideways pushes barely help
     # A rule whose every push leaves the part where it is: no progress.
     stuck = ForwardTable(table.actions, np.zeros_like(table.samples), 0.3, 0.005)
-    decision = c.decide(RuleLibrary((ContextRule(c.key(3, 0.0), stuck),)), c.key(3, 0.0), POSE, SEGMENT)
+    decision = c.decide(
+        RuleLibrary((ContextRule(c.key(3, 0.0), stuck),)), c.key(3, 0.0), POSE, SEGMENT
+    )
     assert decision.predicted_trap and decision.gain < 0.05
     # A rule with no available push at all: a trap, and the free-space push
     # (which the executor will find blocked), not an endless wait.
@@ -289,7 +300,9 @@ WALL_PEG = {
     "name": "peg_by_a_wall",
     "bounds": [0.0, 0.0, 0.4, 0.4],
     "object": {"shape": "peg"},
-    "obstacles": [{"name": "wall", "polygon": [[0.0, 0.30], [0.4, 0.30], [0.4, 0.32], [0.0, 0.32]]}],
+    "obstacles": [
+        {"name": "wall", "polygon": [[0.0, 0.30], [0.4, 0.30], [0.4, 0.32], [0.0, 0.32]]}
+    ],
     "start": [0.2, 0.1, 0.0],
     "goal": [0.2, 0.2, 0.0],
 }
@@ -313,14 +326,21 @@ def test_trials_in_free_space_agree_with_the_quasi_static_table(trial_world):
         outcome = trial_world.push(pose, table.actions.points[a], table.actions.vectors[a], 0)
         low, high = table.samples[a].min(0), table.samples[a].max(0)
         slack = np.array([0.003, 0.003, 0.03])
-        assert np.all(outcome >= low - slack) and np.all(outcome <= high + slack), (a, outcome, low, high)
+        assert np.all(outcome >= low - slack) and np.all(outcome <= high + slack), (
+            a,
+            outcome,
+            low,
+            high,
+        )
 
 
 def test_a_push_into_the_wall_barely_moves_the_part(trial_world):
     # The peg upright, its top 1 mm below the wall; pushed up from below.
     pose = trial_world.clear_pose(np.array([0.2, 0.30 - 0.04 - 0.001, 0.0]))
     assert 0.30 - 0.04 - pose[1] < 0.002
-    free = trial_world.push(np.array([0.2, 0.2, 0.0]), np.array([0.0, -0.04]), np.array([0.0, 0.02]), 0)
+    free = trial_world.push(
+        np.array([0.2, 0.2, 0.0]), np.array([0.0, -0.04]), np.array([0.0, 0.02]), 0
+    )
     blocked = trial_world.push(pose, np.array([0.0, -0.04]), np.array([0.0, 0.02]), 0)
     assert free[1] > 0.015
     assert blocked[1] < 0.002

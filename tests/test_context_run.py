@@ -57,7 +57,9 @@ def test_the_context_controller_puts_the_peg_in_the_hole(two_runs):
     assert sorted(c["learnt_rules"]) == sorted(set(c["learnt_rules"]))
     met = {code for code in first["contexts_met"] if code != "0"}
     assert met <= set(c["learnt_rules"])
-    assert sum(c["pushes_per_rule"].values()) == first["pushes"] == sum(first["contexts_met"].values())
+    assert (
+        sum(c["pushes_per_rule"].values()) == first["pushes"] == sum(first["contexts_met"].values())
+    )
 
 
 def test_the_saved_rules_are_reused_and_not_learnt_again(two_runs):

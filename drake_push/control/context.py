@@ -55,7 +55,13 @@ ORTHOGONAL_NEIGHBOURS = np.array(
 
 #: Every cell around one (the 26 of its 3 x 3 x 3 block).
 FULL_NEIGHBOURS = np.array(
-    [[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)],
+    [
+        [i, j, k]
+        for i in (-1, 0, 1)
+        for j in (-1, 0, 1)
+        for k in (-1, 0, 1)
+        if (i, j, k) != (0, 0, 0)
+    ],
     dtype=np.int64,
 )
 
@@ -66,6 +72,7 @@ NEIGHBOURHOODS = {
     "full": FULL_NEIGHBOURS,
     "deep": np.concatenate([ORTHOGONAL_NEIGHBOURS, 2 * ORTHOGONAL_NEIGHBOURS]),
 }
+
 
 def local_context(
     free: np.ndarray, grid: Grid, pose: np.ndarray, neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS
@@ -99,6 +106,7 @@ def context_code(bits: np.ndarray) -> int:
     """The context as an integer: bit ``b`` set when neighbour ``b`` is blocked."""
     return int(sum(1 << b for b, v in enumerate(bits) if v > 0.5))
 
+
 _AXES = ("x", "y", "theta")
 
 
@@ -119,7 +127,6 @@ def describe_context(code: int, neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS) 
                      for v, axis in zip(offset, _AXES) if v != 0]  # fmt: skip
             names.append("".join(parts))
     return " ".join(names)
-
 
 
 #: File format of a saved library (the ``format`` field of its header).
@@ -297,7 +304,9 @@ class RuleLibrary:
                     table = ForwardTable(
                         actions, data[f"r{i}_samples"], meta["mu_contact"], meta["pusher_radius"]
                     )
-                    key = ContextKey(meta["part"], meta["neighbourhood"], meta["code"], meta["sector"])
+                    key = ContextKey(
+                        meta["part"], meta["neighbourhood"], meta["code"], meta["sector"]
+                    )
                     rules.append(ContextRule(
                         key, table, tuple(meta["pose"]), meta["scenario"], meta["trials"],
                         meta["learn_time_s"],
@@ -423,7 +432,9 @@ def progress_gain(table: ForwardTable, wanted: np.ndarray, rotation_weight: floa
     if baseline <= 0.0:
         return 1.0
     mean = table.mean
-    scale = np.clip((mean * wanted * w).sum(-1) / np.maximum((mean * mean * w).sum(-1), 1e-300), 0.0, 1.0)
+    scale = np.clip(
+        (mean * wanted * w).sum(-1) / np.maximum((mean * mean * w).sum(-1), 1e-300), 0.0, 1.0
+    )
     residual = ((wanted - scale[:, None] * mean) ** 2 * w).sum(-1)
     return float(1.0 - residual.min() / baseline)
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field

@@ -302,8 +302,15 @@ def make_diagram(
     switching = builder.AddNamedSystem(
         "switching_controller",
         SwitchingController(
-            controllers, controller, seed, rules, EXECUTOR_PERIOD, sensor.context_output.size(),
-            context_controller, learner, library,
+            controllers,
+            controller,
+            seed,
+            rules,
+            EXECUTOR_PERIOD,
+            sensor.context_output.size(),
+            context_controller,
+            learner,
+            library,
         ),  # fmt: skip
     )
     if local_context:

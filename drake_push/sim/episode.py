@@ -28,8 +28,8 @@ from drake_push.control.context import RuleLibrary
 from drake_push.control.monitor import (
     LIMIT_CYCLE_PROGRESS,
     LIMIT_CYCLE_WINDOW,
-    detect_chatter,
     TRAP_RUN,
+    detect_chatter,
     detect_limit_cycle,
     detect_trap_run,
     stuck_kind,
@@ -212,9 +212,7 @@ def run_episode(
         seed = 0 if seed is None else int(seed)
         if html is not None and meshcat is None:
             meshcat = Meshcat()
-        handles = make_diagram(
-            scenario, meshcat, controller=controller, seed=seed, library=library
-        )
+        handles = make_diagram(scenario, meshcat, controller=controller, seed=seed, library=library)
     build_time = time.perf_counter() - wall_start
     if handles.learner is not None:
         handles.learner.progress = progress  # learning a rule takes seconds: say so
@@ -441,9 +439,11 @@ def run_episode(
         limit_cycles=sum(s["kind"] == "limit_cycle" for s in status["stuck"]),
         stuck=status["stuck"],
         traps_escaped=sum(
-            s["kind"] == "trap" and (
+            s["kind"] == "trap"
+            and (
                 status["reason"] == "success"
-                or min(distances[s["push"]:], default=math.inf) < s["best_distance"] - LIMIT_CYCLE_PROGRESS
+                or min(distances[s["push"] :], default=math.inf)
+                < s["best_distance"] - LIMIT_CYCLE_PROGRESS
             )
             for s in status["stuck"]
         ),  # fmt: skip

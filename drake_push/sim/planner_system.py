@@ -177,12 +177,13 @@ class PlannerSystem(LeafSystem):
                                  plan.avoided)  # fmt: skip
             new_segments = result.segments
             w = np.array([1.0, 1.0, self._weight])
-            while len(new_segments) > 1 and np.linalg.norm(new_segments[0].delta * w) <= self._tolerance:
+            while (
+                len(new_segments) > 1
+                and np.linalg.norm(new_segments[0].delta * w) <= self._tolerance
+            ):
                 new_segments = new_segments[1:]  # a waypoint the part is already at
             result = type(result)(**{**result.__dict__, "segments": new_segments})
-            route_changed = not np.allclose(
-                result.segments[0].end, segments[index].end, atol=1e-9
-            )
+            route_changed = not np.allclose(result.segments[0].end, segments[index].end, atol=1e-9)
             return PlanState(result.segments, 0, plan.replans + int(route_changed),
                              plan.failed_replans, plan.avoided)  # fmt: skip
         pose = align_angle(estimate, segments[index].start[2])
@@ -227,7 +228,9 @@ class PlannerSystem(LeafSystem):
         if result.feasible and result.segments:
             new = PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans, avoided)
         else:
-            new = PlanState(plan.segments, plan.index, plan.replans, plan.failed_replans + 1, avoided)
+            new = PlanState(
+                plan.segments, plan.index, plan.replans, plan.failed_replans + 1, avoided
+            )
         context.get_mutable_abstract_state(self._state).set_value(new)
         return found
 

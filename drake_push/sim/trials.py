@@ -184,7 +184,9 @@ class TrialWorld:
             return pose
         return candidates[int(np.argmax(ok))]
 
-    def push(self, pose: np.ndarray, point: np.ndarray, vector: np.ndarray, sample: int) -> np.ndarray:
+    def push(
+        self, pose: np.ndarray, point: np.ndarray, vector: np.ndarray, sample: int
+    ) -> np.ndarray:
         """One trial: the part at ``pose`` on feet set ``sample``, pushed at
         ``point`` along ``vector`` (part frame). Returns the displacement
         ``(dx, dy, dtheta)`` in the starting part frame."""
@@ -196,7 +198,9 @@ class TrialWorld:
             world.set_active_feet(context, sample % len(world.feet_sets), 0)
         plant_context = plant.GetMyMutableContextFromRoot(context)
         plant.SetFreeBodyPose(
-            plant_context, world.part_body, part_pose_transform(pose, world.part_z + START_CLEARANCE)
+            plant_context,
+            world.part_body,
+            part_pose_transform(pose, world.part_z + START_CLEARANCE),
         )
         length = float(np.linalg.norm(vector))
         u = vector / max(length, 1e-12)
@@ -276,7 +280,9 @@ class TrialLearner:
         pose_tuple = tuple(map(float, pose))
         ok = np.zeros(len(self.actions), dtype=bool)
         for a in range(len(self.actions)):
-            _, record = self.executor.plan_push(PushCommand(self.actions[a], pose_tuple), 0, here, 0.0)
+            _, record = self.executor.plan_push(
+                PushCommand(self.actions[a], pose_tuple), 0, here, 0.0
+            )
             ok[a] = not record.blocked
         return ok
 
