@@ -34,7 +34,7 @@ from drake_push.control.monitor import (
     detect_trap_run,
     stuck_kind,
 )
-from drake_push.control.rollout import pose_error
+from drake_push.control.rollout import pose_error, wrap_angle
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
@@ -302,7 +302,7 @@ def run_episode(
             distances.append(active.distance_to_goal(pose) if cell is not None else math.inf)
             positions.append(pose[:2].copy())
             previous = configs[-1]
-            turn = abs(float(np.mod(pose[2] - previous[2] + np.pi, 2 * np.pi) - np.pi))
+            turn = abs(float(wrap_angle(pose[2] - previous[2])))
             moves.append(float(np.linalg.norm(pose[:2] - previous[:2])) + weight * turn)
             configs.append(pose.copy())
             log = state.log[: state.pushes]

@@ -3,6 +3,7 @@ leaves it."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -182,7 +183,7 @@ class PlannerSystem(LeafSystem):
                 and np.linalg.norm(new_segments[0].delta * w) <= self._tolerance
             ):
                 new_segments = new_segments[1:]  # a waypoint the part is already at
-            result = type(result)(**{**result.__dict__, "segments": new_segments})
+            result = dataclasses.replace(result, segments=new_segments)
             route_changed = not np.allclose(result.segments[0].end, segments[index].end, atol=1e-9)
             return PlanState(result.segments, 0, plan.replans + int(route_changed),
                              plan.failed_replans, plan.avoided)  # fmt: skip

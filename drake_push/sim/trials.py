@@ -53,6 +53,7 @@ from drake_push.control.context import (
     describe_context,
     subset_table,
 )
+from drake_push.control.rollout import wrap_angle
 from drake_push.mechanics.push import pusher_start
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
@@ -219,7 +220,7 @@ class TrialWorld:
         self.simulator.AdvanceTo(duration + TRIAL_SETTLE)
         after = planar_pose(plant.EvalBodyPoseInWorld(plant_context, world.part_body))
         world_delta = after - pose
-        world_delta[2] = np.mod(world_delta[2] + np.pi, 2 * np.pi) - np.pi
+        world_delta[2] = wrap_angle(world_delta[2])
         local = R.T @ world_delta[:2]
         return np.array([local[0], local[1], world_delta[2]])
 
