@@ -154,14 +154,34 @@ def command_run(args) -> int:
     if rules_path is not None:
         if args.controller != "context":
             raise UsageError("--rules needs --controller context (only it uses context rules)")
+        if args.cache_dir is not None:
+            raise UsageError("--rules and --cache-dir do not go together: --rules FILE uses that "
+                             "file and no cache")  # fmt: skip
         check_writable(rules_path, "--rules")
         if rules_path.exists():
             library = _load_library(rules_path)
+    if args.cache_dir is not None:
+        if args.no_cache:
+            raise UsageError("--cache-dir and --no-cache do not go together")
+        if args.controller != "context":
+            raise UsageError("--cache-dir needs --controller context (only it uses context rules)")
+    # The user's rule cache: with the context controller, unless told otherwise.
+    cache = None
+    if args.controller == "context" and rules_path is None and not args.no_cache:
+        cache = _rule_cache(args.cache_dir)
     scenario = load_scenario(path)
 
     def progress(line: str) -> None:
         if not args.quiet:
             print(f"[{scenario.name}] {line}", file=sys.stderr, flush=True)
+
+    from_cache = 0
+    if cache is not None:
+        library = cache.load(scenario)
+        from_cache = len(library)
+        progress(
+            f"rule cache {cache.folder(scenario)}: {from_cache} rules for this part and physics"
+        )
 
     # Imported here: pydrake takes about a second to load, and `plan` needs none of it.
     from pydrake.geometry import Meshcat
@@ -210,10 +230,16 @@ def command_run(args) -> int:
     if rules_path is not None and result.rule_library is not None:
         result.rule_library.save(rules_path)
         progress(f"wrote {rules_path} ({len(result.rule_library)} rules)")
+    if cache is not None and result.rule_library is not None:
+        new = [r for r in result.rule_library.rules if r.key not in library]
+        stored = cache.store(scenario, new)
+        progress(f"rule cache: {from_cache} rules from the cache, {stored} new stored")
     if html_out is not None and html_out.exists():
         progress(f"wrote {html_out}")
     if json_out is not None:
         document = {"source": str(path), **result.to_dict()}
+        if cache is not None and document.get("context_rules") is not None:
+            document["context_rules"]["from_cache"] = from_cache
 
         def write_json(target: str) -> None:
             with open(target, "w") as stream:
@@ -236,19 +262,80 @@ def _load_library(path: Path):
         raise UsageError(f"--rules {error}") from None
 
 
+def _rule_cache(cache_dir: str | None):
+    """The rule cache at ``cache_dir`` (``--cache-dir``) or the default
+    folder, checked usable before anything runs."""
+    from drake_push.control.rule_cache import RuleCache, cache_dir_source
+
+    if cache_dir is not None and not cache_dir.strip():
+        raise UsageError("--cache-dir must name a folder, got an empty string")
+    cache = RuleCache(cache_dir)
+    where = "--cache-dir" if cache_dir is not None else f"the rule cache ({cache_dir_source()})"
+    if cache.root.exists() and not cache.root.is_dir():
+        raise UsageError(f"{where} {cache.root}: not a folder")
+    try:
+        cache.check_usable()
+    except OSError as error:
+        reason = error.strerror or str(error)
+        raise UsageError(f"{where} {cache.root}: cannot be used: {reason} "
+                         "(give --cache-dir DIR or --no-cache)") from None  # fmt: skip
+    return cache
+
+
+def _print_rules(rules, indent: str = "  ") -> None:
+    for rule in rules:
+        print(
+            f"{indent}part {rule.key.part}  {rule.key.neighbourhood:10s} context {str(rule.key):>8s}  "
+            f"{len(rule.table.actions):3d} actions available  {rule.trials:4d} trials  "
+            f"{rule.learn_time_s:6.1f} s  learnt on {rule.scenario or '?'} at "
+            f"({rule.pose[0]:.3f}, {rule.pose[1]:.3f}, {rule.pose[2]:.2f})"
+        )
+
+
 def command_rules(args) -> int:
+    if args.cache or args.clear_cache or args.cache_dir is not None:
+        if args.library is not None:
+            raise UsageError("give a RULES.npz file or --cache, not both")
+        return _command_rules_cache(args)
+    if args.library is None:
+        raise UsageError("give a RULES.npz file, or --cache to list the rule cache")
     path = Path(args.library)
     if not path.exists():
         raise UsageError(f"{path}: no such file")
     library = _load_library(path)
     print(f"{path}: {len(library)} context rules")
-    for rule in library.rules:
+    _print_rules(library.rules)
+    return EXIT_OK
+
+
+def _command_rules_cache(args) -> int:
+    from drake_push.control.rule_cache import RuleCache
+
+    if args.cache_dir is not None and not args.cache_dir.strip():
+        raise UsageError("--cache-dir must name a folder, got an empty string")
+    cache = RuleCache(args.cache_dir)
+    if cache.root.exists() and not cache.root.is_dir():
+        raise UsageError(f"rule cache {cache.root}: not a folder")
+    if args.clear_cache:
+        removed = cache.clear()
+        print(f"rule cache {cache.rules_dir}: removed {removed} rules")
+        return EXIT_OK
+    entries = cache.entries()
+    total = sum(len(e.rules) for e in entries)
+    print(f"rule cache {cache.rules_dir}: {total} context rules for {len(entries)} "
+          "parts and physics")  # fmt: skip
+    for entry in entries:
+        d = entry.description
+        pusher, friction = d.get("pusher", {}), d.get("physics", {}).get("friction", {})
+        tasks = sorted({r.scenario for r in entry.rules.rules if r.scenario})
         print(
-            f"  part {rule.key.part}  {rule.key.neighbourhood:10s} context {str(rule.key):>8s}  "
-            f"{len(rule.table.actions):3d} actions available  {rule.trials:4d} trials  "
-            f"{rule.learn_time_s:6.1f} s  learnt on {rule.scenario or '?'} at "
-            f"({rule.pose[0]:.3f}, {rule.pose[1]:.3f}, {rule.pose[2]:.2f})"
+            f"  {entry.key}: {len(entry.rules)} rules"
+            + (f", {len(entry.refused)} refused" if entry.refused else "")
+            + (f"; pusher radius {pusher['radius']:g} m" if "radius" in pusher else "")
+            + (f", friction {friction['pusher_part']:g}" if "pusher_part" in friction else "")
+            + (f"; learnt on {', '.join(tasks)}" if tasks else "")
         )
+        _print_rules(entry.rules.rules, indent="    ")
     return EXIT_OK
 
 
@@ -311,7 +398,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--rules",
         metavar="RULES.npz",
         help="context rule library: read if it exists, written back with the rules learnt "
-        "(with --controller context)",
+        "(with --controller context; then the rule cache is not used)",
+    )
+    r.add_argument(
+        "--cache-dir",
+        metavar="DIR",
+        help="the rule cache's folder (default $DRAKE_PUSH_CACHE_DIR, else "
+        "$XDG_CACHE_HOME/drake_push, else ~/.cache/drake_push)",
+    )
+    r.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="with --controller context: neither read nor write the rule cache (learn afresh)",
     )
     r.add_argument("--seed", type=int, default=0, help="the episode's seed (default 0)")
     r.add_argument(
@@ -332,10 +430,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     lib = commands.add_parser(
         "rules",
-        help="list a context rule library",
-        description="List the rules of a library written by drake-push run --rules.",
+        help="list a context rule library, or the rule cache",
+        description="List the rules of a library written by drake-push run --rules, or "
+        "(--cache) those of the user's rule cache.",
     )
-    lib.add_argument("library", help="a .npz file written by drake-push run --rules")
+    lib.add_argument("library", nargs="?", help="a .npz file written by drake-push run --rules")
+    lib.add_argument("--cache", action="store_true", help="list the rule cache instead")
+    lib.add_argument("--cache-dir", metavar="DIR", help="the rule cache's folder (implies --cache)")
+    lib.add_argument(
+        "--clear-cache", action="store_true", help="remove every rule of the rule cache"
+    )
     lib.set_defaults(handler=command_rules)
     return parser
 

@@ -27,3 +27,20 @@ def scenario_ids(files=SCENARIO_FILES):
 @pytest.fixture(params=SCENARIO_FILES, ids=scenario_ids())
 def any_scenario(request):
     return load_scenario(request.param)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def private_rule_cache(tmp_path_factory):
+    """No test reads or writes the user's rule cache (``drake-push run
+    --controller context`` uses it by default): one private folder for the
+    session, unless a test points ``DRAKE_PUSH_CACHE_DIR`` elsewhere."""
+    import os
+
+    folder = tmp_path_factory.mktemp("rule_cache")
+    saved = os.environ.get("DRAKE_PUSH_CACHE_DIR")
+    os.environ["DRAKE_PUSH_CACHE_DIR"] = str(folder)
+    yield folder
+    if saved is None:
+        os.environ.pop("DRAKE_PUSH_CACHE_DIR", None)
+    else:
+        os.environ["DRAKE_PUSH_CACHE_DIR"] = saved
