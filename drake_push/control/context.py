@@ -36,6 +36,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -311,7 +312,7 @@ class RuleLibrary:
                         key, table, tuple(meta["pose"]), meta["scenario"], meta["trials"],
                         meta["learn_time_s"],
                     ))  # fmt: skip
-        except (OSError, KeyError, ValueError, TypeError, json.JSONDecodeError) as error:
+        except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as error:
             raise ValueError(f"{path}: not a rule library ({error})") from None
         return cls(tuple(rules))
 

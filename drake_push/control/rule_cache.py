@@ -264,9 +264,10 @@ class RuleCache:
                 library = RuleLibrary.load(path)
                 if len(library) != 1 or rule_file_name(library.rules[0].key) != path.name:
                     raise ValueError(f"{path}: does not hold the one rule its name says")
-            except ValueError as error:
+            except Exception as error:  # an entry that fails, whyever, is skipped
                 refused.append(path)
-                self.warn(f"rule cache: skipped {error}")
+                message = str(error) if str(path) in str(error) else f"{path}: {error!r}"
+                self.warn(f"rule cache: skipped {' '.join(message.split())}")
                 continue
             rules.append(library.rules[0])
         return RuleLibrary(tuple(rules)), tuple(refused)
