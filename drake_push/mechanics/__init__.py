@@ -5,20 +5,29 @@ pusher.
 Pure numpy (with numba-compiled kernels); imports no pydrake.
 """
 
-from drake_push.mechanics.mason import CCW, CW, UNDETERMINED, rotation_sense
-from drake_push.mechanics.push import (
-    PUSHER_RADIUS,
-    PushTrail,
-    push_displacements,
-    pusher_start,
-    simulate_push,
-)
-from drake_push.mechanics.quasistatic import quasistatic_twist, solve_quasistatic
-from drake_push.mechanics.supports import (
-    SupportDistribution,
-    sample_three_point_supports,
-    uniform_supports,
-)
+from __future__ import annotations
+
+import importlib
+
+#: Where each name lives: imported on first use (PEP 562), so that importing
+#: one submodule (say ``supports``) does not import the others and numba.
+_WHERE = {
+    "CCW": "drake_push.mechanics.mason",
+    "CW": "drake_push.mechanics.mason",
+    "UNDETERMINED": "drake_push.mechanics.mason",
+    "rotation_sense": "drake_push.mechanics.mason",
+    "PUSHER_RADIUS": "drake_push.mechanics.push",
+    "PushTrail": "drake_push.mechanics.push",
+    "push_displacements": "drake_push.mechanics.push",
+    "pusher_start": "drake_push.mechanics.push",
+    "simulate_push": "drake_push.mechanics.push",
+    "quasistatic_twist": "drake_push.mechanics.quasistatic",
+    "solve_quasistatic": "drake_push.mechanics.quasistatic",
+    "SupportDistribution": "drake_push.mechanics.supports",
+    "sample_three_point_supports": "drake_push.mechanics.supports",
+    "uniform_supports": "drake_push.mechanics.supports",
+}
+
 
 __all__ = [
     "CCW",
@@ -36,3 +45,15 @@ __all__ = [
     "solve_quasistatic",
     "uniform_supports",
 ]
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
