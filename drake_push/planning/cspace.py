@@ -22,7 +22,8 @@ of extra directions. Any set of directions gives a superset of ``C``, so the
 test is conservative whatever directions are used; these make it tight.
 
 Only the C-space construction and the raster live here; the search is in
-:mod:`drake_push.planning.search`. Pure numpy + numba; no pydrake.
+:mod:`drake_push.planning.search`. Pure numpy, with loops compiled by numba
+(:mod:`drake_push.planning.kernels`); no pydrake.
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from drake_push.planning.compiled import Kernel
 from drake_push.polygon import Polygon, convex_hull, edge_normals, rotation, signed_area
 
 #: Extra half-plane directions per C-obstacle, beyond the facet normals.
@@ -162,41 +163,10 @@ def _slice_sweeps(piece: np.ndarray, grid: Grid):
     return ends, normals, eps
 
 
-@numba.njit(cache=True)
-def _hull_normals(points):
-    """Outward unit facet normals of the convex hull of each row of
-    ``points`` (K, n, 2), each row sorted by x then y, by Andrew's monotone
-    chain; (K, n, 2), each row padded by repeating its last normal."""
-    K, n = points.shape[0], points.shape[1]
-    out = np.empty((K, n, 2))
-    hull = np.empty((2 * n + 1, 2))
-    for k in range(K):
-        p = points[k]
-        m = 0
-        for sweep in range(2):
-            start = m
-            for t in range(n):
-                q = p[t] if sweep == 0 else p[n - 1 - t]
-                while m >= start + 2:
-                    o, a = hull[m - 2], hull[m - 1]
-                    if (a[0] - o[0]) * (q[1] - o[1]) - (a[1] - o[1]) * (q[0] - o[0]) > 1e-15:
-                        break
-                    m -= 1
-                hull[m] = q
-                m += 1
-            m -= 1  # the last point starts the other chain
-        count = 0
-        for t in range(m):
-            a, b = hull[t], hull[(t + 1) % m]
-            ex, ey = b[0] - a[0], b[1] - a[1]
-            length = np.sqrt(ex * ex + ey * ey)
-            if length > 0:
-                out[k, count, 0] = ey / length
-                out[k, count, 1] = -ex / length
-                count += 1
-        for t in range(count, n):
-            out[k, t] = out[k, count - 1]
-    return out
+#: Outward unit facet normals of the convex hull of each row of a (K, n, 2)
+#: array, each row sorted by x then y (compiled; see
+#: :mod:`drake_push.planning.kernels`).
+_hull_normals = Kernel("_hull_normals")
 
 
 def _wall_mask(sweeps, bounds: Sequence[float], grid: Grid) -> np.ndarray:
@@ -254,42 +224,9 @@ def cobstacle_halfplanes(
     return normals, h_obstacle + h_sweep + eps + h_square + _SAFETY
 
 
-@numba.njit(cache=True)
-def _raster(free, normals, offsets, x0, y0, s, k_of):
-    """Marks blocked every cell centre inside each convex polygon (given as
-    half-planes) of its slice."""
-    nx, ny = free.shape[0], free.shape[1]
-    for p in range(normals.shape[0]):
-        k = k_of[p]
-        # The axis-aligned normals (rows of the fixed block) give the bbox.
-        xhi, xlo, yhi, ylo = np.inf, -np.inf, np.inf, -np.inf
-        for m in range(normals.shape[1]):
-            nxm, nym = normals[p, m, 0], normals[p, m, 1]
-            if nxm == 1.0 and nym == 0.0:
-                xhi = min(xhi, offsets[p, m])
-            elif nxm == -1.0 and nym == 0.0:
-                xlo = max(xlo, -offsets[p, m])
-            elif nxm == 0.0 and nym == 1.0:
-                yhi = min(yhi, offsets[p, m])
-            elif nxm == 0.0 and nym == -1.0:
-                ylo = max(ylo, -offsets[p, m])
-        i0 = max(0, int(np.ceil((xlo - x0) / s)))
-        i1 = min(nx - 1, int(np.floor((xhi - x0) / s)))
-        j0 = max(0, int(np.ceil((ylo - y0) / s)))
-        j1 = min(ny - 1, int(np.floor((yhi - y0) / s)))
-        for i in range(i0, i1 + 1):
-            cx = x0 + i * s
-            for j in range(j0, j1 + 1):
-                if not free[i, j, k]:
-                    continue
-                cy = y0 + j * s
-                inside = True
-                for m in range(normals.shape[1]):
-                    if normals[p, m, 0] * cx + normals[p, m, 1] * cy > offsets[p, m]:
-                        inside = False
-                        break
-                if inside:
-                    free[i, j, k] = False
+#: Marks blocked every cell centre inside each convex polygon (given as
+#: half-planes) of its slice (compiled; see :mod:`drake_push.planning.kernels`).
+_raster = Kernel("_raster")
 
 
 def build_cspace(

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drake_push.planning import search
+from drake_push.planning import compiled, search
 from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import CSpace, Grid, build_cspace, build_surely_blocked, make_grid
 from drake_push.planning.types import Segment
@@ -549,16 +549,20 @@ _WARM = False
 
 
 def warm_up() -> float:
-    """Loads (or, the first time on a machine, compiles and caches) the
-    compiled search and raster code by planning a tiny task, so that the
-    timings of a real plan measure the plan. Returns the seconds it took;
-    0 after the first call in a process."""
+    """Loads the compiled search and raster code (the first time on a
+    machine, compiles it), so that the timings of a real plan measure the
+    plan. The extension compiled ahead of time is ready once imported; the
+    numba JIT fallback is loaded by planning a tiny task. Returns the
+    seconds it took; 0 after the first call in a process."""
     global _WARM
     if _WARM:
         return 0.0
+    started = time.perf_counter()
+    if compiled.backend().module is not None:
+        _WARM = True
+        return time.perf_counter() - started
     from drake_push.scenario import scenario_from_dict
 
-    started = time.perf_counter()
     tiny = scenario_from_dict(
         {
             "name": "warm_up",

@@ -20,9 +20,11 @@ Woo 1987) that visits every cell the segment passes through.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from drake_push.planning.compiled import Kernel
+
+#: Cell states in ``state`` (the values :mod:`drake_push.planning.kernels` writes).
 OPEN = 1
 CLOSED = 2
 
@@ -45,265 +47,17 @@ def neighbour_offsets(cell_size: float, dtheta: float, rotation_weight: float):
     return offsets, cost
 
 
-@numba.njit(cache=True)
-def _heuristic(c, target, ny, nk, s, wd):
-    if target < 0:
-        return 0.0  # no target: plain Dijkstra order
-    ci, cj, ck = c // (ny * nk), (c // nk) % ny, c % nk
-    ti, tj, tk = target // (ny * nk), (target // nk) % ny, target % nk
-    dk = abs(ck - tk)
-    dk = min(dk, nk - dk)
-    return s * np.sqrt((ci - ti) ** 2 + (cj - tj) ** 2) + wd * dk
-
-
-@numba.njit(cache=True)
-def _sift_up(heap, pos, key, p):
-    c = heap[p]
-    while p > 0:
-        q = (p - 1) >> 1
-        if key[heap[q]] <= key[c]:
-            break
-        heap[p] = heap[q]
-        pos[heap[p]] = p
-        p = q
-    heap[p] = c
-    pos[c] = p
-
-
-@numba.njit(cache=True)
-def _sift_down(heap, pos, key, p, n):
-    c = heap[p]
-    while True:
-        q = 2 * p + 1
-        if q >= n:
-            break
-        if q + 1 < n and key[heap[q + 1]] < key[heap[q]]:
-            q += 1
-        if key[heap[q]] >= key[c]:
-            break
-        heap[p] = heap[q]
-        pos[heap[p]] = p
-        p = q
-    heap[p] = c
-    pos[c] = p
-
-
-@numba.njit(cache=True)
-def rekey(heap, pos, key, g, heap_size, target, ny, nk, s, wd):
-    """Re-keys the open list for a new target and restores the heap."""
-    n = heap_size[0]
-    for p in range(n):
-        c = heap[p]
-        key[c] = g[c] + _heuristic(c, target, ny, nk, s, wd)
-    for p in range(n // 2 - 1, -1, -1):
-        _sift_down(heap, pos, key, p, n)
-
-
-@numba.njit(cache=True)
-def seed(source, g, key, parent, state, heap, pos, heap_size):
-    g[source] = 0.0
-    key[source] = 0.0
-    parent[source] = source
-    state[source] = OPEN
-    heap[0] = source
-    pos[source] = 0
-    heap_size[0] = 1
-
-
-@numba.njit(cache=True)
-def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
-    """Opens several source cells at once, each at its own initial distance:
-    the search then runs from a virtual source joined to each by an edge of
-    that cost, so closed cells hold the least (initial cost + grid distance)
-    over the sources. ``sources`` must be distinct free cells."""
-    heap_size[0] = 0
-    for m in range(sources.shape[0]):
-        c = sources[m]
-        g[c] = costs[m]
-        key[c] = costs[m]
-        parent[c] = c
-        state[c] = OPEN
-        p = heap_size[0]
-        heap[p] = c
-        pos[c] = p
-        heap_size[0] = p + 1
-        _sift_up(heap, pos, key, p)
-
-
-@numba.njit(cache=True)
-def run(
-    free, shape, offsets, cost, target, g, key, parent, state, heap, pos, heap_size, s, wd, counters
-):
-    """Expands cells until ``target`` is closed (returns True) or the open list
-    is empty (False); ``target = -1`` explores everything reachable.
-    ``counters[0]`` accumulates the expansions."""
-    nx, ny, nk = shape[0], shape[1], shape[2]
-    if target >= 0 and state[target] == CLOSED:
-        return True
-    while heap_size[0] > 0:
-        c = heap[0]
-        n = heap_size[0] - 1
-        heap_size[0] = n
-        if n > 0:
-            heap[0] = heap[n]
-            pos[heap[0]] = 0
-            _sift_down(heap, pos, key, 0, n)
-        pos[c] = -1
-        state[c] = CLOSED
-        counters[0] += 1
-        # Expand even the target before stopping: a resumed search relies on
-        # every closed cell having relaxed its neighbours.
-        ci, cj, ck = c // (ny * nk), (c // nk) % ny, c % nk
-        gc = g[c]
-        for m in range(offsets.shape[0]):
-            i = ci + offsets[m, 0]
-            j = cj + offsets[m, 1]
-            if i < 0 or i >= nx or j < 0 or j >= ny:
-                continue
-            k = (ck + offsets[m, 2]) % nk
-            d = (i * ny + j) * nk + k
-            if not free[d] or state[d] == CLOSED:
-                continue
-            candidate = gc + cost[m]
-            if state[d] == OPEN:
-                if candidate < g[d]:
-                    g[d] = candidate
-                    parent[d] = c
-                    key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
-                    _sift_up(heap, pos, key, pos[d])
-            else:
-                g[d] = candidate
-                parent[d] = c
-                key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
-                state[d] = OPEN
-                p = heap_size[0]
-                heap[p] = d
-                pos[d] = p
-                heap_size[0] = p + 1
-                _sift_up(heap, pos, key, p)
-        if c == target:
-            return True
-    return False
-
-
-@numba.njit(cache=True)
-def path_cells(parent, start):
-    """How many cells lie on the parent walk from ``start`` to the source."""
-    n = 1
-    c = start
-    while parent[c] != c:
-        c = parent[c]
-        n += 1
-    return n
-
-
-@numba.njit(cache=True)
-def walk_parents(parent, start, out):
-    """Writes the cells from ``start`` to the source into ``out``; returns the count."""
-    n = 0
-    c = start
-    while True:
-        out[n] = c
-        n += 1
-        if parent[c] == c:
-            return n
-        c = parent[c]
-
-
-@numba.njit(cache=True)
-def segment_free(free, shape, x0, y0, theta0, s, dtheta, a, b):
-    """True if every configuration on the straight segment a -> b (x, y,
-    theta; theta unwrapped) lies in a free cell: a 3-D voxel traversal."""
-    nx, ny, nk = shape[0], shape[1], shape[2]
-    u0 = np.empty(3)
-    u1 = np.empty(3)
-    u0[0] = (a[0] - x0) / s + 0.5
-    u0[1] = (a[1] - y0) / s + 0.5
-    u0[2] = (a[2] - theta0) / dtheta + 0.5
-    u1[0] = (b[0] - x0) / s + 0.5
-    u1[1] = (b[1] - y0) / s + 0.5
-    u1[2] = (b[2] - theta0) / dtheta + 0.5
-    cell = np.empty(3, dtype=np.int64)
-    last = np.empty(3, dtype=np.int64)
-    step = np.empty(3, dtype=np.int64)
-    t_max = np.empty(3)
-    t_delta = np.empty(3)
-    for ax in range(3):
-        cell[ax] = int(np.floor(u0[ax]))
-        last[ax] = int(np.floor(u1[ax]))
-        d = u1[ax] - u0[ax]
-        if d > 0:
-            step[ax] = 1
-            t_delta[ax] = 1.0 / d
-            t_max[ax] = (cell[ax] + 1 - u0[ax]) / d
-        elif d < 0:
-            step[ax] = -1
-            t_delta[ax] = -1.0 / d
-            t_max[ax] = (cell[ax] - u0[ax]) / d
-        else:
-            step[ax] = 0
-            t_delta[ax] = np.inf
-            t_max[ax] = np.inf
-    guard = 0
-    limit = abs(last[0] - cell[0]) + abs(last[1] - cell[1]) + abs(last[2] - cell[2]) + 3
-    while True:
-        i, j = cell[0], cell[1]
-        if i < 0 or i >= nx or j < 0 or j >= ny:
-            return False
-        k = cell[2] % nk
-        if not free[(i * ny + j) * nk + k]:
-            return False
-        if cell[0] == last[0] and cell[1] == last[1] and cell[2] == last[2]:
-            return True
-        guard += 1
-        if guard > limit:
-            return False  # lost to rounding: refuse rather than guess
-        ax = 0
-        if t_max[1] < t_max[ax]:
-            ax = 1
-        if t_max[2] < t_max[ax]:
-            ax = 2
-        if t_max[ax] > 1.0:
-            return True
-        cell[ax] += step[ax]
-        t_max[ax] += t_delta[ax]
-
-
-@numba.njit(cache=True)
-def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
-    """Greedy string pulling: from each kept waypoint, jump to the furthest
-    later waypoint it sees in a straight free line. Visibility along a
-    grid path is nearly monotone, so the furthest one is found by galloping
-    (1, 2, 4, ... ahead) and then bisecting: O(log n) traversals per kept
-    waypoint instead of O(n). Marks ``keep``; returns the number kept."""
-    n = points.shape[0]
-    keep[:] = False
-    keep[0] = True
-    keep[n - 1] = True
-    count = 1
-    i = 0
-    while i < n - 1:
-        good = i + 1  # a neighbouring cell centre is always reachable
-        bad = n
-        step = 1
-        while good + step < n:
-            j = good + step
-            if segment_free(free, shape, x0, y0, theta0, s, dtheta, points[i], points[j]):
-                good = j
-                step *= 2
-            else:
-                bad = j
-                break
-        while bad - good > 1:
-            j = (good + bad) // 2
-            if segment_free(free, shape, x0, y0, theta0, s, dtheta, points[i], points[j]):
-                good = j
-            else:
-                bad = j
-        keep[good] = True
-        count += 1
-        i = good
-    return count
+# The compiled loops live in :mod:`drake_push.planning.kernels`; these call
+# them through the extension built ahead of time (no numba import), see
+# :mod:`drake_push.planning.compiled`.
+rekey = Kernel("rekey")
+seed = Kernel("seed")
+seed_many = Kernel("seed_many")
+run = Kernel("run")
+path_cells = Kernel("path_cells")
+walk_parents = Kernel("walk_parents")
+segment_free = Kernel("segment_free")
+shortcut = Kernel("shortcut")
 
 
 class GridSearch:

@@ -1,0 +1,358 @@
+"""The planner's compiled loops: the grid search (:mod:`drake_push.planning.search`)
+and the C-space raster and hull normals (:mod:`drake_push.planning.cspace`).
+
+These are numba functions. The planner does not import this module at
+start: :mod:`drake_push.planning.compiled` calls them through an extension
+module that numba's ahead-of-time compiler built from this file once per
+install (importing it costs a millisecond, importing numba and loading its
+JIT cache about a second), and imports this module, and numba with it, only
+to build that extension or to run the same functions just in time when the
+extension cannot be built or is refused (``DRAKE_PUSH_KERNELS=jit``, or
+arguments of types it was not built for).
+
+Any change here changes the extension's key, so the next run rebuilds it.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+OPEN = 1
+CLOSED = 2
+
+
+@numba.njit(cache=True)
+def _heuristic(c, target, ny, nk, s, wd):
+    if target < 0:
+        return 0.0  # no target: plain Dijkstra order
+    ci, cj, ck = c // (ny * nk), (c // nk) % ny, c % nk
+    ti, tj, tk = target // (ny * nk), (target // nk) % ny, target % nk
+    dk = abs(ck - tk)
+    dk = min(dk, nk - dk)
+    return s * np.sqrt((ci - ti) ** 2 + (cj - tj) ** 2) + wd * dk
+
+
+@numba.njit(cache=True)
+def _sift_up(heap, pos, key, p):
+    c = heap[p]
+    while p > 0:
+        q = (p - 1) >> 1
+        if key[heap[q]] <= key[c]:
+            break
+        heap[p] = heap[q]
+        pos[heap[p]] = p
+        p = q
+    heap[p] = c
+    pos[c] = p
+
+
+@numba.njit(cache=True)
+def _sift_down(heap, pos, key, p, n):
+    c = heap[p]
+    while True:
+        q = 2 * p + 1
+        if q >= n:
+            break
+        if q + 1 < n and key[heap[q + 1]] < key[heap[q]]:
+            q += 1
+        if key[heap[q]] >= key[c]:
+            break
+        heap[p] = heap[q]
+        pos[heap[p]] = p
+        p = q
+    heap[p] = c
+    pos[c] = p
+
+
+@numba.njit(cache=True)
+def rekey(heap, pos, key, g, heap_size, target, ny, nk, s, wd):
+    """Re-keys the open list for a new target and restores the heap."""
+    n = heap_size[0]
+    for p in range(n):
+        c = heap[p]
+        key[c] = g[c] + _heuristic(c, target, ny, nk, s, wd)
+    for p in range(n // 2 - 1, -1, -1):
+        _sift_down(heap, pos, key, p, n)
+
+
+@numba.njit(cache=True)
+def seed(source, g, key, parent, state, heap, pos, heap_size):
+    g[source] = 0.0
+    key[source] = 0.0
+    parent[source] = source
+    state[source] = OPEN
+    heap[0] = source
+    pos[source] = 0
+    heap_size[0] = 1
+
+
+@numba.njit(cache=True)
+def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
+    """Opens several source cells at once, each at its own initial distance:
+    the search then runs from a virtual source joined to each by an edge of
+    that cost, so closed cells hold the least (initial cost + grid distance)
+    over the sources. ``sources`` must be distinct free cells."""
+    heap_size[0] = 0
+    for m in range(sources.shape[0]):
+        c = sources[m]
+        g[c] = costs[m]
+        key[c] = costs[m]
+        parent[c] = c
+        state[c] = OPEN
+        p = heap_size[0]
+        heap[p] = c
+        pos[c] = p
+        heap_size[0] = p + 1
+        _sift_up(heap, pos, key, p)
+
+
+@numba.njit(cache=True)
+def run(
+    free, shape, offsets, cost, target, g, key, parent, state, heap, pos, heap_size, s, wd, counters
+):
+    """Expands cells until ``target`` is closed (returns True) or the open list
+    is empty (False); ``target = -1`` explores everything reachable.
+    ``counters[0]`` accumulates the expansions."""
+    nx, ny, nk = shape[0], shape[1], shape[2]
+    if target >= 0 and state[target] == CLOSED:
+        return True
+    while heap_size[0] > 0:
+        c = heap[0]
+        n = heap_size[0] - 1
+        heap_size[0] = n
+        if n > 0:
+            heap[0] = heap[n]
+            pos[heap[0]] = 0
+            _sift_down(heap, pos, key, 0, n)
+        pos[c] = -1
+        state[c] = CLOSED
+        counters[0] += 1
+        # Expand even the target before stopping: a resumed search relies on
+        # every closed cell having relaxed its neighbours.
+        ci, cj, ck = c // (ny * nk), (c // nk) % ny, c % nk
+        gc = g[c]
+        for m in range(offsets.shape[0]):
+            i = ci + offsets[m, 0]
+            j = cj + offsets[m, 1]
+            if i < 0 or i >= nx or j < 0 or j >= ny:
+                continue
+            k = (ck + offsets[m, 2]) % nk
+            d = (i * ny + j) * nk + k
+            if not free[d] or state[d] == CLOSED:
+                continue
+            candidate = gc + cost[m]
+            if state[d] == OPEN:
+                if candidate < g[d]:
+                    g[d] = candidate
+                    parent[d] = c
+                    key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
+                    _sift_up(heap, pos, key, pos[d])
+            else:
+                g[d] = candidate
+                parent[d] = c
+                key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
+                state[d] = OPEN
+                p = heap_size[0]
+                heap[p] = d
+                pos[d] = p
+                heap_size[0] = p + 1
+                _sift_up(heap, pos, key, p)
+        if c == target:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def path_cells(parent, start):
+    """How many cells lie on the parent walk from ``start`` to the source."""
+    n = 1
+    c = start
+    while parent[c] != c:
+        c = parent[c]
+        n += 1
+    return n
+
+
+@numba.njit(cache=True)
+def walk_parents(parent, start, out):
+    """Writes the cells from ``start`` to the source into ``out``; returns the count."""
+    n = 0
+    c = start
+    while True:
+        out[n] = c
+        n += 1
+        if parent[c] == c:
+            return n
+        c = parent[c]
+
+
+@numba.njit(cache=True)
+def segment_free(free, shape, x0, y0, theta0, s, dtheta, a, b):
+    """True if every configuration on the straight segment a -> b (x, y,
+    theta; theta unwrapped) lies in a free cell: a 3-D voxel traversal."""
+    nx, ny, nk = shape[0], shape[1], shape[2]
+    u0 = np.empty(3)
+    u1 = np.empty(3)
+    u0[0] = (a[0] - x0) / s + 0.5
+    u0[1] = (a[1] - y0) / s + 0.5
+    u0[2] = (a[2] - theta0) / dtheta + 0.5
+    u1[0] = (b[0] - x0) / s + 0.5
+    u1[1] = (b[1] - y0) / s + 0.5
+    u1[2] = (b[2] - theta0) / dtheta + 0.5
+    cell = np.empty(3, dtype=np.int64)
+    last = np.empty(3, dtype=np.int64)
+    step = np.empty(3, dtype=np.int64)
+    t_max = np.empty(3)
+    t_delta = np.empty(3)
+    for ax in range(3):
+        cell[ax] = int(np.floor(u0[ax]))
+        last[ax] = int(np.floor(u1[ax]))
+        d = u1[ax] - u0[ax]
+        if d > 0:
+            step[ax] = 1
+            t_delta[ax] = 1.0 / d
+            t_max[ax] = (cell[ax] + 1 - u0[ax]) / d
+        elif d < 0:
+            step[ax] = -1
+            t_delta[ax] = -1.0 / d
+            t_max[ax] = (cell[ax] - u0[ax]) / d
+        else:
+            step[ax] = 0
+            t_delta[ax] = np.inf
+            t_max[ax] = np.inf
+    guard = 0
+    limit = abs(last[0] - cell[0]) + abs(last[1] - cell[1]) + abs(last[2] - cell[2]) + 3
+    while True:
+        i, j = cell[0], cell[1]
+        if i < 0 or i >= nx or j < 0 or j >= ny:
+            return False
+        k = cell[2] % nk
+        if not free[(i * ny + j) * nk + k]:
+            return False
+        if cell[0] == last[0] and cell[1] == last[1] and cell[2] == last[2]:
+            return True
+        guard += 1
+        if guard > limit:
+            return False  # lost to rounding: refuse rather than guess
+        ax = 0
+        if t_max[1] < t_max[ax]:
+            ax = 1
+        if t_max[2] < t_max[ax]:
+            ax = 2
+        if t_max[ax] > 1.0:
+            return True
+        cell[ax] += step[ax]
+        t_max[ax] += t_delta[ax]
+
+
+@numba.njit(cache=True)
+def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
+    """Greedy string pulling: from each kept waypoint, jump to the furthest
+    later waypoint it sees in a straight free line. Visibility along a
+    grid path is nearly monotone, so the furthest one is found by galloping
+    (1, 2, 4, ... ahead) and then bisecting: O(log n) traversals per kept
+    waypoint instead of O(n). Marks ``keep``; returns the number kept."""
+    n = points.shape[0]
+    keep[:] = False
+    keep[0] = True
+    keep[n - 1] = True
+    count = 1
+    i = 0
+    while i < n - 1:
+        good = i + 1  # a neighbouring cell centre is always reachable
+        bad = n
+        step = 1
+        while good + step < n:
+            j = good + step
+            if segment_free(free, shape, x0, y0, theta0, s, dtheta, points[i], points[j]):
+                good = j
+                step *= 2
+            else:
+                bad = j
+                break
+        while bad - good > 1:
+            j = (good + bad) // 2
+            if segment_free(free, shape, x0, y0, theta0, s, dtheta, points[i], points[j]):
+                good = j
+            else:
+                bad = j
+        keep[good] = True
+        count += 1
+        i = good
+    return count
+
+
+@numba.njit(cache=True)
+def _hull_normals(points):
+    """Outward unit facet normals of the convex hull of each row of
+    ``points`` (K, n, 2), each row sorted by x then y, by Andrew's monotone
+    chain; (K, n, 2), each row padded by repeating its last normal."""
+    K, n = points.shape[0], points.shape[1]
+    out = np.empty((K, n, 2))
+    hull = np.empty((2 * n + 1, 2))
+    for k in range(K):
+        p = points[k]
+        m = 0
+        for sweep in range(2):
+            start = m
+            for t in range(n):
+                q = p[t] if sweep == 0 else p[n - 1 - t]
+                while m >= start + 2:
+                    o, a = hull[m - 2], hull[m - 1]
+                    if (a[0] - o[0]) * (q[1] - o[1]) - (a[1] - o[1]) * (q[0] - o[0]) > 1e-15:
+                        break
+                    m -= 1
+                hull[m] = q
+                m += 1
+            m -= 1  # the last point starts the other chain
+        count = 0
+        for t in range(m):
+            a, b = hull[t], hull[(t + 1) % m]
+            ex, ey = b[0] - a[0], b[1] - a[1]
+            length = np.sqrt(ex * ex + ey * ey)
+            if length > 0:
+                out[k, count, 0] = ey / length
+                out[k, count, 1] = -ex / length
+                count += 1
+        for t in range(count, n):
+            out[k, t] = out[k, count - 1]
+    return out
+
+
+@numba.njit(cache=True)
+def _raster(free, normals, offsets, x0, y0, s, k_of):
+    """Marks blocked every cell centre inside each convex polygon (given as
+    half-planes) of its slice."""
+    nx, ny = free.shape[0], free.shape[1]
+    for p in range(normals.shape[0]):
+        k = k_of[p]
+        # The axis-aligned normals (rows of the fixed block) give the bbox.
+        xhi, xlo, yhi, ylo = np.inf, -np.inf, np.inf, -np.inf
+        for m in range(normals.shape[1]):
+            nxm, nym = normals[p, m, 0], normals[p, m, 1]
+            if nxm == 1.0 and nym == 0.0:
+                xhi = min(xhi, offsets[p, m])
+            elif nxm == -1.0 and nym == 0.0:
+                xlo = max(xlo, -offsets[p, m])
+            elif nxm == 0.0 and nym == 1.0:
+                yhi = min(yhi, offsets[p, m])
+            elif nxm == 0.0 and nym == -1.0:
+                ylo = max(ylo, -offsets[p, m])
+        i0 = max(0, int(np.ceil((xlo - x0) / s)))
+        i1 = min(nx - 1, int(np.floor((xhi - x0) / s)))
+        j0 = max(0, int(np.ceil((ylo - y0) / s)))
+        j1 = min(ny - 1, int(np.floor((yhi - y0) / s)))
+        for i in range(i0, i1 + 1):
+            cx = x0 + i * s
+            for j in range(j0, j1 + 1):
+                if not free[i, j, k]:
+                    continue
+                cy = y0 + j * s
+                inside = True
+                for m in range(normals.shape[1]):
+                    if normals[p, m, 0] * cx + normals[p, m, 1] * cy > offsets[p, m]:
+                        inside = False
+                        break
+                if inside:
+                    free[i, j, k] = False
