@@ -3,13 +3,22 @@
     drake-push plan SCENARIO [--json OUT.json] [--plot OUT.png]
                     [--cell-size M --theta-slices N] [--rotation-weight W]
     drake-push run SCENARIO [--controller handcoded|geometric|learned|context] [--seed N]
-                   [--rules RULES.npz] [--json OUT.json] [--html OUT.html] [--meshcat]
+                   [--rules RULES.npz | --cache-dir DIR | --no-cache]
+                   [--json OUT.json] [--html OUT.html] [--meshcat]
                    [--max-pushes K] [--max-sim-time S]
     drake-push rules RULES.npz
+    drake-push rules --cache [--cache-dir DIR] [--clear-cache]
 
-``--rules`` (with ``--controller context``) loads the context rules learnt
-by earlier runs from the file, if it exists, and writes it back with the
-rules this run learnt; ``rules`` lists a library.
+With ``--controller context`` the context rules carry over between runs of
+the same part and physics through the user's rule cache
+(:mod:`drake_push.control.rule_cache`: ``$DRAKE_PUSH_CACHE_DIR``, else
+``$XDG_CACHE_HOME/drake_push``, else ``~/.cache/drake_push``, or
+``--cache-dir``): the cached rules are loaded before the run and the rules
+it learnt stored after. ``--no-cache`` neither reads nor writes it.
+``--rules`` means that file and nothing else: it loads the context rules
+learnt by earlier runs from the file, if it exists, and writes it back with
+the rules this run learnt, and the cache is not used. ``rules`` lists a
+library, or (``--cache``) the cache; ``--clear-cache`` empties the cache.
 
 SCENARIO is a scenario file, or the name of one in ``scenarios/``.
 
