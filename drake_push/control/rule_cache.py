@@ -43,6 +43,7 @@ This module is pure Python and numpy; it imports no pydrake.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import inspect
 import json
@@ -158,6 +159,7 @@ def _action_set_parameters() -> dict[str, Any]:
     }
 
 
+@functools.lru_cache(maxsize=1)
 def _drake_version() -> str:
     from importlib import metadata
 
