@@ -37,13 +37,20 @@ obstacles, as :meth:`PushExecutor.plan_push` decides) is *unavailable*.
 from __future__ import annotations
 
 import dataclasses
+import os
+import select
+import subprocess
+import sys
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 
 from drake_push.control.actions import ActionSet, ForwardTable
 from drake_push.control.context import (
@@ -58,6 +65,7 @@ from drake_push.mechanics.push import pusher_start
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
 from drake_push.scenario import Scenario
+from drake_push.sim.trial_worker import receive, send
 from drake_push.sim.world import START_CLEARANCE, World, add_world, part_pose_transform, planar_pose
 
 #: Random streams (second word of ``default_rng`` seeds) of the trials.
@@ -69,10 +77,142 @@ TRIAL_BACK_OFF = 0.003
 TRIAL_SETTLE = 0.05
 #: The trial pose keeps at least this clearance from obstacles (m).
 TRIAL_CLEARANCE = 0.0005
+#: Environment variable: worker processes of a trial world, ``auto`` (the
+#: default) or a whole number (``0``: every trial in this process).
+TRIAL_WORKERS_ENV = "DRAKE_PUSH_TRIAL_WORKERS"
+#: A run of fewer trials is made in this process alone (starting a worker
+#: costs a few seconds, once per trial world).
+MIN_PARALLEL_TRIALS = 24
+#: Jobs sent ahead to a worker, so that it never waits for this process.
+WORKER_QUEUE = 2
+
+
+def trial_workers(value: int | str | None = None) -> int:
+    """How many worker processes a trial world uses: ``value``, or the
+    environment's ``DRAKE_PUSH_TRIAL_WORKERS``, or ``auto``.
+
+    ``auto`` is one worker when the machine seems to have a core to spare
+    for it: two or more CPUs, this process is not itself one of several (a
+    ``multiprocessing`` child, as in :func:`~drake_push.sim.episode.run_episodes`
+    sweeps, which already keep every core busy), and the one-minute load
+    average leaves a core idle. Results do not depend on it: a trial's
+    outcome is a function of its inputs alone, whoever makes it.
+
+    >>> trial_workers(0), trial_workers("2")
+    (0, 2)
+    >>> trial_workers("many")
+    Traceback (most recent call last):
+    ...
+    ValueError: DRAKE_PUSH_TRIAL_WORKERS: must be auto or a whole number >= 0, got 'many'
+    """
+    import multiprocessing
+
+    raw = os.environ.get(TRIAL_WORKERS_ENV, "auto") if value is None else value
+    if isinstance(raw, str) and raw.strip().lower() == "auto":
+        cpus = os.cpu_count() or 1
+        spare = (
+            cpus >= 2
+            and multiprocessing.parent_process() is None
+            and os.getloadavg()[0] <= cpus - 1
+        )
+        return 1 if spare else 0
+    try:
+        if isinstance(raw, bool) or float(raw) != int(raw):
+            raise ValueError
+        count = int(raw)
+    except (TypeError, ValueError):
+        count = -1
+    if count < 0:
+        raise ValueError(
+            f"{TRIAL_WORKERS_ENV}: must be auto or a whole number >= 0, got {raw!r}"
+        ) from None
+    return count
+
+
+def _stop_worker(process: subprocess.Popen, write_fd: int, read_fd: int) -> None:
+    for fd in (write_fd, read_fd):
+        try:
+            os.close(fd)  # the worker reads the end of its input and exits
+        except OSError:
+            pass
+    try:
+        process.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+class _Worker:
+    """A :mod:`drake_push.sim.trial_worker` process with its own copy of a
+    trial world (built while this process carries on alone)."""
+
+    def __init__(self, world: TrialWorld):
+        to_read, to_write = os.pipe()
+        from_read, from_write = os.pipe()
+        package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(
+            [package_root] + [p for p in [env.get("PYTHONPATH")] if p]
+        )
+        env[TRIAL_WORKERS_ENV] = "0"
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "drake_push.sim.trial_worker", str(to_read), str(from_write)],
+            pass_fds=(to_read, from_write), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            env=env,
+        )  # fmt: skip
+        os.close(to_read)
+        os.close(from_write)
+        self.write_fd, self.read_fd = to_write, from_read
+        self.ready, self.alive = False, True
+        self.in_flight: set[int] = set()
+        self._finalizer = weakref.finalize(self, _stop_worker, self.process, to_write, from_read)
+        options = {"cpp_pusher": world.cpp_pusher, "feet_contexts": world.feet_contexts}
+        self.send(("init", world.scenario, world.samples, world.seed, world.push_height, options))
+
+    def send(self, message) -> None:
+        try:
+            send(self.write_fd, message)
+        except OSError:
+            self.alive = False
+
+    def poll(self, timeout: float = 0.0) -> list:
+        """Messages that have arrived (waiting up to ``timeout`` for one)."""
+        messages = []
+        while self.alive and select.select([self.read_fd], [], [], timeout)[0]:
+            timeout = 0.0
+            message = receive(self.read_fd)
+            if message is None or message[0] == "error":
+                if message is not None:
+                    print(f"drake_push: a trial worker failed, trials go on without it:\n"
+                          f"{message[1]}", file=sys.stderr)  # fmt: skip
+                self.alive = False
+            elif message[0] == "ready":
+                self.ready = True
+            else:
+                messages.append(message)
+        return messages
+
+    def close(self) -> None:
+        self._finalizer()
+
+
+def push_trajectory(start: np.ndarray, z: float, u: np.ndarray, speed: float,
+                    duration: float) -> PiecewisePolynomial:  # fmt: skip
+    """The pusher's desired position along one straight push, as a
+    first-order hold: ``(x0, y0, z) + speed * min(t, duration) * (ux, uy, 0)``
+    (held beyond ``duration``). Fed to a ``TrajectorySource`` with
+    ``output_derivative_order=1`` it gives ``[x, y, z, vx, vy, vz]``, the
+    velocity ``speed * u`` for ``t < duration`` and zero from ``duration`` on
+    (the hold segment after it), as :class:`TrialPusher` computes in Python."""
+    end = np.array([start[0] + speed * duration * u[0], start[1] + speed * duration * u[1], z])
+    knots = np.column_stack([[start[0], start[1], z], end, end])
+    return PiecewisePolynomial.FirstOrderHold([0.0, duration, duration + 1.0], knots)
 
 
 class TrialPusher(LeafSystem):
-    """Drives the pusher along one straight push.
+    """Drives the pusher along one straight push (the Python source of
+    9415d43, kept for comparison: it runs Python at every step;
+    :func:`push_trajectory` in a ``TrajectorySource`` does the same in C++).
 
     Numeric parameter ``[x0, y0, z, ux, uy, speed, duration]``: the desired
     position is ``(x0, y0, z) + speed * min(t, duration) * (ux, uy, 0)``.
@@ -134,10 +274,20 @@ class TrialWorld:
         seed: seeds the trial feet and direction errors (not the episode's
             own streams: a trial does not know the true feet).
         push_height: the pusher's bottom above the table (m).
+        workers: worker processes that share a run's trials (see
+            :func:`trial_workers`; ``None``: ``DRAKE_PUSH_TRIAL_WORKERS`` or
+            ``auto``). Started at the first run of at least
+            ``MIN_PARALLEL_TRIALS`` trials; the outcomes are the same.
+        cpp_pusher, feet_contexts: the levers that made trials cheaper
+            (issue 10), on by default, off to measure what each gave: the
+            push as a C++ ``TrajectorySource`` instead of a Python system,
+            and a context per feet set instead of the feet roles reassigned
+            at every trial. Neither changes an outcome.
     """
 
     def __init__(self, scenario: Scenario, samples: int = 2, seed: int = 0,
-                 push_height: float = 0.002):  # fmt: skip
+                 push_height: float = 0.002, *, workers: int | str | None = None,
+                 cpp_pusher: bool = True, feet_contexts: bool = True):  # fmt: skip
         from drake_push.sim.diagram import sample_feet  # (imports this module's users)
 
         # The trial world steps at the context settings' trial_time_step.
@@ -158,7 +308,17 @@ class TrialWorld:
                 for j in range(self.samples)
             ]
         self.world: World = add_world(builder, scenario, feet)
-        self.pusher_source = builder.AddNamedSystem("trial_pusher", TrialPusher())
+        self.cpp_pusher = bool(cpp_pusher)
+        if self.cpp_pusher:
+            # No Python runs per step: the push is a first-order hold,
+            # replaced before each trial.
+            self.pusher_source = builder.AddNamedSystem(
+                "trial_pusher",
+                TrajectorySource(push_trajectory(np.zeros(2), 0.0, np.array([1.0, 0.0]), 0.0, 1.0),
+                                 output_derivative_order=1),
+            )  # fmt: skip
+        else:
+            self.pusher_source = builder.AddNamedSystem("trial_pusher", TrialPusher())
         builder.Connect(
             self.pusher_source.get_output_port(),
             self.world.plant.get_desired_state_input_port(self.world.pusher),
@@ -167,6 +327,51 @@ class TrialWorld:
         self.context = self.diagram.CreateDefaultContext()
         self.simulator = Simulator(self.diagram, self.context)
         self.checker = CollisionChecker.from_scenario(scenario)
+        # One context (and simulator) per feet set, its feet made active
+        # once: a trial then resets only the plant's state, instead of the
+        # whole diagram's default context and the feet roles again (which
+        # rebuilt the feet's contact geometry at every trial on a second set).
+        self.feet_contexts = bool(feet_contexts)
+        self._simulators: dict[int, tuple] = {}
+        setting = os.environ.get(TRIAL_WORKERS_ENV, "auto") if workers is None else workers
+        self.workers = trial_workers(setting)  # validated now; auto decided again at the start
+        self._auto = isinstance(setting, str) and setting.strip().lower() == "auto"
+        self._workers: list[_Worker] = []
+        self._started = False
+        self._runs = 0
+
+    def close(self) -> None:
+        """Stops the worker processes (also done when the world is collected)."""
+        for worker in self._workers:
+            worker.close()
+        self._workers = []
+
+    def _context_for(self, sample: int):
+        """The context and simulator a trial on feet set ``sample`` runs in,
+        reset to the default state (parameters and feet roles as for that
+        set)."""
+        world = self.world
+        feet_set = sample % len(world.feet_sets) if world.feet_sets else 0
+        if not self.feet_contexts:
+            context = self.context
+            self.diagram.SetDefaultContext(context)
+            context.SetTime(0.0)
+            if feet_set:
+                world.set_active_feet(context, feet_set, 0)
+            return context, self.simulator
+        if feet_set not in self._simulators:
+            if feet_set == 0:
+                context, simulator = self.context, self.simulator
+            else:
+                context = self.diagram.CreateDefaultContext()
+                world.set_active_feet(context, feet_set, 0)
+                simulator = Simulator(self.diagram, context)
+            self._simulators[feet_set] = (context, simulator)
+        context, simulator = self._simulators[feet_set]
+        plant = world.plant
+        plant.SetDefaultContext(plant.GetMyMutableContextFromRoot(context))
+        context.SetTime(0.0)
+        return context, simulator
 
     def clear_pose(self, pose: np.ndarray) -> np.ndarray:
         """``pose``, or the nearest pose (same angle, on a 1 mm lattice within
@@ -192,11 +397,7 @@ class TrialWorld:
         ``point`` along ``vector`` (part frame). Returns the displacement
         ``(dx, dy, dtheta)`` in the starting part frame."""
         world, plant = self.world, self.world.plant
-        context = self.context
-        self.diagram.SetDefaultContext(context)
-        context.SetTime(0.0)
-        if world.feet_sets and sample:
-            world.set_active_feet(context, sample % len(world.feet_sets), 0)
+        context, simulator = self._context_for(sample)
         plant_context = plant.GetMyMutableContextFromRoot(context)
         plant.SetFreeBodyPose(
             plant_context,
@@ -212,17 +413,82 @@ class TrialWorld:
         plant.SetPositions(plant_context, world.pusher, [start[0], start[1], self.push_height])
         speed = self.scenario.pusher.push_speed
         duration = (TRIAL_BACK_OFF + length) / speed
-        self.pusher_source.set_push(
-            self.pusher_source.GetMyMutableContextFromRoot(context),
-            start, self.push_height, u_world, speed, duration,
-        )  # fmt: skip
-        self.simulator.Initialize()
-        self.simulator.AdvanceTo(duration + TRIAL_SETTLE)
+        if self.cpp_pusher:
+            self.pusher_source.UpdateTrajectory(
+                push_trajectory(start, self.push_height, u_world, speed, duration)
+            )
+        else:
+            self.pusher_source.set_push(
+                self.pusher_source.GetMyMutableContextFromRoot(context),
+                start, self.push_height, u_world, speed, duration,
+            )  # fmt: skip
+        simulator.Initialize()
+        simulator.AdvanceTo(duration + TRIAL_SETTLE)
         after = planar_pose(plant.EvalBodyPoseInWorld(plant_context, world.part_body))
         world_delta = after - pose
         world_delta[2] = wrap_angle(world_delta[2])
         local = R.T @ world_delta[:2]
         return np.array([local[0], local[1], world_delta[2]])
+
+    def _outcomes(self, pose, actions: ActionSet, jobs: list, vectors: list) -> dict:
+        """Outcome of each job ``(action, sample)`` by index, shared with
+        the workers: each worker is sent the next jobs as it finishes one,
+        this process makes the rest, and makes again any a worker that fails
+        leaves undone. Who makes a trial does not change its outcome."""
+
+        def here(i: int) -> np.ndarray:
+            a, s = jobs[i]
+            return self.push(pose, actions.points[a], vectors[i], s)
+
+        if not self._started and len(jobs) >= MIN_PARALLEL_TRIALS:
+            # Once per world, at its first large run: is there a core to spare now?
+            self._started = True
+            count = trial_workers("auto") if self._auto else self.workers
+            self._workers = [_Worker(self) for _ in range(count)]
+        workers = [w for w in self._workers if w.alive]
+        if not workers:
+            return {i: here(i) for i in range(len(jobs))}
+        self._runs += 1
+        run = self._runs
+        results: dict[int, np.ndarray] = {}
+        redo: list[int] = []
+        next_job = 0
+
+        def collect(worker: _Worker, timeout: float) -> None:
+            for _, r, i, outcome in worker.poll(timeout):
+                if r == run and i in worker.in_flight:
+                    worker.in_flight.discard(i)
+                    results[i] = np.asarray(outcome)
+            if not worker.alive:
+                redo.extend(sorted(worker.in_flight))
+                worker.in_flight.clear()
+
+        while True:
+            for worker in workers:
+                collect(worker, 0.0)
+                while (worker.alive and worker.ready and len(worker.in_flight) < WORKER_QUEUE
+                       and next_job < len(jobs)):  # fmt: skip
+                    a, s = jobs[next_job]
+                    worker.send(
+                        ("job", run, next_job, pose, actions.points[a], vectors[next_job], s)
+                    )
+                    worker.in_flight.add(next_job)
+                    next_job += 1
+            if redo:
+                i = redo.pop()
+            elif next_job < len(jobs):
+                i, next_job = next_job, next_job + 1
+            else:
+                break
+            results[i] = here(i)
+        while any(w.in_flight for w in workers) or redo:
+            for worker in workers:
+                if worker.in_flight:
+                    collect(worker, 0.05)
+            while redo:
+                i = redo.pop()
+                results[i] = here(i)
+        return results
 
     def run(self, pose: np.ndarray, actions: ActionSet, available: np.ndarray,
             key: int = 0) -> TrialResult:  # fmt: skip
@@ -235,12 +501,11 @@ class TrialWorld:
         out = np.zeros((count, self.samples, 3))
         rng = np.random.default_rng([self.seed, TRIAL_DIRECTION_STREAM, int(key)])
         errors = self.scenario.noise.direction * rng.uniform(-1.0, 1.0, (count, self.samples))
-        trials = 0
-        for a in np.flatnonzero(available):
-            for s in range(self.samples):
-                vector = rotation(errors[a, s]) @ actions.vectors[a]
-                out[a, s] = self.push(pose, actions.points[a], vector, s)
-                trials += 1
+        jobs = [(a, s) for a in np.flatnonzero(available) for s in range(self.samples)]
+        vectors = [rotation(errors[a, s]) @ actions.vectors[a] for a, s in jobs]
+        for i, value in self._outcomes(pose, actions, jobs, vectors).items():
+            out[jobs[i]] = value
+        trials = len(jobs)
         return TrialResult(pose, out, np.asarray(available, bool), trials,
                            time.perf_counter() - started)  # fmt: skip
 
