@@ -219,11 +219,17 @@ class NoiseSettings:
 
 @dataclass(frozen=True)
 class RunSettings:
-    """An episode's budget."""
+    """An episode's budget, and how it is simulated.
+
+    ``skip_transit``: the pusher's moves while the part rests and the pusher
+    is clear of everything are not integrated but made at once
+    (``drake_push.sim.transit``); ``false`` simulates every move.
+    """
 
     max_pushes: int = 300
     max_sim_time: float = 900.0
     max_traps: int = 5
+    skip_transit: bool = True
 
 
 #: Neighbourhoods a context can be read with (see ``drake_push.sim.context_sensor``).
@@ -527,7 +533,11 @@ def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bo
     values = {}
     for name, raw in value.items():
         default = getattr(defaults, name)
-        if isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(default, bool):
+            if not isinstance(raw, bool):
+                r.fail(f"{key}.{name}", f"must be true or false, got {raw!r}")
+            values[name] = raw
+        elif isinstance(default, int):
             values[name] = r.integer(f"{key}.{name}", raw, 1)
         else:
             number = r.number(f"{key}.{name}", raw, positive=not nonnegative)

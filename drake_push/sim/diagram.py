@@ -284,6 +284,9 @@ def make_diagram(
             scenario.noise.direction,
             period=EXECUTOR_PERIOD,
             sensing_margin=scenario.noise.position + SENSING_MARGIN_EXTRA,
+            # Skipped, a lifted move costs no simulated time; a low one
+            # passes within the sensing margin of the part and is simulated.
+            low_transit=not scenario.run.skip_transit,
         ),
     )
     context_controller = learner = None

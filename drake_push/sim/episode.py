@@ -39,6 +39,7 @@ from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
 from drake_push.sim.planner_system import align_angle
+from drake_push.sim.transit import Skip, TransitShortcut
 
 #: Random stream of the choice of feet set at each re-sampling.
 SUPPORT_CHANGE_STREAM = 5
@@ -95,6 +96,12 @@ class EpisodeResult:
     #: distance to the goal before it, and the cells re-planned around.
     limit_cycles: int = 0
     stuck: list[dict] = field(default_factory=list)
+    #: Simulated time of the pusher's moves that were made at once rather
+    #: than integrated (``run.skip_transit``), and how many such skips.
+    skipped_time_s: float = 0.0
+    skips: int = 0
+    #: Simulated time per push (s): integrated time over pushes made.
+    sim_time_per_push_s: float = 0.0
     #: The rule library at the end (not in the JSON; ``--rules`` saves it).
     rule_library: RuleLibrary | None = field(default=None, repr=False)
 
@@ -149,6 +156,30 @@ def draw_scene(handles: PushingDiagram, path: np.ndarray | None = None) -> None:
     # Meshcat's own floor grid and axes only clutter a table-top scene.
     meshcat.SetProperty("/Grid", "visible", False)
     meshcat.SetProperty("/Axes", "visible", False)
+
+
+#: Colour of the skipped stretches of the pusher's path in a playback.
+SKIP_COLOUR = (0.2, 0.45, 0.8, 0.6)
+
+
+def draw_skip(meshcat: Meshcat | None, skip: Skip, previous: Skip | None, recording: bool) -> None:
+    """Draws a skipped stretch of the pusher's path (its tip's centre) under
+    ``drake_push/transit/``: shown from its skip until the next one, in the
+    live view and, when ``recording``, in the playback."""
+    if meshcat is None or len(skip.path) < 2:
+        return
+    points = np.asarray(skip.path, dtype=np.float64).T
+    path = f"drake_push/transit/{skip.push}"
+    meshcat.SetLine(path, points, 2.0, _rgba(*SKIP_COLOUR))
+    if recording:
+        meshcat.SetProperty(path, "visible", False, time_in_recording=0.0)
+        meshcat.SetProperty(path, "visible", True, time_in_recording=skip.time)
+    if previous is not None:
+        before = f"drake_push/transit/{previous.push}"
+        if recording:
+            meshcat.SetProperty(before, "visible", False, time_in_recording=skip.time)
+        else:
+            meshcat.SetProperty(before, "visible", False)
 
 
 def run_episode(
@@ -278,6 +309,10 @@ def run_episode(
     max_traps = scenario.run.max_traps
     resample_every = scenario.physics.resample_supports_every if feet is not None else 0
     last_report = [time.perf_counter()]
+    shortcut = (
+        TransitShortcut(handles, executor.sensing_margin) if scenario.run.skip_transit else None
+    )
+    skips: list[Skip] = []
 
     def monitor(root_context) -> EventStatus:
         t = root_context.get_time()
@@ -360,6 +395,11 @@ def run_episode(
                     f"push {state.pushes}, t = {t:.1f} s, {distance * 100:.1f} cm and "
                     f"{math.degrees(angle):.0f} deg from the goal"
                 )
+        if shortcut is not None:
+            window = shortcut.check(root_context)
+            if window is not None:
+                status["skip"] = window  # the runner moves the pusher on
+                return EventStatus.ReachedTermination(diagram, "skip the pusher's idle move")
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
@@ -376,6 +416,20 @@ def run_episode(
         simulator.AdvanceTo(max_sim_time)
         if context.get_time() >= max_sim_time:
             break
+        window = status.pop("skip", None)
+        if window is not None:
+            start, until = window
+            if start > context.get_time():
+                # Simulated up to where the way becomes clear (the pusher
+                # lifting off the part's side, say); nothing else can end
+                # the run before then but the time budget.
+                simulator.AdvanceTo(min(start, max_sim_time))
+            skip = shortcut.skip_now(context, until) if not status["reason"] else None
+            if skip is not None:
+                skips.append(skip)
+                recording = visualizer is not None and html is not None
+                draw_skip(meshcat, skip, skips[-2] if len(skips) > 1 else None, recording)
+            continue
         if status.pop("recover", False):
             planner_system.avoid(planner_context, status["stuck"][-1]["cells"])
             continue
@@ -466,6 +520,9 @@ def run_episode(
         real_time_factor=float(t_end / sim_wall) if sim_wall > 0 else 0.0,
         support_changes=support_changes,
         max_tilt_deg=math.degrees(status["max_tilt"]),
+        skipped_time_s=float(sum(s.skipped_s for s in skips)),
+        skips=len(skips),
+        sim_time_per_push_s=float(t_end / state.pushes) if state.pushes else 0.0,
     )
 
 

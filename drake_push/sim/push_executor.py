@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -50,6 +51,11 @@ class PushRecord:
         lifted: the pusher lifted clear to reach the approach point.
         rule: the context rule that chose it (local-context controller).
         predicted_trap: that rule predicted no push would make progress.
+        skipped_s: simulated time of the pusher's path that was not
+            integrated (the part at rest and the pusher clear of everything:
+            see :mod:`drake_push.sim.transit`).
+        skipped_path: the pusher's ``(x, y, z)`` corners along that skipped
+            stretch (world frame), so a playback can draw it.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -68,6 +74,8 @@ class PushRecord:
     lifted: bool = False
     rule: str = ""
     predicted_trap: bool = False
+    skipped_s: float = 0.0
+    skipped_path: tuple[tuple[float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -127,6 +135,11 @@ class PushExecutor(LeafSystem):
     for push ``k``), and back off ``RETRACT`` plus the sensing margin. The pusher is placed by the
     *estimated* pose, so it touches the true part wherever it meets it.
 
+    With ``low_transit=False`` the pusher always lifts to travel: where the
+    runner skips the moves clear of everything (:mod:`drake_push.sim.transit`),
+    the lifted way costs almost no simulated time, while a low way round
+    the part passes within the sensing margin of it and must be simulated.
+
     Ports:
         input ``push_command``: a :class:`PushCommand` (abstract), read when
             the previous push is done.
@@ -154,8 +167,10 @@ class PushExecutor(LeafSystem):
         clearance: float = 0.003,
         period: float = 0.01,
         sensing_margin: float = 0.012,
+        low_transit: bool = True,
     ):
         super().__init__()
+        self._low_transit = bool(low_transit)
         self._polygon = polygon
         self._obstacles = tuple(obstacles)
         self._bounds = bounds
@@ -189,6 +204,34 @@ class PushExecutor(LeafSystem):
 
     def _initialize(self, context, state) -> None:
         state.get_mutable_abstract_state(self._state).set_value(self._initial)
+
+    def skip_ahead(self, context, until: float) -> tuple[np.ndarray, np.ndarray]:
+        """Cuts the current push's path at ``until``: from now on it goes
+        on from where it would have been then, every later corner as much
+        earlier. For a runner that places the pusher there itself rather
+        than simulating the way (:mod:`drake_push.sim.transit`); the push's
+        record gets the skipped time and path.
+
+        Returns:
+            The path's ``[x, y, z]`` and ``[vx, vy, vz]`` at ``until``.
+        """
+        state = self.executor_state(context)
+        now = context.get_time()
+        shift = until - now
+        desired = interpolate(state.waypoints, until)
+        corners = [interpolate(state.waypoints, now)[:3]]
+        corners += [np.asarray(w[1:]) for w in state.waypoints if now < w[0] < until]
+        corners.append(desired[:3])
+        later = tuple((w[0] - shift, *w[1:]) for w in state.waypoints if w[0] > until)
+        waypoints = ((now, *map(float, desired[:3])),) + later
+        record = dataclasses.replace(
+            state.log[-1],
+            skipped_s=state.log[-1].skipped_s + shift,
+            skipped_path=tuple(tuple(map(float, c)) for c in corners),
+        )
+        new = dataclasses.replace(state, waypoints=waypoints, log=state.log[:-1] + (record,))
+        context.get_mutable_abstract_state(self._state).set_value(new)
+        return desired[:3], desired[3:]
 
     def _calc_desired_state(self, context, output) -> None:
         output.SetFromVector(
@@ -260,7 +303,11 @@ class PushExecutor(LeafSystem):
             wait = (time + 0.1, *here)
             return ((time, *here), wait), PushRecord(**record, blocked=True)
         corners = [here]
-        lifted = here[2] > low + 1e-3 or not self._clear_path(here[:2], start, estimate)
+        lifted = (
+            not self._low_transit
+            or here[2] > low + 1e-3
+            or not self._clear_path(here[:2], start, estimate)
+        )
         if lifted:
             corners += [np.array([here[0], here[1], high]), np.array([start[0], start[1], high])]
         corners.append(np.array([start[0], start[1], low]))
@@ -306,6 +353,11 @@ class PushExecutor(LeafSystem):
         distance = boundary_distance(self._polygon, points)
         inside = self._polygon.contains(points)
         return bool(np.all(distance >= self._radius * (1 - 1e-6)) and not inside.any())
+
+    @property
+    def sensing_margin(self) -> float:
+        """How far from the estimated part the pusher is lowered (m)."""
+        return self._sensing_margin
 
     @property
     def retract_distance(self) -> float:
