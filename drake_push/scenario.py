@@ -60,7 +60,6 @@ This module is pure numpy; it imports no pydrake.
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from dataclasses import dataclass, field
@@ -321,6 +320,8 @@ class _Reader:
             self.fail(key, f"must be a mapping, got {type(value).__name__}")
         for k in value:
             if k not in known:
+                import difflib  # only for this message: it imports heapq and more
+
                 hint = difflib.get_close_matches(str(k), list(known), n=1)
                 self.fail(
                     f"{key}.{k}" if key else str(k),

@@ -31,11 +31,11 @@ runs the numba JIT function instead, exactly as before.
 
 from __future__ import annotations
 
-import hashlib
 import importlib.machinery
 import importlib.util
 import os
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -154,17 +154,17 @@ _PREFIX = "_planning_kernels_"
 
 def _key() -> str:
     """What the extension depends on: the kernels' source, the export table,
-    numba's and numpy's versions, the Python ABI and the platform."""
-    digest = hashlib.sha256()
-    digest.update((_PACKAGE_DIR / "kernels.py").read_bytes())
-    digest.update(repr(sorted(EXPORTS.items())).encode())
+    numba's and numpy's versions, the Python ABI and the platform; as 64
+    bits (CRC-32 and Adler-32: hashlib's import alone costs 10 ms)."""
+    parts = [(_PACKAGE_DIR / "kernels.py").read_bytes(), repr(sorted(EXPORTS.items())).encode()]
     spec = importlib.util.find_spec("numba")
     if spec is not None and spec.origin is not None:
         version_file = Path(spec.origin).parent / "_version.py"
-        digest.update(version_file.read_bytes() if version_file.exists() else b"?")
+        parts.append(version_file.read_bytes() if version_file.exists() else b"?")
     for part in (np.__version__, sys.implementation.cache_tag, sys.platform, os.uname().machine):
-        digest.update(part.encode() + b"\0")
-    return digest.hexdigest()[:16]
+        parts.append(part.encode())
+    data = b"\0".join(parts)
+    return f"{zlib.crc32(data):08x}{zlib.adler32(data):08x}"
 
 
 def _directories() -> list[Path]:
