@@ -17,7 +17,12 @@ to be validated against it; multi-contact quasi-static pushing (pusher, part,
 one or two obstacle contacts, each sticking, sliding or separating) is a
 complementarity problem that this project does not solve yet. The price is
 time: about 20-60 ms of wall time per trial, measured in
-``benchmarks/bench_context.py``.
+``benchmarks/bench_context.py`` and ``benchmarks/bench_trials.py``. Nearly
+all of it is the plant's step (hydroelastic contact surfaces of the feet,
+pusher and walls, and the SAP solve); no Python runs per step (the push is a
+``TrajectorySource``), a trial resets only the plant's state in a context of
+its feet set, and a worker process (``DRAKE_PUSH_TRIAL_WORKERS``, see
+:func:`trial_workers`) takes a share of a rule's trials when a core is free.
 
 Trials step the plant at ``context.trial_time_step`` (10 ms by default, the
 episode's 5 ms would double the cost: at 10 ms trial outcomes differ from
