@@ -433,20 +433,22 @@ def run_situation(sit: Situation, steps, samples: int, seed: int) -> dict:
         fast = trial_world(base, dt, samples, seed)
         timed = min(2, samples)
         wall = np.zeros((len(sit.pushes), timed))
+        cpu = np.zeros((len(sit.pushes), timed))
         identical = True
         for i, p in enumerate(sit.pushes):
             for s in range(timed):
-                best = math.inf
+                best, best_cpu = math.inf, math.inf
                 for _ in range(2):
-                    started = time.perf_counter()
+                    started, started_cpu = time.perf_counter(), time.process_time()
                     try:
                         again = fast.push(np.array(p.pose), np.array(p.point),
                                           rotate(p.vector(part), errors[i, s]), s)  # fmt: skip
                     except Exception:
                         again = np.full(3, np.nan)
                     best = min(best, time.perf_counter() - started)
+                    best_cpu = min(best_cpu, time.process_time() - started_cpu)
                     identical &= bool(np.array_equal(again, out[i, s], equal_nan=True))
-                wall[i, s] = best
+                wall[i, s], cpu[i, s] = best, best_cpu
         if hasattr(fast, "close"):
             fast.close()
         from drake_push.sim.trials import TRIAL_BACK_OFF, TRIAL_SETTLE
@@ -463,6 +465,7 @@ def run_situation(sit: Situation, steps, samples: int, seed: int) -> dict:
             "repeat_identical": identical,
             "at_rest": resting,
             "wall_s": wall.tolist(),
+            "cpu_s": cpu.tolist(),
             "build_s": build_s,
             "sim_s_per_push": sim_per_push,
             "max_tilt_deg": float(np.nanmax(tilt)),
@@ -495,16 +498,21 @@ def spread(samples: np.ndarray) -> dict:
     }
 
 
-def summarise(results: list[dict], steps) -> dict:
-    """Per situation and step: the differences from the finest step, the
-    noise spread, and whether the step matches (see the module docstring)."""
-    fine = f"{min(steps):g}"
+def summarise(results: list[dict], steps, reference: float | None = None) -> dict:
+    """Per situation and step: the differences from the ``reference`` step
+    (the finest by default), the noise spread there, and whether the step
+    matches (see the module docstring)."""
+    reference = min(steps) if reference is None else reference
+    steps = tuple(dt for dt in steps if dt >= reference)
+    fine = f"{reference:g}"
     rows = []
     for r in results:
         ref = np.asarray(r["steps"][fine]["outcomes"])
         noise = [spread(ref[i]) for i in range(ref.shape[0])]
         noise_med = {k: float(np.median([n[k] for n in noise])) for k in noise[0]}
         for st in r["steps"].values():
+            if st["dt"] < reference:
+                continue
             out = np.asarray(st["outcomes"])
             d = out - ref
             dpos = 1e3 * np.hypot(d[..., 0], d[..., 1])  # (pushes, samples) mm
@@ -529,6 +537,7 @@ def summarise(results: list[dict], steps) -> dict:
                 "noise": noise_med,
                 "noise_per_push": noise,
                 "wall_ms_per_push": 1e3 * float(np.median(wall)),
+                "cpu_ms_per_push": 1e3 * float(np.median(st.get("cpu_s", st["wall_s"]))),
                 "sim_per_wall": st["sim_s_per_push"] / float(np.median(wall)),
                 "max_tilt_deg": st["max_tilt_deg"],
                 "median_tilt_deg": st["median_tilt_deg"],
@@ -548,13 +557,13 @@ def summarise(results: list[dict], steps) -> dict:
             rows.append(row)
     verdict = {f"{dt:g}": all(r["matches"] for r in rows if r["dt"] == dt) for dt in steps}
     # The largest step such that it and every finer step match.
-    largest = min(steps)
+    largest = reference
     for dt in sorted(steps):
         if not verdict[f"{dt:g}"]:
             break
         largest = dt
     return {"rows": rows, "matches": verdict, "largest_matching": largest,
-            "floor_mm": FLOOR_MM, "floor_deg": FLOOR_DEG}  # fmt: skip
+            "floor_mm": FLOOR_MM, "floor_deg": FLOOR_DEG, "reference": reference}  # fmt: skip
 
 
 def markdown(summary: dict, results: list[dict], samples: int) -> str:
@@ -570,7 +579,7 @@ def markdown(summary: dict, results: list[dict], samples: int) -> str:
         "",
         "| situation | dt | diff, mm (median / max) | diff, deg (median / max) "
         "| noise, mm: std (MAD) | noise, deg: std (MAD) | step / noise (worst push) | matches "
-        "| wall ms per push | sim/wall | tilt deg (median / max) | max rise um "
+        "| wall (CPU) ms per push | sim/wall | tilt deg (median / max) | max rise um "
         "| pusher lag pushing, mm (median / max) | stable |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
@@ -584,7 +593,8 @@ def markdown(summary: dict, results: list[dict], samples: int) -> str:
         lines.append(
             f"| {r['situation']} | {1e3 * r['dt']:g} ms | {dmm} | {ddeg} "
             f"| {n['std_mm']:.1f} ({n['mad_mm']:.1f}) | {n['std_deg']:.1f} ({n['mad_deg']:.1f}) "
-            f"| {ratio} | {match} | {r['wall_ms_per_push']:.0f} | {r['sim_per_wall']:.1f} "
+            f"| {ratio} | {match} | {r['wall_ms_per_push']:.0f} ({r['cpu_ms_per_push']:.0f}) "
+            f"| {r['sim_per_wall']:.1f} "
             f"| {r['median_tilt_deg']:.2f} / {r['max_tilt_deg']:.2f} | {r['max_lift_um']:.0f} "
             f"| {r['median_push_tracking_mm']:.1f} / {r['max_push_tracking_mm']:.1f} "
             f"| {'UNSTABLE' if r['unstable'] else 'yes'} |"
@@ -594,7 +604,8 @@ def markdown(summary: dict, results: list[dict], samples: int) -> str:
     for r in summary["rows"]:
         by_dt.setdefault(r["dt"], []).append(r)
     lines += [
-        f"| dt | matches {1e3 * fine_dt:g} ms in all situations | median wall ms per push | median sim/wall "
+        f"| dt | matches {1e3 * fine_dt:g} ms in all situations | median wall (CPU) ms per push "
+        "| median sim/wall "
         f"| speed-up over {1e3 * fine_dt:g} ms | part at rest: sink below rest in the first steps, um / max tilt deg "
         "/ height range in the last 0.25 s, um (worst situation) | pusher alone at 0.3 m/s: lag / "
         "overshoot / error 0.1 s after the stop, mm | outcomes bit-identical on a repeat |",
@@ -606,8 +617,10 @@ def markdown(summary: dict, results: list[dict], samples: int) -> str:
         rest = [r["at_rest"] for r in rs]
         ft = [r["free_tracking"] for r in rs]
         match = "-" if dt == fine_dt else ("yes" if summary["matches"][f"{dt:g}"] else "**no**")
+        c = float(np.median([r["cpu_ms_per_push"] for r in rs]))
         lines.append(
-            f"| {1e3 * dt:g} ms | {match} | {w:.0f} | {np.median([r['sim_per_wall'] for r in rs]):.1f} "
+            f"| {1e3 * dt:g} ms | {match} | {w:.0f} ({c:.0f}) "
+            f"| {np.median([r['sim_per_wall'] for r in rs]):.1f} "
             f"| {base / w:.1f}x "
             f"| {max(x['overshoot_below_rest_um'] for x in rest):.0f} / "
             f"{max(x['max_tilt_deg'] for x in rest):.2f} / {max(x['late_height_range_um'] for x in rest):.1f} "
@@ -623,6 +636,32 @@ def markdown(summary: dict, results: list[dict], samples: int) -> str:
     return "\n".join(lines)
 
 
+def against_episode(summary: dict) -> str:
+    """The coarser steps against the episode's step instead of the finest:
+    what a trial at that step predicts of the episode's world."""
+    ref = summary["reference"]
+    lines = [
+        f"Against the episode's step ({1e3 * ref:g} ms) instead of the finest: a trial at a "
+        "coarser step predicts the episode's world this well (step / noise: the worst push's RMS "
+        f"diff over its noise std at {1e3 * ref:g} ms, position and angle).",
+        "",
+        "| situation | dt | diff, mm (median / max) | diff, deg (median / max) "
+        "| step / noise (worst push) | matches |",
+        "|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for r in summary["rows"]:
+        if r["dt"] == ref:
+            continue
+        lines.append(
+            f"| {r['situation']} | {1e3 * r['dt']:g} ms "
+            f"| {r['diff_mm_median']:.2f} / {r['diff_mm_max']:.2f} "
+            f"| {r['diff_deg_median']:.2f} / {r['diff_deg_max']:.2f} "
+            f"| {r['worst_ratio_pos']:.2f}, {r['worst_ratio_ang']:.2f} "
+            f"| {'yes' if r['matches'] else '**no**'} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -633,8 +672,23 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=5, help="samples per nominal push")
     parser.add_argument("--situations", default="wall_slide,gap_turn,slot,corner")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--episode-step",
+        type=float,
+        default=0.005,
+        help="also compare the coarser steps with this one (s)",
+    )
     parser.add_argument("--json", help="write the results here")
+    parser.add_argument("--from-json", help="print the tables of an earlier --json, no run")
     args = parser.parse_args(argv)  # fmt: skip
+    if args.from_json:
+        with open(args.from_json) as f:
+            saved = json.load(f)
+        steps, results = tuple(saved["steps"]), saved["results"]
+        print(markdown(summarise(results, steps), results, saved["samples"]))
+        if args.episode_step in steps and args.episode_step > min(steps):
+            print("\n" + against_episode(summarise(results, steps, args.episode_step)))
+        return 0
     steps = tuple(sorted(float(s) for s in args.steps.split(",")))
     known = situations()
     names = [n.strip() for n in args.situations.split(",") if n.strip()]
@@ -648,6 +702,8 @@ def main(argv=None) -> int:
     took = time.perf_counter() - started
     print(f"({load()} on {os.cpu_count()} cores; {took:.0f} s)\n")
     print(markdown(summary, results, args.samples))
+    if args.episode_step in steps and args.episode_step > min(steps):
+        print("\n" + against_episode(summarise(results, steps, args.episode_step)))
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"steps": steps, "samples": args.samples, "seed": args.seed,
