@@ -27,15 +27,19 @@ import numpy as np
 from drake_push.control.transit import TransitWorld, clear_window
 from drake_push.sim.world import RIM_HEIGHT, planar_pose
 
-#: The part is at rest in the plane when its centre moves sideways slower
-#: than this (m/s) and it turns about the vertical slower than ``REST_SPIN``
-#: (rad/s): over a 1 s transit it would creep at most a tenth of a
-#: millimetre and a tenth of a degree. Measured on resting parts: 1e-5 m/s
-#: and 1e-6 rad/s; what remains is the part settling or rocking on its stiff
-#: feet (up to 5e-3 rad/s about a horizontal axis, micrometres), which moves
-#: it nowhere in the plane and goes on the same whether time is skipped or not.
+#: The part is at rest when its centre moves slower than this (m/s) and it
+#: turns about the vertical slower than ``REST_SPIN`` (rad/s): over a 1 s
+#: transit it would creep at most a tenth of a millimetre and a tenth of a
+#: degree. Measured on resting parts: 1e-5 m/s and 1e-6 rad/s; what is left
+#: is the part rocking on its stiff feet (up to 5e-3 rad/s about a
+#: horizontal axis, micrometres), which moves it nowhere in the plane. A
+#: part still falling onto its feet at the start (5 cm/s) or bouncing on
+#: landing (1e-4 m/s sideways) is not at rest.
 REST_SPEED = 1e-4
 REST_SPIN = 2e-3
+#: A push whose part is not yet at rest when it starts is checked again at
+#: every step for this long (s), then simulated whole.
+REST_WAIT = 0.1
 #: Skips shorter than this (s of simulated time) are not worth a stop.
 MIN_SKIP = 0.02
 
@@ -89,7 +93,7 @@ class TransitShortcut:
         plant_context = plant.GetMyContextFromRoot(root_context)
         velocity = plant.EvalBodySpatialVelocityInWorld(plant_context, self._world.part_body)
         return (
-            np.linalg.norm(velocity.translational()[:2]) < REST_SPEED
+            np.linalg.norm(velocity.translational()) < REST_SPEED
             and abs(velocity.rotational()[2]) < REST_SPIN
         )
 
@@ -102,6 +106,11 @@ class TransitShortcut:
         executor = self._executor
         state = executor.executor_state(executor.GetMyContextFromRoot(root_context))
         if len(state.log) == self._checked or not state.busy:
+            return None
+        if not self.part_at_rest(root_context):
+            if root_context.get_time() < state.log[-1].time + REST_WAIT:
+                return None  # asked again at the next step
+            self._checked = len(state.log)
             return None
         self._checked = len(state.log)
         return self._window(root_context, state.end_time)
