@@ -6,6 +6,10 @@ This module is pure numpy; it imports no pydrake.
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -28,6 +32,42 @@ CONTROLLER_NAMES = ("handcoded", "geometric", "learned")
 TABLE_DISTRIBUTIONS = 100
 
 
+#: The modules whose code computes a forward table: a table cached on disk
+#: is keyed by their text, so a change to the model never reuses an old one.
+_TABLE_MODEL_SOURCES = (
+    "control/actions.py",
+    "mechanics/push.py",
+    "mechanics/quasistatic.py",
+    "mechanics/supports.py",
+    "polygon.py",
+)
+
+
+def table_key(polygon: Polygon, mu_contact: float, pusher_radius: float, table_seed: int) -> str:
+    """What a learned table is a pure function of, hashed: the polygon, the
+    contact settings, the seed, the number of distributions and the text of
+    the code that computes it."""
+    digest = hashlib.sha256()
+    digest.update(np.asarray(polygon.vertices, dtype=np.float64).tobytes())
+    digest.update(np.array([mu_contact, pusher_radius], dtype=np.float64).tobytes())
+    digest.update(f"{int(table_seed)}/{TABLE_DISTRIBUTIONS}/{np.__version__}".encode())
+    package = Path(__file__).resolve().parent.parent
+    for name in _TABLE_MODEL_SOURCES:
+        digest.update((package / name).read_bytes())
+    return digest.hexdigest()[:24]
+
+
+def _table_file(key: str) -> Path | None:
+    """Where the table of ``key`` is cached (in the user cache beside the
+    context rules, :mod:`drake_push.control.rule_cache`), or ``None`` when
+    ``DRAKE_PUSH_TABLE_CACHE=0``."""
+    if os.environ.get("DRAKE_PUSH_TABLE_CACHE", "1") == "0":
+        return None
+    from drake_push.control.rule_cache import default_cache_dir
+
+    return default_cache_dir() / "tables" / f"{key}.npz"
+
+
 @functools.lru_cache(maxsize=16)
 def learned_table(
     polygon: Polygon, mu_contact: float, pusher_radius: float, table_seed: int
@@ -35,15 +75,53 @@ def learned_table(
     """The learned controller's forward table (the paper's k = 4, l = 5,
     d = 2 cm actions over :data:`TABLE_DISTRIBUTIONS` pressure
     distributions), built once per process for each set of arguments: a
-    sweep's episodes share it (tables and controllers are immutable)."""
+    sweep's episodes share it (tables and controllers are immutable).
+
+    It is also kept in the user cache (``<cache>/tables/``, keyed by
+    :func:`table_key`), so a new process reads it (milliseconds) rather than
+    building it (about half a second, and numba's import and kernels, about
+    a second more). A cached file that cannot be read, or does not match the
+    action set, is built again and replaced; a cache that cannot be written
+    is left alone (``DRAKE_PUSH_TABLE_CACHE=0`` turns it off)."""
     actions = generate_actions(polygon, pusher_radius=pusher_radius)
-    supports = sample_three_point_supports(
-        polygon, TABLE_DISTRIBUTIONS, np.random.default_rng(table_seed)
-    )
-    table = build_forward_table(polygon, actions, supports, mu_contact, pusher_radius)
+    path = _table_file(table_key(polygon, mu_contact, pusher_radius, table_seed))
+    table = _read_table(path, actions) if path is not None else None
+    if table is None:
+        supports = sample_three_point_supports(
+            polygon, TABLE_DISTRIBUTIONS, np.random.default_rng(table_seed)
+        )
+        table = build_forward_table(polygon, actions, supports, mu_contact, pusher_radius)
+        if path is not None:
+            _write_table(path, table)
     for array in (table.samples, table.actions.points, table.actions.vectors):
         array.setflags(write=False)  # shared by every caller
     return table
+
+
+def _read_table(path: Path, actions) -> ForwardTable | None:
+    if not path.is_file():
+        return None
+    try:
+        table = ForwardTable.load(path)
+    except Exception:  # a damaged file of the cache's: built again
+        return None
+    same = (
+        table.samples.shape == (len(actions), TABLE_DISTRIBUTIONS, 3)
+        and np.isfinite(table.samples).all()
+        and np.array_equal(table.actions.points, actions.points)
+        and np.array_equal(table.actions.vectors, actions.vectors)
+    )
+    return table if same else None
+
+
+def _write_table(path: Path, table: ForwardTable) -> None:
+    from drake_push.files import write_atomically
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomically(path, lambda target: table.save(target))
+    except OSError as error:  # a read-only or full cache costs only the rebuild
+        print(f"drake-push: warning: could not cache the forward table: {error}", file=sys.stderr)
 
 
 def make_controller(
