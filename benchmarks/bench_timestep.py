@@ -42,16 +42,19 @@ stop), its lag and the error left 0.1 s after the stop. A step whose push
 raises (Drake refuses to step) or whose outcome is not finite or leaves the
 part tipped is reported as unstable, not crashed on.
 
-A step **matches** the finest when, in every situation, the median
-difference is at most half the noise's median spread (std) and the largest
-difference is at most the noise's median spread: the step changes an outcome
-by less than one push's noise does. The conclusion line names the largest
-step that matches.
+A step **matches** the finest when, in every situation, no nominal push is
+moved by it (the RMS over its samples of the difference from the finest step)
+by more than that push's own noise std, position and angle, the std floored
+at ``FLOOR_MM`` and ``FLOOR_DEG``: the step changes an outcome by less than
+the noise does. The conclusion line names the largest step that matches (every
+finer one matching too). A second table compares the coarser steps with the
+episode's step (``--episode-step``, 5 ms) in the same way: what a trial at
+that step predicts of the episode's world.
 
 Usage:
     python benchmarks/bench_timestep.py [--steps 0.002,0.005,0.01,0.02]
         [--samples 5] [--situations wall_slide,gap_turn,slot,corner]
-        [--seed 0] [--json OUT]
+        [--seed 0] [--episode-step 0.005] [--json OUT] [--from-json SAVED]
 
 Progress goes to stderr; the tables go to stdout. About 2-4 minutes on one
 core of the 2-core development machine.
