@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_push.mechanics.push import PUSHER_RADIUS, push_displacements, pusher_start
+from drake_push.mechanics.pusher import PUSHER_RADIUS, pusher_start
 from drake_push.mechanics.supports import SupportDistribution
 from drake_push.polygon import Polygon
 
@@ -217,6 +217,9 @@ def build_forward_table(
         pusher_radius: the disc's radius.
         steps: integration steps per push (midpoint rule).
     """
+    # The compiled mechanics (numba) load only when a table is built.
+    from drake_push.mechanics.push import push_displacements
+
     samples = push_displacements(
         polygon, supports, actions.points, actions.vectors, mu_contact, pusher_radius, steps
     )

@@ -43,7 +43,7 @@ from drake_push.control.actions import (
     reachable,
 )
 from drake_push.mechanics.mason import CCW, CW, UNDETERMINED, rotation_sense
-from drake_push.mechanics.push import PUSHER_RADIUS
+from drake_push.mechanics.pusher import PUSHER_RADIUS
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon, rotation
 

@@ -20,7 +20,7 @@ from drake_push.control.controllers import (
     HandCodedController,
     LearnedController,
 )
-from drake_push.mechanics.push import PUSHER_RADIUS
+from drake_push.mechanics.pusher import PUSHER_RADIUS
 from drake_push.mechanics.supports import sample_three_point_supports
 from drake_push.polygon import Polygon
 

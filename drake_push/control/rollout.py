@@ -25,7 +25,7 @@ import numpy as np
 
 from drake_push.control.actions import Action, boundary_distance
 from drake_push.control.controllers import Controller, segment_progress
-from drake_push.mechanics.push import PUSHER_RADIUS, pusher_start, simulate_push
+from drake_push.mechanics.pusher import PUSHER_RADIUS, pusher_start
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon, rotation
@@ -127,6 +127,8 @@ def execute_push(
     ``approach`` farther: it touches the true part wherever it meets it, or
     misses it.
     """
+    from drake_push.mechanics.push import simulate_push  # compiled (numba): on first use
+
     vector = rotation(direction_error) @ action.vector
     start = pusher_start(polygon, action.point, pusher_radius)
     if estimate_error is None:

@@ -32,12 +32,10 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from drake_push.mechanics.pusher import PUSHER_RADIUS, pusher_start  # noqa: F401 (re-exported)
 from drake_push.mechanics.quasistatic import normalise_supports, twist_one, two_contact_twist
 from drake_push.mechanics.supports import SupportDistribution
 from drake_push.polygon import Polygon
-
-#: Default pusher radius (m): a 1 cm diameter finger.
-PUSHER_RADIUS = 0.005
 
 
 @numba.njit(cache=True)
@@ -266,24 +264,6 @@ def _push_batch(vx, vy, points, loads, starts, directions, lengths, radius, mu, 
             out[a, s, 0] = trail[steps, 0]
             out[a, s, 1] = trail[steps, 1]
             out[a, s, 2] = trail[steps, 2]
-
-
-def pusher_start(polygon: Polygon, contact_points: npt.ArrayLike, radius: float) -> np.ndarray:
-    """Disc centres touching the boundary at ``contact_points`` (..., 2) from outside.
-
-    Each point is put on its nearest edge and the centre placed ``radius``
-    along that edge's outward normal.
-    """
-    p = np.asarray(contact_points, dtype=np.float64)
-    edges = polygon.edges  # (E, 2, 2)
-    a = edges[:, 0]
-    d = edges[:, 1] - a
-    t = np.clip(np.einsum("...ed,ed->...e", p[..., None, :] - a, d) / (d * d).sum(-1), 0, 1)
-    foot = a + t[..., None] * d
-    edge = np.linalg.norm(p[..., None, :] - foot, axis=-1).argmin(axis=-1)
-    normal = np.stack([d[:, 1], -d[:, 0]], axis=-1)
-    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
-    return p + radius * normal[edge]
 
 
 def push_displacements(

@@ -11,7 +11,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_push.control.actions import Action, boundary_distance
-from drake_push.mechanics.push import pusher_start
+from drake_push.mechanics.pusher import pusher_start
 from drake_push.polygon import Polygon, rotation
 from drake_push.sim.switching_controller import PushCommand
 

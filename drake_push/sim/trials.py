@@ -66,7 +66,7 @@ from drake_push.control.context import (
     subset_table,
 )
 from drake_push.control.rollout import wrap_angle
-from drake_push.mechanics.push import pusher_start
+from drake_push.mechanics.pusher import pusher_start
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
 from drake_push.scenario import Scenario
