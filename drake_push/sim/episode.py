@@ -316,8 +316,12 @@ def run_episode(
 
     def monitor(root_context) -> EventStatus:
         t = root_context.get_time()
+        state = executor.executor_state(executor_context)
+        sample = t >= status["next_sample"] - 1e-9
+        if not sample and state.pushes == status["pushes"]:
+            return skip_check(root_context)  # nothing to record or decide at this step
         pose = sensor.true_pose(sensor_context)
-        if t >= status["next_sample"] - 1e-9:
+        if sample:
             status["next_sample"] = (
                 math.floor(t / TRAJECTORY_PERIOD + 1e-6) + 1
             ) * TRAJECTORY_PERIOD
@@ -325,7 +329,6 @@ def run_episode(
             theta = float(align_angle(pose, previous)[2])
             trajectory.append([t, float(pose[0]), float(pose[1]), theta])
             status["max_tilt"] = max(status["max_tilt"], sensor.tilt(sensor_context))
-        state = executor.executor_state(executor_context)
         if state.pushes != status["pushes"]:
             status["pushes"] = state.pushes
             distance, angle = pose_error(pose, scenario.goal)
@@ -395,6 +398,9 @@ def run_episode(
                     f"push {state.pushes}, t = {t:.1f} s, {distance * 100:.1f} cm and "
                     f"{math.degrees(angle):.0f} deg from the goal"
                 )
+        return skip_check(root_context)
+
+    def skip_check(root_context) -> EventStatus:
         if shortcut is not None:
             window = shortcut.check(root_context)
             if window is not None:
