@@ -25,6 +25,7 @@ from drake_push.sim.transit import TransitShortcut
 from drake_push.sim.world import planar_pose
 
 from .conftest import ROOT
+from .test_sim_episode import embedded_commands
 
 SCENARIOS = ROOT / "scenarios"
 
@@ -186,8 +187,13 @@ def test_without_skipping_nothing_is_skipped():
 
 
 def test_the_playback_draws_the_skipped_path(tmp_path):
+    """The recording holds a line per skipped stretch, and animates its
+    visibility: hidden at the start, shown from its skip on."""
     html = tmp_path / "run.html"
-    result = run_episode(_scenario("l_shape_free_a", True), "learned", 0, max_pushes=2, html=html)
-    assert result.skips >= 1
-    text = html.read_text()
-    assert "drake_push/transit/0" in text
+    result = run_episode(_scenario("l_shape_free_a", True), "learned", 0, max_pushes=3, html=html)
+    assert result.skips >= 2
+    commands = embedded_commands(html.read_text())
+    lines = [c for c in commands if b"drake_push/transit/" in c and b"set_object" in c]
+    assert len(lines) >= result.skips
+    (animation,) = [c for c in commands if b"set_animation" in c]
+    assert b"drake_push/transit/0" in animation and b"visible" in animation
