@@ -244,6 +244,24 @@ def test_the_extension_is_keyed_by_the_kernels_source(tmp_path, monkeypatch):
     assert compiled.module_name() == key
 
 
+def test_builds_of_other_keys_are_removed_only_when_stale(tmp_path):
+    """A process still running another source keeps its build for a while,
+    rather than the two rebuilding and removing each other's in turn."""
+    suffix = ".cpython-311-x86_64-linux-gnu.so"
+    current = tmp_path / f"{compiled._PREFIX}aaaa{suffix}"
+    fresh = tmp_path / f"{compiled._PREFIX}bbbb{suffix}"
+    stale = tmp_path / f"{compiled._PREFIX}cccc{suffix}"
+    other = tmp_path / "unrelated.so"
+    for path in (current, fresh, stale, other):
+        path.write_bytes(b"")
+    old = os.stat(stale).st_mtime - compiled.STALE_AFTER - 60
+    os.utime(stale, (old, old))
+    os.utime(other, (old, old))
+    compiled._remove_stale(tmp_path, f"{compiled._PREFIX}aaaa")
+    assert current.exists() and fresh.exists() and other.exists()
+    assert not stale.exists()
+
+
 def test_package_imports_are_lazy():
     """Importing the packages (and one light submodule) imports no numba."""
     code = (

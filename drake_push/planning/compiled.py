@@ -16,7 +16,8 @@ kernels' source, the export table below, numba's and numpy's versions and
 the Python ABI, so a change to any of them builds a new one (in about 20 s,
 the first time a kernel is called; ``python -m drake_push.planning.compiled``
 builds it on purpose). Builds are written under a temporary name and
-renamed into place, so processes that build at once do not see half a file.
+renamed into place, so processes that build at once do not see half a file;
+builds of other keys are removed after a week (:data:`STALE_AFTER`).
 
 An AOT function checks nothing about its arguments (a float64 array passed
 where it wants int32 is read as int32), so every call is checked here
@@ -233,14 +234,31 @@ def build(directory: Path | None = None) -> Path:
             built = scratch / (name + _suffix())
             final = target / built.name
             os.replace(built, final)
-            for old in target.glob(_PREFIX + "*"):
-                if old.name.startswith(name):
-                    continue
-                old.unlink(missing_ok=True)
+            _remove_stale(target, name)
             return final
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
     raise OSError(f"no writable folder for the compiled kernels: {last_error}")
+
+
+#: Builds of other keys are removed once they are this old (s): a process
+#: still running an older source (or another checkout sharing the folder)
+#: keeps its own build meanwhile instead of rebuilding it, and removing this
+#: one, in turn.
+STALE_AFTER = 7 * 24 * 3600.0
+
+
+def _remove_stale(directory: Path, keep: str) -> None:
+    import time
+
+    for old in directory.glob(_PREFIX + "*"):
+        if old.name.startswith(keep):
+            continue
+        try:
+            if time.time() - old.stat().st_mtime > STALE_AFTER:
+                old.unlink()
+        except OSError:
+            pass
 
 
 class _Backend:
