@@ -136,8 +136,10 @@ def test_worker_settings(monkeypatch):
     from drake_push.sim.trials import TRIAL_WORKERS_ENV, trial_workers
 
     assert trial_workers(0) == 0 and trial_workers("3") == 3 and trial_workers(2.0) == 2
-    monkeypatch.setenv(TRIAL_WORKERS_ENV, "0")
-    assert trial_workers() == 0
+    monkeypatch.delenv(TRIAL_WORKERS_ENV, raising=False)
+    assert trial_workers() == 0  # off by default: it did not pay on 2 vCPUs
+    monkeypatch.setenv(TRIAL_WORKERS_ENV, "1")
+    assert trial_workers() == 1
     monkeypatch.setenv(TRIAL_WORKERS_ENV, " Auto ")
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     monkeypatch.setattr(os, "cpu_count", lambda: 1)

@@ -21,8 +21,8 @@ time: about 20-60 ms of wall time per trial, measured in
 all of it is the plant's step (hydroelastic contact surfaces of the feet,
 pusher and walls, and the SAP solve); no Python runs per step (the push is a
 ``TrajectorySource``), a trial resets only the plant's state in a context of
-its feet set, and a worker process (``DRAKE_PUSH_TRIAL_WORKERS``, see
-:func:`trial_workers`) takes a share of a rule's trials when a core is free.
+its feet set, and worker processes (``DRAKE_PUSH_TRIAL_WORKERS``, off by
+default, see :func:`trial_workers`) can share a rule's trials.
 
 Trials step the plant at ``context.trial_time_step`` (10 ms by default, the
 episode's 5 ms would double the cost: at 10 ms trial outcomes differ from
@@ -82,8 +82,8 @@ TRIAL_BACK_OFF = 0.003
 TRIAL_SETTLE = 0.05
 #: The trial pose keeps at least this clearance from obstacles (m).
 TRIAL_CLEARANCE = 0.0005
-#: Environment variable: worker processes of a trial world, ``auto`` (the
-#: default) or a whole number (``0``: every trial in this process).
+#: Environment variable: worker processes of a trial world, a whole number
+#: (``0``, the default: every trial in this process) or ``auto``.
 TRIAL_WORKERS_ENV = "DRAKE_PUSH_TRIAL_WORKERS"
 #: A run of fewer trials is made in this process alone (starting a worker
 #: costs a few seconds, once per trial world).
@@ -94,7 +94,13 @@ WORKER_QUEUE = 2
 
 def trial_workers(value: int | str | None = None) -> int:
     """How many worker processes a trial world uses: ``value``, or the
-    environment's ``DRAKE_PUSH_TRIAL_WORKERS``, or ``auto``.
+    environment's ``DRAKE_PUSH_TRIAL_WORKERS``, or none.
+
+    None by default: on the 2-vCPU development machine a worker did not pay
+    (a trial's CPU time grows by 1.5-2x when both vCPUs are busy, so two
+    processes make trials little faster than one, and the worker's start
+    and the other sessions' load ate the rest; ``docs/benchmarks.md``,
+    "Cheaper trials"). Where cores are real and idle, set it.
 
     ``auto`` is one worker when the machine seems to have a core to spare
     for it: two or more CPUs, this process is not itself one of several (a
@@ -112,7 +118,7 @@ def trial_workers(value: int | str | None = None) -> int:
     """
     import multiprocessing
 
-    raw = os.environ.get(TRIAL_WORKERS_ENV, "auto") if value is None else value
+    raw = os.environ.get(TRIAL_WORKERS_ENV, "0") if value is None else value
     if isinstance(raw, str) and raw.strip().lower() == "auto":
         cpus = os.cpu_count() or 1
         spare = (
@@ -280,8 +286,8 @@ class TrialWorld:
             own streams: a trial does not know the true feet).
         push_height: the pusher's bottom above the table (m).
         workers: worker processes that share a run's trials (see
-            :func:`trial_workers`; ``None``: ``DRAKE_PUSH_TRIAL_WORKERS`` or
-            ``auto``). Started at the first run of at least
+            :func:`trial_workers`; ``None``: ``DRAKE_PUSH_TRIAL_WORKERS``, or
+            none). Started at the first run of at least
             ``MIN_PARALLEL_TRIALS`` trials; the outcomes are the same.
         cpp_pusher, feet_contexts: the levers that made trials cheaper
             (issue 10), on by default, off to measure what each gave: the
@@ -338,7 +344,7 @@ class TrialWorld:
         # rebuilt the feet's contact geometry at every trial on a second set).
         self.feet_contexts = bool(feet_contexts)
         self._simulators: dict[int, tuple] = {}
-        setting = os.environ.get(TRIAL_WORKERS_ENV, "auto") if workers is None else workers
+        setting = os.environ.get(TRIAL_WORKERS_ENV, "0") if workers is None else workers
         self.workers = trial_workers(setting)  # validated now; auto decided again at the start
         self._auto = isinstance(setting, str) and setting.strip().lower() == "auto"
         self._workers: list[_Worker] = []
