@@ -19,9 +19,12 @@ from .conftest import ROOT
 
 @pytest.fixture(scope="module")
 def peg(tmp_path_factory):
-    """The peg-in-hole task with one trial per action (half the learning)."""
+    """The peg-in-hole task, the peg pushed onto the slot's bottom (the
+    context controller's 5/5 task; with the goal 5 mm short of it, success
+    is luck, 1/5, see docs/benchmarks.md), with one trial per action (half
+    the learning)."""
     folder = tmp_path_factory.mktemp("context")
-    data = yaml.safe_load((ROOT / "scenarios" / "peg_in_hole.yaml").read_text())
+    data = yaml.safe_load((ROOT / "scenarios" / "peg_in_hole_seated.yaml").read_text())
     data["context"] = {"trial_samples": 1}
     path = folder / "peg.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -74,7 +77,7 @@ def test_the_saved_rules_are_reused_and_not_learnt_again(two_runs):
     reused = sum(n for rule, n in c["pushes_per_rule"].items() if rule in learnt_first)
     assert reused > 0
     signature = part_signature(scenario.part, 0.3, scenario.pusher.radius)
-    assert all(r.key.part == signature and r.scenario == "peg_in_hole" for r in library.rules)
+    assert all(r.key.part == signature and r.scenario == scenario.name for r in library.rules)
 
 
 def test_rules_listing_and_bad_rules_files(two_runs, tmp_path, capsys):
