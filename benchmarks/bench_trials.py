@@ -101,6 +101,67 @@ def measure(name: str, options: dict) -> dict:
     }
 
 
+def components(name: str = "wall_slide") -> dict:
+    """CPU time of what the levers remove, each part alone (robust where
+    whole trials are not: the machine is shared): the reset before a trial
+    (9415d43: the whole default context, and on a second feet set the feet
+    roles again; now: the plant's state), that reset plus the first step
+    (where the feet's contact geometry is rebuilt), and one evaluation of
+    the Python pusher's output (made at every step)."""
+    from pydrake.systems.framework import BasicVector
+
+    from drake_push import load_scenario
+    from drake_push.sim.trials import TrialWorld
+    from drake_push.sim.world import part_pose_transform
+
+    scenario = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
+    world = TrialWorld(scenario, 2, 0, 0.002, workers=0, cpp_pusher=False, feet_contexts=False)
+    context, plant = world.context, world.world.plant
+
+    def best(f, n: int) -> float:
+        runs = []
+        for _ in range(5):
+            started = time.process_time()
+            for _ in range(n):
+                f()
+            runs.append((time.process_time() - started) / n * 1000)
+        return min(runs)
+
+    def old_reset(feet_set: int):
+        def reset():
+            world.diagram.SetDefaultContext(context)
+            context.SetTime(0.0)
+            if feet_set:
+                world.world.set_active_feet(context, feet_set, 0)
+
+        return reset
+
+    def new_reset():
+        plant.SetDefaultContext(plant.GetMyMutableContextFromRoot(context))
+        context.SetTime(0.0)
+
+    def and_step(reset):
+        def f():
+            reset()
+            plant.SetFreeBodyPose(plant.GetMyMutableContextFromRoot(context), world.world.part_body,
+                                  part_pose_transform([0.2, 0.15, 0.0], world.world.part_z + 1e-5))  # fmt: skip
+            world.simulator.Initialize()
+            world.simulator.AdvanceTo(0.01)
+
+        return f
+
+    source = world.pusher_source
+    source_context, value = source.GetMyContextFromRoot(context), BasicVector(6)
+    return {
+        "reset_ms": {"9415d43 set 0": best(old_reset(0), 100),
+                     "9415d43 set 1": best(old_reset(1), 100), "now": best(new_reset, 100)},
+        "reset_and_step_ms": {"9415d43 set 0": best(and_step(old_reset(0)), 30),
+                              "9415d43 set 1": best(and_step(old_reset(1)), 30),
+                              "now": best(and_step(new_reset), 30)},
+        "python_pusher_us": 1000 * best(lambda: source._calc(source_context, value), 1000),
+    }  # fmt: skip
+
+
 def baseline(checkout: Path, name: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(checkout))
     out = subprocess.run(
@@ -136,7 +197,18 @@ def main() -> None:
         sys.exit(
             f"{args.baseline}: no checkout of 9415d43 (git worktree add {args.baseline} 9415d43)"
         )
-    rows: dict[str, dict] = {}
+    log(f"components ({load()})")
+    parts = components()
+    print("\nWhat the serial levers remove (CPU ms, best of 5, wall_slide's trial world)\n")
+    print("| | 9415d43, feet set 0 | 9415d43, feet set 1 | now |")
+    print("|---|---|---|---|")
+    for what, label in (("reset_ms", "reset before a trial"),
+                        ("reset_and_step_ms", "reset and the first step")):  # fmt: skip
+        v = parts[what]
+        print(f"| {label} | {v['9415d43 set 0']:.2f} | {v['9415d43 set 1']:.2f} | {v['now']:.2f} |")
+    print(f"\nThe Python pusher's output: {parts['python_pusher_us']:.1f} us per step in 9415d43 "
+          "(a 2 cm push is 51 steps at 10 ms), none now.\n")  # fmt: skip
+    rows: dict[str, dict] = {"components": parts}
 
     def keep(name: str, label: str, m: dict) -> None:
         best = rows[name].get(label)
@@ -155,7 +227,8 @@ def main() -> None:
     print("| scenario | trials | 9415d43 ms/trial | now ms/trial | 9415d43 s/rule | now s/rule "
           "| now + 1 worker s/rule | max outcome difference (m, rad) |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|")
-    for name, row in rows.items():
+    for name in names:
+        row = rows[name]
         old, new, par = row["9415d43"], row["now, serial"], row["now, 1 worker"]
         a, b = np.array(old["samples"]), np.array(new["samples"])
         c = np.array(par["samples"])
