@@ -159,7 +159,7 @@ def draw_scene(handles: PushingDiagram, path: np.ndarray | None = None) -> None:
 
 
 #: Colour of the skipped stretches of the pusher's path in a playback.
-SKIP_COLOUR = (0.2, 0.45, 0.8, 0.6)
+SKIP_COLOUR = (0.85, 0.1, 0.75, 1.0)  # magenta: apart from the rod, the path and the goal
 
 
 def draw_skip(meshcat: Meshcat | None, skip: Skip, previous: Skip | None, recording: bool) -> None:
