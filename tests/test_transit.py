@@ -197,3 +197,15 @@ def test_the_playback_draws_the_skipped_path(tmp_path):
     assert len(lines) >= result.skips
     (animation,) = [c for c in commands if b"set_animation" in c]
     assert b"drake_push/transit/0" in animation and b"visible" in animation
+
+
+@pytest.mark.parametrize("value", ["yes", 1, 0.0, None])
+def test_skip_transit_must_be_true_or_false(value):
+    from drake_push.scenario import ScenarioError, scenario_from_dict
+
+    data = {"name": "t", "bounds": [0, 0, 0.5, 0.5], "object": {"shape": "square"},
+            "start": [0.1, 0.1, 0], "goal": [0.3, 0.3, 0], "run": {"skip_transit": value}}  # fmt: skip
+    with pytest.raises(ScenarioError, match="run.skip_transit"):
+        scenario_from_dict(data)
+    data["run"]["skip_transit"] = False
+    assert scenario_from_dict(data).run.skip_transit is False
