@@ -72,7 +72,6 @@ class TransitShortcut:
 
     def __init__(self, handles, part_margin: float):
         scenario = handles.scenario
-        self._handles = handles
         self._plant = handles.world.plant
         self._executor = handles.push_executor
         self._world = handles.world
