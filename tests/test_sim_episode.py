@@ -33,13 +33,14 @@ from drake_push.scenario import load_scenario, scenario_from_dict
 from drake_push.sim.diagram import make_diagram
 from drake_push.sim.episode import run_episode, run_episodes
 
+from . import golden
 from .conftest import INFEASIBLE, ROOT, SCENARIO_FILES
 
 SCENARIOS = ROOT / "scenarios"
 #: Scenarios where the free-space controllers are trapped from the start.
 TRAPPED_FREE_SPACE = {"corner_trap"}
 #: Simulated seconds of each scenario's short run.
-SHORT_RUN = 10.0
+SHORT_RUN = golden.SHORT_RUN
 #: How far the part may press into a compliant obstacle or rim (m).
 PENETRATION = 0.002
 
@@ -87,6 +88,13 @@ def test_the_trajectory_samples_the_whole_run(short_run):
     last = result.trajectory[-1][1:]
     assert last[:2] == result.final_pose[:2]
     assert abs(wrap(last[2] - result.final_pose[2])) < 1e-12
+
+
+def test_the_episode_is_the_recorded_one(short_run):
+    """Seed for seed, the trajectory recorded before the last refactor
+    (``tests/golden.py``): moving code must not move the part."""
+    scenario, _, result = short_run
+    golden.assert_same(f"{scenario.name}-{result.controller}", result)
 
 
 def test_the_part_stays_on_the_table(short_run):
