@@ -23,15 +23,26 @@ so that a reader can check a flag by hand:
   ``radius`` of their mean and the part's position moving less than
   ``radius`` over them (alternating about a point).
 
+:class:`EpisodeLog` is the whole episode's record, a pure value: the true
+pose sampled every :data:`TRAJECTORY_PERIOD`, and after each push the cell,
+the distance to the goal and the detectors' verdicts, ending in a stop
+reason. The ``episode_monitor`` system (:mod:`drake_push.sim.episode_monitor`)
+keeps it as abstract state.
+
 This module is pure numpy; it imports no pydrake.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections import Counter
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from drake_push.control.rollout import pose_error, wrap_angle
 
 LIMIT_CYCLE_WINDOW = 24
 LIMIT_CYCLE_REVISITS = 4
@@ -41,6 +52,8 @@ TRAP_RUN = 6
 CHATTER_RUN = 6
 CHATTER_TURN = np.radians(120.0)
 CHATTER_RADIUS = 0.02
+#: The true pose is recorded this often (s of simulated time).
+TRAJECTORY_PERIOD = 0.05
 
 
 def detect_limit_cycle(
@@ -147,4 +160,257 @@ def detect_chatter(
     return bool(np.linalg.norm(p - p[0], axis=1).max() < radius)
 
 
-__all__ = ["detect_chatter", "detect_limit_cycle", "detect_trap_run", "stuck_kind"]
+class Rows:
+    """An append-only sequence that is a value: ``rows.append(x)`` returns a
+    new ``Rows`` and leaves ``rows`` as it was.
+
+    Appending to the newest view shares its storage (O(1)); appending to an
+    older view copies it first. An episode's trajectory grows by a row every
+    50 ms of simulated time, and Drake copies abstract state on every
+    update: a tuple would copy the whole trajectory each time.
+
+    >>> a = Rows().append(1).append(2)
+    >>> b, c = a.append(3), a.append(4)
+    >>> list(a), list(b), list(c)
+    ([1, 2], [1, 2, 3], [1, 2, 4])
+    """
+
+    __slots__ = ("_items", "_n")
+
+    def __init__(self, items: list | None = None, n: int | None = None):
+        self._items = [] if items is None else items
+        self._n = len(self._items) if n is None else n
+
+    def append(self, item) -> Rows:
+        if len(self._items) == self._n:
+            self._items.append(item)
+            return Rows(self._items, self._n + 1)
+        return Rows(self._items[: self._n] + [item])
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return self._items[: self._n][index]
+        if index < 0:
+            index += self._n
+        if not 0 <= index < self._n:
+            raise IndexError(index)
+        return self._items[index]
+
+    def __iter__(self):
+        return iter(self._items[: self._n])
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Rows) and list(self) == list(other)
+
+    def __deepcopy__(self, memo: dict):
+        return self  # a value: nothing reachable through it ever changes
+
+    def __repr__(self) -> str:
+        return f"Rows({list(self)!r})"
+
+
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """What an episode's stop rules need: the goal and its tolerance, the
+    budget, and the planner's metric.
+
+    Attributes:
+        start, goal: ``(x, y, theta)``.
+        position_tolerance, angle_tolerance: success (m, rad).
+        max_pushes: the push budget.
+        max_traps: stuck states re-planned around before one ends the run.
+        rotation_weight: the planner's metric (m per rad), for how far a
+            push moved the part: turning in place still makes headway.
+        trajectory_period: how often the true pose is recorded (s).
+    """
+
+    start: tuple[float, float, float]
+    goal: tuple[float, float, float]
+    position_tolerance: float
+    angle_tolerance: float
+    max_pushes: int
+    max_traps: int
+    rotation_weight: float
+    trajectory_period: float = TRAJECTORY_PERIOD
+
+
+@dataclass(frozen=True)
+class StuckState:
+    """A stuck state met: at which push, a ``trap`` or a ``limit_cycle``,
+    the best distance to the goal before it, and the cells gone round in
+    (re-plans avoid them)."""
+
+    push: int
+    kind: str
+    best_distance: float
+    cells: tuple[tuple[int, int, int], ...]
+
+    def to_dict(self) -> dict:
+        return {"push": self.push, "kind": self.kind, "best_distance": self.best_distance,
+                "cells": [list(c) for c in self.cells]}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class EpisodeLog:
+    """The record of an episode so far; each method returns a new one.
+
+    Attributes:
+        trajectory: ``[t, x, y, theta]`` rows of the true pose, angles
+            unwrapped (continuous from the start's angle).
+        next_sample: when the next row is due (s).
+        max_tilt: the largest tilt of the part off the table seen (rad).
+        pushes: pushes completed, as last seen.
+        cells, distances, positions, moves: after each push: the part's
+            planner grid cell (``(-1, -1, -1)`` off the grid), its planner
+            distance to the goal, its position, and how far the push moved
+            it (m, rotation weighted).
+        last_pose: the true pose after the last push.
+        chatter: pushes that ended a chattering run.
+        window_start: the push after which stuck states are looked for (a
+            recovery starts a fresh window).
+        stuck: the stuck states met.
+        reason: why the episode ended (``success``, ``trapped``,
+            ``limit_cycle``, ``max_pushes``), or ``""`` while it runs.
+        recovered: the last push met a stuck state that the run re-plans
+            around (the cells are :attr:`avoid`).
+        error: ``(distance, angle)`` to the goal after the last push.
+    """
+
+    trajectory: Rows = field(default_factory=Rows)
+    next_sample: float = 0.0
+    max_tilt: float = 0.0
+    pushes: int = 0
+    cells: tuple[tuple[int, int, int], ...] = ()
+    distances: tuple[float, ...] = ()
+    positions: tuple[tuple[float, float], ...] = ()
+    moves: tuple[float, ...] = ()
+    last_pose: tuple[float, float, float] | None = None
+    chatter: int = 0
+    window_start: int = 0
+    stuck: tuple[StuckState, ...] = ()
+    reason: str = ""
+    recovered: bool = False
+    error: tuple[float, float] = (math.inf, math.inf)
+
+    def __deepcopy__(self, memo: dict):
+        return self  # immutable: Drake copies abstract state on every update
+
+    @property
+    def avoid(self) -> tuple[tuple[tuple[int, int, int], ...], ...]:
+        """The cells of each stuck state the run re-planned around, in order
+        (the last stuck state, when it ended the run, is not one)."""
+        recovered = self.stuck if not self.reason else self.stuck[:-1]
+        if self.reason in ("success", "max_pushes"):
+            recovered = self.stuck
+        return tuple(s.cells for s in recovered)
+
+    @property
+    def traps(self) -> int:
+        return sum(s.kind == "trap" for s in self.stuck)
+
+    @property
+    def limit_cycle(self) -> bool:
+        return any(s.kind == "limit_cycle" for s in self.stuck)
+
+    def due(self, time: float) -> bool:
+        """Whether a trajectory row is due at ``time``."""
+        return time >= self.next_sample - 1e-9
+
+    def sampled(self, time: float, pose: np.ndarray, tilt: float,
+                settings: EpisodeSettings) -> EpisodeLog:  # fmt: skip
+        """With a trajectory row at ``time`` (the angle unwrapped)."""
+        period = settings.trajectory_period
+        previous = self.trajectory[-1][3] if len(self.trajectory) else float(settings.start[2])
+        theta = previous + np.mod(float(pose[2]) - previous + np.pi, 2 * np.pi) - np.pi
+        return dataclasses.replace(
+            self,
+            trajectory=self.trajectory.append([time, float(pose[0]), float(pose[1]), float(theta)]),
+            next_sample=(math.floor(time / period + 1e-6) + 1) * period,
+            max_tilt=max(self.max_tilt, float(tilt)),
+        )
+
+    def pushed(self, pushes: int, log: Sequence, pose: np.ndarray,
+               cell: tuple[int, int, int] | None, distance: float,
+               settings: EpisodeSettings) -> EpisodeLog:  # fmt: skip
+        """After push ``pushes`` (``log``: the :class:`PushRecord` of every
+        push made), the part at ``pose`` (in ``cell`` of the planner's grid,
+        ``distance`` from the goal): the goal, the detectors and the budget
+        are checked, in that order."""
+        distance_to_goal, angle = pose_error(pose, settings.goal)
+        new = dataclasses.replace(self, pushes=int(pushes), recovered=False,
+                                  error=(distance_to_goal, angle))  # fmt: skip
+        if distance_to_goal <= settings.position_tolerance and angle <= settings.angle_tolerance:
+            return dataclasses.replace(new, reason="success")
+        previous = self.last_pose if self.last_pose is not None else settings.start
+        turn = abs(float(wrap_angle(pose[2] - previous[2])))
+        moved = float(np.linalg.norm(np.asarray(pose[:2]) - np.asarray(previous[:2])))
+        new = dataclasses.replace(
+            new,
+            cells=self.cells + ((-1, -1, -1) if cell is None else tuple(int(c) for c in cell),),
+            distances=self.distances + (distance if cell is not None else math.inf,),
+            positions=self.positions + ((float(pose[0]), float(pose[1])),),
+            moves=self.moves + (moved + settings.rotation_weight * turn,),
+            last_pose=tuple(float(v) for v in pose),
+        )
+        if detect_chatter(
+            np.array([r.direction for r in log]),
+            np.array([r.contact_point for r in log]),
+            np.array(new.positions),
+        ):
+            new = dataclasses.replace(new, chatter=new.chatter + 1)
+        kind, span = new._stuck_kind(log)
+        if kind is not None:
+            stuck = StuckState(int(pushes), kind, float(np.min(new.distances)),
+                               tuple(sorted(set(new.cells[-span:]))))  # fmt: skip
+            new = dataclasses.replace(new, stuck=new.stuck + (stuck,))
+            if len(new.stuck) > settings.max_traps:
+                return dataclasses.replace(new, reason="trapped" if kind == "trap" else kind)
+            # Recover: re-plan around the cells gone round in, in a fresh window.
+            return dataclasses.replace(new, window_start=len(new.cells), recovered=True)
+        if pushes >= settings.max_pushes:
+            return dataclasses.replace(new, reason="max_pushes")
+        return new
+
+    def _stuck_kind(self, log: Sequence) -> tuple[str | None, int]:
+        recent = len(self.cells) - self.window_start
+        span = 0
+        if recent > LIMIT_CYCLE_WINDOW and detect_limit_cycle(
+            self.cells[self.window_start :], self.distances[self.window_start :]
+        ):
+            span = LIMIT_CYCLE_WINDOW
+        elif recent >= TRAP_RUN:
+            span = TRAP_RUN
+        if not span:
+            return None, 0
+        window = log[-span:]
+        blocked = [r.blocked for r in window]
+        predicted = [r.predicted_trap for r in window]
+        if span == LIMIT_CYCLE_WINDOW:
+            return stuck_kind(blocked, predicted, self.moves[-span:]), span
+        if detect_trap_run(blocked, predicted, self.moves[-span:]):
+            return "trap", span
+        return None, span
+
+    def escaped(self, stuck: StuckState) -> bool:
+        """Whether the run got out of a trap: reached the goal, or later got
+        closer to it than it had been before the trap."""
+        return self.reason == "success" or (
+            min(self.distances[stuck.push :], default=math.inf)
+            < stuck.best_distance - LIMIT_CYCLE_PROGRESS
+        )
+
+
+__all__ = [
+    "TRAJECTORY_PERIOD",
+    "EpisodeLog",
+    "EpisodeSettings",
+    "Rows",
+    "StuckState",
+    "detect_chatter",
+    "detect_limit_cycle",
+    "detect_trap_run",
+    "stuck_kind",
+]

@@ -4,15 +4,18 @@ switching controller and push executor in one ``Diagram``.
 Data flow::
 
     plant --body_poses--> context_sensor --estimated_pose--> planner --segment--+
-                             |  `--context-----------------------------------+  |
-                             `--estimated_pose--> switching_controller <-----+--+
-                                                        |
-                                      push_command      v
-                              plant <--desired state-- push_executor
+      |                      |  `--context-----------------------------------+  |
+      |                      `--estimated_pose--> switching_controller <-----+--+
+      |                                                 |              ^
+      |                               push_command      v              |
+      |                       plant <--desired state-- push_executor   | avoid_cells
+      |                                                 | executor_state
+      `--body_poses--------------------------------> episode_monitor --+--> planner
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -23,11 +26,13 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from drake_push.control.context import ContextController, RuleLibrary, part_signature
 from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTROLLER_NAMES, make_controller
+from drake_push.control.monitor import EpisodeSettings
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
 from drake_push.planning.cspace import CSpace, build_cspace, make_grid
 from drake_push.planning.planner import Planner, PlanResult
 from drake_push.scenario import Scenario
 from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
+from drake_push.sim.episode_monitor import EpisodeMonitor
 from drake_push.sim.planner_system import PlannerSystem
 from drake_push.sim.push_executor import PushExecutor
 from drake_push.sim.switching_controller import CONTEXT, SwitchingController
@@ -81,14 +86,68 @@ def sample_feet(
     return SupportDistribution(d.points[0], d.loads[0])
 
 
-@dataclass
+@dataclass(frozen=True)
+class DiagramOptions:
+    """How :func:`make_diagram` builds a scenario's system (all optional).
+
+    Attributes:
+        controller: the default controller's name (``handcoded``,
+            ``geometric``, ``learned``, ``context`` (the local-context
+            switching controller), or a key of ``controllers``).
+        seed: the episode's seed: support feet, sensing and push noise.
+        table_seed: seeds the learned controller's forward table.
+        replan: ``tube`` or ``continual`` (default: the scenario's
+            ``planner.replan``).
+        controllers: controllers by name (default: the one named
+            ``controller``, made by :func:`make_controller`).
+        rules: context code to controller name (see
+            :class:`SwitchingController`).
+        library: the context rules known at the start (``context`` only);
+            the run's library, grown by what it learns, is in the switching
+            controller's state.
+        planner, first_plan: a planner already made for this scenario and
+            its first plan, to skip planning again.
+    """
+
+    controller: str = "learned"
+    seed: int = 0
+    table_seed: int = 0
+    replan: str | None = None
+    controllers: Mapping[str, Controller] | None = None
+    rules: Mapping[int, str] | None = None
+    library: RuleLibrary | None = None
+    planner: Planner | None = None
+    first_plan: PlanResult | None = None
+
+
+def lift_height(scenario: Scenario, part_z: float) -> float:
+    """Pusher bottom height that clears the part, the obstacles and the rims."""
+    top = max(part_z + scenario.object.height, scenario.physics.obstacle_height, RIM_HEIGHT)
+    return top + 0.01
+
+
+def episode_settings(scenario: Scenario, rotation_weight: float) -> EpisodeSettings:
+    """The stop rules of an episode of ``scenario``."""
+    return EpisodeSettings(
+        start=tuple(float(v) for v in scenario.start),
+        goal=tuple(float(v) for v in scenario.goal),
+        position_tolerance=scenario.tolerance.position,
+        angle_tolerance=scenario.tolerance.angle,
+        max_pushes=scenario.run.max_pushes,
+        max_traps=scenario.run.max_traps,
+        rotation_weight=rotation_weight,
+    )
+
+
+@dataclass(frozen=True)
 class PushingDiagram:
     """The built system and handles into it.
 
     Attributes:
         diagram: the ``Diagram``; subsystems ``plant``, ``scene_graph``,
             ``planner``, ``context_sensor``, ``switching_controller``,
-            ``push_executor`` (and ``meshcat_visualizer`` with Meshcat).
+            ``push_executor``, ``episode_monitor`` (and
+            ``meshcat_visualizer`` with Meshcat).
         world: the plant's handles.
         plan: the first plan (from the scenario's start).
         planner: the :class:`Planner` the planner system re-plans with.
@@ -130,6 +189,10 @@ class PushingDiagram:
     def push_executor(self) -> PushExecutor:
         return self.subsystem("push_executor")
 
+    @property
+    def episode_monitor(self) -> EpisodeMonitor:
+        return self.subsystem("episode_monitor")
+
     def create_context(self) -> Context:
         """A context with the part at the scenario's start, resting on its
         supports, and the pusher lifted above it."""
@@ -158,51 +221,31 @@ class PushingDiagram:
     @property
     def lift_height(self) -> float:
         """Pusher bottom height that clears the part, the obstacles and the rims."""
-        s = self.scenario
-        top = max(self.world.part_z + s.object.height, s.physics.obstacle_height, RIM_HEIGHT)
-        return top + 0.01
+        return lift_height(self.scenario, self.world.part_z)
 
 
 def make_diagram(
     scenario: Scenario,
     meshcat: Meshcat | None = None,
-    *,
-    controller: str = "learned",
-    seed: int = 0,
-    controllers: Mapping[str, Controller] | None = None,
-    rules: Mapping[int, str] | None = None,
-    first_plan: PlanResult | None = None,
-    planner: Planner | None = None,
-    table_seed: int = 0,
-    library: RuleLibrary | None = None,
-    replan: str | None = None,
+    options: DiagramOptions | None = None,
+    **changes,
 ) -> PushingDiagram:
     """Builds the pushing system for ``scenario``.
 
     Args:
         scenario: the task, with its physics, pusher, noise and run settings.
         meshcat: draw (and record) into this Meshcat; the caller makes it.
-        controller: the name of the default controller (one of
-            ``handcoded``, ``geometric``, ``learned``, ``context`` (the
-            local-context switching controller), or a key of
-            ``controllers``).
-        seed: the episode's seed: support feet, sensing and push noise.
-        controllers: controllers by name (default: the one named
-            ``controller``, made by :func:`make_controller`).
-        rules: context code to controller name (see
-            :class:`SwitchingController`).
-        first_plan, planner: a plan already made for this scenario (and its
-            planner), to skip planning again.
-        table_seed: seeds the learned controller's forward table.
-        library: the context rules known at the start (``context`` only);
-            the run's library, grown by what it learns, is in the switching
-            controller's state.
-        replan: ``tube`` or ``continual`` (default: the scenario's
-            ``planner.replan``).
+        options: how to build (:class:`DiagramOptions`; default: its defaults).
+        changes: fields of ``options`` to change, e.g.
+            ``make_diagram(scenario, controller="handcoded", seed=3)``.
 
     Raises:
         ValueError: for an unknown controller name.
+        TypeError: for a keyword that is not a field of :class:`DiagramOptions`.
     """
+    options = dataclasses.replace(options or DiagramOptions(), **changes)
+    controller, seed = options.controller, options.seed
+    controllers = options.controllers
     local_context = controller == CONTEXT and controllers is None
     if controllers is None:
         if controller not in ALL_CONTROLLERS:
@@ -216,9 +259,10 @@ def make_diagram(
                 scenario.part,
                 scenario.physics.friction.pusher_part,
                 scenario.pusher.radius,
-                table_seed,
+                options.table_seed,
             )
         }
+    planner, first_plan = options.planner, options.first_plan
     if planner is None or first_plan is None:
         planner = Planner(scenario)
         first_plan = planner.first_plan()
@@ -262,12 +306,11 @@ def make_diagram(
             first_plan.segments if first_plan.feasible else (),
             PLANNER_PERIOD,
             tolerance=scenario.tolerance.position,
-            replan=scenario.planner.replan if replan is None else replan,
+            replan=scenario.planner.replan if options.replan is None else options.replan,
         ),
     )
-    handles = PushingDiagram(
-        None, world, scenario, first_plan, planner, seed, controller, None, meshcat, context_cspace
-    )  # type: ignore[arg-type]
+    start = scenario.start
+    lift = lift_height(scenario, world.part_z)
     executor = builder.AddNamedSystem(
         "push_executor",
         PushExecutor(
@@ -276,9 +319,9 @@ def make_diagram(
             scenario.bounds,
             scenario.pusher.radius,
             seed,
-            handles.initial_pusher_position(),
+            np.array([start[0], start[1], lift]),
             PUSH_HEIGHT,
-            handles.lift_height,
+            lift,
             scenario.pusher.push_speed,
             scenario.pusher.travel_speed,
             scenario.noise.direction,
@@ -299,22 +342,29 @@ def make_diagram(
         )  # fmt: skip
         learner = TrialLearner(
             TrialWorld(scenario, settings.trial_samples, seed, PUSH_HEIGHT),
-            free.table.actions, executor, handles.lift_height, mu, radius,
+            free.table.actions, executor, lift, mu, radius,
         )  # fmt: skip
-        handles.learner = learner
     switching = builder.AddNamedSystem(
         "switching_controller",
         SwitchingController(
             controllers,
             controller,
             seed,
-            rules,
+            options.rules,
             EXECUTOR_PERIOD,
             sensor.context_output.size(),
             context_controller,
             learner,
-            library,
+            options.library,
         ),  # fmt: skip
+    )
+    monitor = builder.AddNamedSystem(
+        "episode_monitor",
+        EpisodeMonitor(
+            int(world.part_body.index()),
+            planner.active,
+            episode_settings(scenario, planner.rotation_weight),
+        ),
     )
     if local_context:
         builder.Connect(executor.executor_state_output, switching.executor_state_input)
@@ -327,14 +377,21 @@ def make_diagram(
     builder.Connect(
         executor.pusher_desired_state_output, plant.get_desired_state_input_port(world.pusher)
     )
+    builder.Connect(plant.get_body_poses_output_port(), monitor.body_poses_input)
+    builder.Connect(executor.executor_state_output, monitor.executor_state_input)
+    builder.Connect(monitor.avoid_cells_output, planner_system.avoid_cells_input)
+    visualizer = None
     if meshcat is not None:
-        handles.visualizer = MeshcatVisualizer.AddToBuilder(
+        visualizer = MeshcatVisualizer.AddToBuilder(
             builder,
             world.scene_graph,
             meshcat,
             MeshcatVisualizerParams(publish_period=0.04),
         )
-        handles.visualizer.set_name("meshcat_visualizer")
-    handles.diagram = builder.Build()
-    handles.diagram.set_name("drake_push")
-    return handles
+        visualizer.set_name("meshcat_visualizer")
+    diagram = builder.Build()
+    diagram.set_name("drake_push")
+    return PushingDiagram(
+        diagram, world, scenario, first_plan, planner, seed, controller, visualizer, meshcat,
+        context_cspace, learner,
+    )  # fmt: skip

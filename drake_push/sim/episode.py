@@ -25,16 +25,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
 from drake_push.control.context import RuleLibrary
-from drake_push.control.monitor import (
-    LIMIT_CYCLE_PROGRESS,
-    LIMIT_CYCLE_WINDOW,
-    TRAP_RUN,
-    detect_chatter,
-    detect_limit_cycle,
-    detect_trap_run,
-    stuck_kind,
-)
-from drake_push.control.rollout import pose_error, wrap_angle
+from drake_push.control.monitor import EpisodeLog
+from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
@@ -43,8 +35,6 @@ from drake_push.sim.transit import Skip, TransitShortcut
 
 #: Random stream of the choice of feet set at each re-sampling.
 SUPPORT_CHANGE_STREAM = 5
-#: The true pose is recorded this often (s of simulated time).
-TRAJECTORY_PERIOD = 0.05
 
 
 @dataclass
@@ -109,6 +99,94 @@ class EpisodeResult:
         data = dict(self.__dict__)
         data.pop("rule_library")
         return _plain(data)
+
+    @classmethod
+    def from_context(cls, handles: PushingDiagram, context, *, skips: Sequence[Skip] = (),
+                     support_changes: Sequence[Sequence[int]] = (), build_time_s: float = 0.0,
+                     wall_time_s: float = 0.0, real_time_factor: float = 0.0) -> EpisodeResult:  # fmt: skip
+        """What the episode simulated in ``context`` did, read from its
+        systems' states: the episode monitor's log, the executor's pushes,
+        the planner's path and the switching controller's rules. The
+        arguments are what only the runner knows."""
+        scenario = handles.scenario
+        log = handles.episode_monitor.episode_log(
+            handles.episode_monitor.GetMyContextFromRoot(context)
+        )
+        executor = handles.push_executor
+        state = executor.executor_state(executor.GetMyContextFromRoot(context))
+        planner = handles.planner_system
+        plan_state = planner.plan_state(planner.GetMyContextFromRoot(context))
+        sensor = handles.context_sensor
+        pose = sensor.true_pose(sensor.GetMyContextFromRoot(context))
+        t_end = context.get_time()
+        trajectory = list(log.trajectory)
+        previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
+        if trajectory and trajectory[-1][0] >= t_end - 1e-12:
+            # Sampled at the very end already: keep one row, the final pose's.
+            previous = trajectory[-2][3] if len(trajectory) > 1 else previous
+            trajectory.pop()
+        trajectory.append([t_end, float(pose[0]), float(pose[1]),
+                           float(align_angle(pose, previous)[2])])  # fmt: skip
+        made = state.log[: state.pushes]  # the pushes made (not one commanded as it ended)
+        contexts: dict[str, int] = {}
+        for record in made:
+            contexts[str(record.context)] = contexts.get(str(record.context), 0) + 1
+        final_library, context_rules = _context_rules(handles, context, made)
+        error = pose_error(pose, scenario.goal)
+        reason = log.reason or "max_sim_time"
+        return cls(
+            **_identity(handles, build_time_s),
+            context_rules=context_rules,
+            rule_library=final_library,
+            predicted_traps=sum(r.predicted_trap for r in made),
+            traps_met=log.traps,
+            limit_cycles=sum(s.kind == "limit_cycle" for s in log.stuck),
+            stuck=[s.to_dict() for s in log.stuck],
+            traps_escaped=sum(s.kind == "trap" and log.escaped(s) for s in log.stuck),
+            success=reason == "success",
+            stop_reason=reason,
+            final_pose=[float(v) for v in pose],
+            final_error={"position": error[0], "angle": error[1]},
+            pushes=int(state.pushes),
+            sim_time_s=float(t_end),
+            wall_time_s=wall_time_s,
+            replans=int(plan_state.replans),
+            limit_cycle=log.limit_cycle,
+            chatter=log.chatter > 0,
+            chatter_pushes=int(log.chatter),
+            trajectory=trajectory,
+            contexts_met=contexts,
+            final_plan=plan_state.path.tolist(),
+            blocked_pushes=sum(r.blocked for r in made),
+            lifted_pushes=sum(r.lifted for r in made),
+            real_time_factor=float(real_time_factor),
+            support_changes=[list(c) for c in support_changes],
+            max_tilt_deg=math.degrees(log.max_tilt),
+            skipped_time_s=float(sum(s.skipped_s for s in skips)),
+            skips=len(skips),
+            sim_time_per_push_s=float(t_end / state.pushes) if state.pushes else 0.0,
+        )
+
+
+def _context_rules(handles: PushingDiagram, context, made) -> tuple[RuleLibrary | None, dict]:
+    """The rule library at the end, and what the result says of it."""
+    switching = handles.switching_controller
+    if switching.context_controller is None:
+        return None, {}
+    initial = switching.initial_library
+    final_library = switching.library(switching.GetMyContextFromRoot(context))
+    learnt = [r for r in final_library.rules if r.key not in initial]
+    used: dict[str, int] = {}
+    for record in made:
+        used[record.rule] = used.get(record.rule, 0) + 1
+    return final_library, {
+        "known_at_start": len(initial),
+        "learnt": len(learnt),
+        "learning_time_s": sum(r.learn_time_s for r in learnt),
+        "trials": sum(r.trials for r in learnt),
+        "learnt_rules": [str(r.key) for r in learnt],
+        "pushes_per_rule": used,
+    }
 
 
 def _plain(value):
@@ -218,26 +296,21 @@ def run_episode(
         ValueError: ``handles`` were built for another scenario, controller
             or seed than the ones given.
 
+    The episode's rules (goal, stuck states, budget) live in the diagram's
+    ``episode_monitor``; this runner only advances the simulator until that
+    monitor names a stop reason, and makes the two changes no system may:
+    it swaps the support feet's roles in the scene graph, and places the
+    pusher at once over the idle moves it skips (``run.skip_transit``).
+
     The trajectory's angles are unwrapped (continuous over the run, starting
     from the scenario's start angle); ``final_pose``'s angle is wrapped to
     (-pi, pi].
     """
     wall_start = time.perf_counter()
     if handles is not None:
-        given = {"controller": controller, "seed": seed}
-        built = {"controller": handles.controller, "seed": handles.seed}
-        for name, value in given.items():
-            if value is not None and value != built[name]:
-                raise ValueError(
-                    f"run_episode: {name}={value!r}, but the handles were built with "
-                    f"{name}={built[name]!r}; build them again with make_diagram"
-                )
-        if handles.scenario is not scenario:
-            raise ValueError("run_episode: the handles were built for another scenario")
+        _check_handles(handles, scenario, controller, seed, html)
         controller, seed = handles.controller, handles.seed
         meshcat = handles.meshcat if meshcat is None else meshcat
-        if html is not None and handles.visualizer is None:
-            raise ValueError("run_episode: html needs handles built with a Meshcat")
     else:
         controller = "learned" if controller is None else controller
         seed = 0 if seed is None else int(seed)
@@ -247,288 +320,193 @@ def run_episode(
     build_time = time.perf_counter() - wall_start
     if handles.learner is not None:
         handles.learner.progress = progress  # learning a rule takes seconds: say so
-    max_pushes = scenario.run.max_pushes if max_pushes is None else int(max_pushes)
     max_sim_time = scenario.run.max_sim_time if max_sim_time is None else float(max_sim_time)
-    plan = handles.plan
-    plan_summary = {
-        "feasible": plan.feasible,
-        "message": plan.message,
-        "path": plan.path.tolist(),
-        "grid": {"cell_size": plan.cell_size, "theta_slices": plan.theta_slices},
-    }
-    feet = handles.world.feet
-    base = dict(
-        scenario=scenario.name,
-        controller=controller,
-        seed=int(seed),
-        plan=plan_summary,
-        support_feet=None if feet is None else feet.points.tolist(),
-        build_time_s=build_time,
-    )
-    if not plan.feasible:
-        if meshcat is not None:
-            draw_scene(handles)
-            if html is not None:
-                # No motion to record: the playback shows the scene as it is.
-                handles.diagram.ForcedPublish(handles.create_context())
-                write_text_atomically(html, meshcat.StaticHtml())
-        error = pose_error(scenario.start, scenario.goal)
-        return EpisodeResult(
-            **base, success=False, stop_reason="no_path", final_pose=scenario.start.tolist(),
-            final_error={"position": error[0], "angle": error[1]}, pushes=0, sim_time_s=0.0,
-            wall_time_s=time.perf_counter() - wall_start, replans=0, limit_cycle=False,
-            chatter=False, chatter_pushes=0, trajectory=[[0.0, *scenario.start.tolist()]],
-        )  # fmt: skip
+    if not handles.plan.feasible:
+        return _no_path(handles, meshcat, html, wall_start, build_time)
 
-    diagram = handles.diagram
     context = handles.create_context()
-    simulator = Simulator(diagram, context)
-    sensor = handles.context_sensor
-    executor = handles.push_executor
-    planner_system = handles.planner_system
-    sensor_context = sensor.GetMyContextFromRoot(context)
-    executor_context = executor.GetMyContextFromRoot(context)
-    planner_context = planner_system.GetMyContextFromRoot(context)
-    active = handles.planner.active
-    grid = active.grid
-    tolerance = scenario.tolerance
-
-    trajectory: list[list[float]] = []
-    cells: list[tuple[int, int, int]] = []
-    distances: list[float] = []
-    positions: list[np.ndarray] = []
-    # How far each push moved the part (m, rotation weighted as the planner's
-    # metric): a push that turns the part in place still makes headway.
-    moves: list[float] = []
-    configs: list[np.ndarray] = [np.array(scenario.start, dtype=np.float64)]
-    weight = handles.planner.rotation_weight
-    status = {"reason": "", "pushes": 0, "limit_cycle": False, "chatter": 0}
-    status["max_tilt"] = 0.0
-    status["next_sample"] = 0.0
-    status.update(window_start=0, stuck=[], traps=0)
-    max_traps = scenario.run.max_traps
-    resample_every = scenario.physics.resample_supports_every if feet is not None else 0
-    last_report = [time.perf_counter()]
-    shortcut = (
-        TransitShortcut(handles, executor.sensing_margin) if scenario.run.skip_transit else None
-    )
-    skips: list[Skip] = []
-
-    def monitor(root_context) -> EventStatus:
-        t = root_context.get_time()
-        state = executor.executor_state(executor_context)
-        sample = t >= status["next_sample"] - 1e-9
-        if not sample and state.pushes == status["pushes"]:
-            return skip_check(root_context)  # nothing to record or decide at this step
-        pose = sensor.true_pose(sensor_context)
-        if sample:
-            status["next_sample"] = (
-                math.floor(t / TRAJECTORY_PERIOD + 1e-6) + 1
-            ) * TRAJECTORY_PERIOD
-            previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
-            theta = float(align_angle(pose, previous)[2])
-            trajectory.append([t, float(pose[0]), float(pose[1]), theta])
-            status["max_tilt"] = max(status["max_tilt"], sensor.tilt(sensor_context))
-        if state.pushes != status["pushes"]:
-            status["pushes"] = state.pushes
-            distance, angle = pose_error(pose, scenario.goal)
-            if distance <= tolerance.position and angle <= tolerance.angle:
-                status["reason"] = "success"
-                return EventStatus.ReachedTermination(diagram, "goal reached")
-            cell = grid.cell_of(pose)
-            cells.append(tuple(int(c) for c in cell) if cell is not None else (-1, -1, -1))
-            distances.append(active.distance_to_goal(pose) if cell is not None else math.inf)
-            positions.append(pose[:2].copy())
-            previous = configs[-1]
-            turn = abs(float(wrap_angle(pose[2] - previous[2])))
-            moves.append(float(np.linalg.norm(pose[:2] - previous[:2])) + weight * turn)
-            configs.append(pose.copy())
-            log = state.log[: state.pushes]
-            if detect_chatter(
-                np.array([r.direction for r in log]),
-                np.array([r.contact_point for r in log]),
-                np.array(positions),
-            ):
-                status["chatter"] += 1
-            since = status["window_start"]
-            recent = len(cells) - since
-            kind, span = None, 0
-            if recent > LIMIT_CYCLE_WINDOW and detect_limit_cycle(cells[since:], distances[since:]):
-                span = LIMIT_CYCLE_WINDOW
-            elif recent >= TRAP_RUN:
-                span = TRAP_RUN
-            if span:
-                window = log[-span:]
-                blocked = [r.blocked for r in window]
-                predicted = [r.predicted_trap for r in window]
-                if span == LIMIT_CYCLE_WINDOW:
-                    kind = stuck_kind(blocked, predicted, moves[-span:])
-                elif detect_trap_run(blocked, predicted, moves[-span:]):
-                    kind = "trap"
-            if kind is not None:
-                trap = kind == "trap"
-                status["stuck"].append({
-                    "push": int(state.pushes), "kind": "trap" if trap else "limit_cycle",
-                    "best_distance": float(np.min(distances)),
-                    "cells": sorted(set(cells[-span:])),
-                })  # fmt: skip
-                if trap:
-                    status["traps"] += 1
-                else:
-                    status["limit_cycle"] = True
-                if len(status["stuck"]) > max_traps:
-                    status["reason"] = "trapped" if trap else "limit_cycle"
-                    return EventStatus.ReachedTermination(diagram, "stuck: " + status["reason"])
-                # Recover: the runner re-plans around the cells gone round in.
-                status["window_start"] = len(cells)
-                status["recover"] = True
-                return EventStatus.ReachedTermination(diagram, "re-plan around a stuck region")
-            if state.pushes >= max_pushes:
-                status["reason"] = "max_pushes"
-                return EventStatus.ReachedTermination(diagram, "push budget spent")
-            if resample_every and state.pushes % resample_every == 0:
-                # Stop so the runner can move the feet (a context change
-                # that no system may make), then carry on.
-                status["resample"] = True
-                return EventStatus.ReachedTermination(diagram, "re-sample the supports")
-            now = time.perf_counter()
-            if progress is not None and now - last_report[0] > 2.0:
-                last_report[0] = now
-                progress(
-                    f"push {state.pushes}, t = {t:.1f} s, {distance * 100:.1f} cm and "
-                    f"{math.degrees(angle):.0f} deg from the goal"
-                )
-        return skip_check(root_context)
-
-    def skip_check(root_context) -> EventStatus:
-        if shortcut is not None:
-            window = shortcut.check(root_context)
-            if window is not None:
-                status["skip"] = window  # the runner moves the pusher on
-                return EventStatus.ReachedTermination(diagram, "skip the pusher's idle move")
-        return EventStatus.Succeeded()
-
-    simulator.set_monitor(monitor)
-    visualizer = handles.visualizer
+    if max_pushes is not None:
+        monitor = handles.episode_monitor
+        monitor.set_max_pushes(monitor.GetMyMutableContextFromRoot(context), int(max_pushes))
+    simulator = Simulator(handles.diagram, context)
+    runner = _Runner(handles, context, progress)
+    simulator.set_monitor(runner.monitor)
+    recording = handles.visualizer is not None and html is not None
     if meshcat is not None:
-        draw_scene(handles, plan.path)
-    if visualizer is not None and html is not None:
-        visualizer.StartRecording(False)
+        draw_scene(handles, handles.plan.path)
+    if recording:
+        handles.visualizer.StartRecording(False)
     sim_start = time.perf_counter()
     simulator.Initialize()
-    support_changes: list[list[int]] = []
-    active_feet = 0
     while True:
         simulator.AdvanceTo(max_sim_time)
         if context.get_time() >= max_sim_time:
             break
-        window = status.pop("skip", None)
-        if window is not None:
-            start, until = window
+        if runner.skip is not None:
+            start, until = runner.skip
+            runner.skip = None
             if start > context.get_time():
                 # Simulated up to where the way becomes clear (the pusher
                 # lifting off the part's side, say); nothing else can end
                 # the run before then but the time budget.
                 simulator.AdvanceTo(min(start, max_sim_time))
-            skip = shortcut.skip_now(context, until) if not status["reason"] else None
-            if skip is not None:
-                skips.append(skip)
-                recording = visualizer is not None and html is not None
-                draw_skip(meshcat, skip, skips[-2] if len(skips) > 1 else None, recording)
+            if not runner.log().reason:
+                runner.skip_now(until, meshcat, recording)
             continue
-        if status.pop("recover", False):
-            planner_system.avoid(planner_context, status["stuck"][-1]["cells"])
-            continue
-        if not status.pop("resample", False):
+        if not runner.resample_due:
             break
-        rng = np.random.default_rng([int(seed), SUPPORT_CHANGE_STREAM, len(support_changes)])
-        new = (active_feet + int(rng.integers(1, len(handles.world.feet_sets)))) % len(
-            handles.world.feet_sets
-        )
-        handles.world.set_active_feet(context, new, active_feet)
-        active_feet = new
-        support_changes.append([int(status["pushes"]), new])
+        runner.resample()
     sim_wall = time.perf_counter() - sim_start
-    if not status["reason"]:
-        status["reason"] = "max_sim_time"
-    t_end = context.get_time()
-    pose = sensor.true_pose(sensor_context)
-    previous = trajectory[-1][3] if trajectory else float(scenario.start[2])
-    if trajectory and trajectory[-1][0] >= t_end - 1e-12 and len(trajectory) > 1:
-        previous = trajectory[-2][3]
-    last_theta = float(align_angle(pose, previous)[2])
-    if trajectory and trajectory[-1][0] >= t_end - 1e-12:
-        trajectory.pop()  # sampled at the very end already: keep one row
-    trajectory.append([t_end, float(pose[0]), float(pose[1]), last_theta])
-    state = executor.executor_state(executor_context)
-    plan_state = planner_system.plan_state(planner_context)
-    if visualizer is not None and html is not None:
-        visualizer.StopRecording()
-        visualizer.PublishRecording()
+    if recording:
+        handles.visualizer.StopRecording()
+        handles.visualizer.PublishRecording()
+    result = EpisodeResult.from_context(
+        handles, context, skips=runner.skips, support_changes=runner.support_changes,
+        build_time_s=build_time, wall_time_s=time.perf_counter() - wall_start,
+        real_time_factor=context.get_time() / sim_wall if sim_wall > 0 else 0.0,
+    )  # fmt: skip
     if meshcat is not None:
-        draw_scene(handles, plan_state.path)
+        draw_scene(handles, np.array(result.final_plan))
     if html is not None:
         write_text_atomically(html, meshcat.StaticHtml())
-    contexts: dict[str, int] = {}
-    for record in state.log[: state.pushes]:  # the pushes made (not one commanded as it ended)
-        contexts[str(record.context)] = contexts.get(str(record.context), 0) + 1
-    error = pose_error(pose, scenario.goal)
-    switching = handles.switching_controller
-    final_library, context_rules = None, {}
-    if switching.context_controller is not None:
-        initial = switching.initial_library
-        final_library = switching.library(switching.GetMyContextFromRoot(context))
-        learnt = [r for r in final_library.rules if r.key not in initial]
-        used: dict[str, int] = {}
-        for record in state.log[: state.pushes]:
-            used[record.rule] = used.get(record.rule, 0) + 1
-        context_rules = {
-            "known_at_start": len(initial),
-            "learnt": len(learnt),
-            "learning_time_s": sum(r.learn_time_s for r in learnt),
-            "trials": sum(r.trials for r in learnt),
-            "learnt_rules": [str(r.key) for r in learnt],
-            "pushes_per_rule": used,
-        }
-    return EpisodeResult(
-        **base,
-        context_rules=context_rules,
-        rule_library=final_library,
-        predicted_traps=sum(r.predicted_trap for r in state.log[: state.pushes]),
-        traps_met=int(status["traps"]),
-        limit_cycles=sum(s["kind"] == "limit_cycle" for s in status["stuck"]),
-        stuck=status["stuck"],
-        traps_escaped=sum(
-            s["kind"] == "trap"
-            and (
-                status["reason"] == "success"
-                or min(distances[s["push"] :], default=math.inf)
-                < s["best_distance"] - LIMIT_CYCLE_PROGRESS
+    return result
+
+
+class _Runner:
+    """The simulator monitor of an episode, and the runner's two jobs.
+
+    At the end of every step it reads the ``episode_monitor``'s log: a stop
+    reason ends the run; a push after which the support feet are due to be
+    re-sampled stops it so that :meth:`resample` can swap their roles; an
+    idle pusher move the shortcut may skip stops it so that
+    :meth:`skip_now` can place the pusher.
+    """
+
+    def __init__(self, handles: PushingDiagram, context, progress):
+        self.handles = handles
+        self.context = context
+        self.progress = progress
+        scenario = handles.scenario
+        self.episode_monitor = handles.episode_monitor
+        self.monitor_context = self.episode_monitor.GetMyContextFromRoot(context)
+        self.resample_every = (
+            scenario.physics.resample_supports_every if handles.world.feet is not None else 0
+        )
+        self.shortcut = (
+            TransitShortcut(handles, handles.push_executor.sensing_margin)
+            if scenario.run.skip_transit
+            else None
+        )
+        self.pushes = 0
+        self.resample_due = False
+        self.skip: tuple[float, float] | None = None
+        self.skips: list[Skip] = []
+        self.active_feet = 0
+        self.support_changes: list[list[int]] = []
+        self.last_report = time.perf_counter()
+
+    def log(self) -> EpisodeLog:
+        return self.episode_monitor.episode_log(self.monitor_context)
+
+    def monitor(self, root_context) -> EventStatus:
+        diagram = self.handles.diagram
+        log = self.log()
+        if log.reason:
+            return EventStatus.ReachedTermination(diagram, log.reason)
+        if log.pushes != self.pushes:
+            self.pushes = log.pushes
+            if log.recovered:
+                return EventStatus.Succeeded()  # the planner re-plans around it now
+            if self.resample_every and log.pushes % self.resample_every == 0:
+                self.resample_due = True
+                return EventStatus.ReachedTermination(diagram, "re-sample the supports")
+            self.report(root_context.get_time(), log)
+        if self.shortcut is not None:
+            window = self.shortcut.check(root_context)
+            if window is not None:
+                self.skip = window
+                return EventStatus.ReachedTermination(diagram, "skip the pusher's idle move")
+        return EventStatus.Succeeded()
+
+    def report(self, t: float, log: EpisodeLog) -> None:
+        now = time.perf_counter()
+        if self.progress is not None and now - self.last_report > 2.0:
+            self.last_report = now
+            distance, angle = log.error
+            self.progress(
+                f"push {log.pushes}, t = {t:.1f} s, {distance * 100:.1f} cm and "
+                f"{math.degrees(angle):.0f} deg from the goal"
             )
-            for s in status["stuck"]
-        ),  # fmt: skip
-        success=status["reason"] == "success",
-        stop_reason=status["reason"],
-        final_pose=[float(v) for v in pose],
-        final_error={"position": error[0], "angle": error[1]},
-        pushes=int(state.pushes),
-        sim_time_s=float(t_end),
-        wall_time_s=time.perf_counter() - wall_start,
-        replans=int(plan_state.replans),
-        limit_cycle=bool(status["limit_cycle"]),
-        chatter=status["chatter"] > 0,
-        chatter_pushes=int(status["chatter"]),
-        trajectory=trajectory,
-        contexts_met=contexts,
-        final_plan=plan_state.path.tolist(),
-        blocked_pushes=sum(r.blocked for r in state.log[: state.pushes]),
-        lifted_pushes=sum(r.lifted for r in state.log[: state.pushes]),
-        real_time_factor=float(t_end / sim_wall) if sim_wall > 0 else 0.0,
-        support_changes=support_changes,
-        max_tilt_deg=math.degrees(status["max_tilt"]),
-        skipped_time_s=float(sum(s.skipped_s for s in skips)),
-        skips=len(skips),
-        sim_time_per_push_s=float(t_end / state.pushes) if state.pushes else 0.0,
+
+    def skip_now(self, until: float, meshcat: Meshcat | None, recording: bool) -> None:
+        skip = self.shortcut.skip_now(self.context, until)
+        if skip is not None:
+            self.skips.append(skip)
+            draw_skip(meshcat, skip, self.skips[-2] if len(self.skips) > 1 else None, recording)
+
+    def resample(self) -> None:
+        """Moves the part onto another of its feet sets (a context change
+        that no system may make: proximity roles live in the scene graph)."""
+        self.resample_due = False
+        world = self.handles.world
+        words = [int(self.handles.seed), SUPPORT_CHANGE_STREAM, len(self.support_changes)]
+        rng = np.random.default_rng(words)
+        sets = len(world.feet_sets)
+        new = (self.active_feet + int(rng.integers(1, sets))) % sets
+        world.set_active_feet(self.context, new, self.active_feet)
+        self.active_feet = new
+        self.support_changes.append([int(self.pushes), new])
+
+
+def _check_handles(handles, scenario, controller, seed, html) -> None:
+    given = {"controller": controller, "seed": seed}
+    built = {"controller": handles.controller, "seed": handles.seed}
+    for name, value in given.items():
+        if value is not None and value != built[name]:
+            raise ValueError(
+                f"run_episode: {name}={value!r}, but the handles were built with "
+                f"{name}={built[name]!r}; build them again with make_diagram"
+            )
+    if handles.scenario is not scenario:
+        raise ValueError("run_episode: the handles were built for another scenario")
+    if html is not None and handles.visualizer is None:
+        raise ValueError("run_episode: html needs handles built with a Meshcat")
+
+
+def _no_path(handles, meshcat, html, wall_start: float, build_time: float) -> EpisodeResult:
+    scenario = handles.scenario
+    if meshcat is not None:
+        draw_scene(handles)
+        if html is not None:
+            # No motion to record: the playback shows the scene as it is.
+            handles.diagram.ForcedPublish(handles.create_context())
+            write_text_atomically(html, meshcat.StaticHtml())
+    error = pose_error(scenario.start, scenario.goal)
+    return EpisodeResult(
+        **_identity(handles, build_time), success=False, stop_reason="no_path",
+        final_pose=scenario.start.tolist(), final_error={"position": error[0], "angle": error[1]},
+        pushes=0, sim_time_s=0.0, wall_time_s=time.perf_counter() - wall_start, replans=0,
+        limit_cycle=False, chatter=False, chatter_pushes=0,
+        trajectory=[[0.0, *scenario.start.tolist()]],
+    )  # fmt: skip
+
+
+def _identity(handles: PushingDiagram, build_time: float) -> dict:
+    """The fields of a result that say which episode it is."""
+    plan = handles.plan
+    feet = handles.world.feet
+    return dict(
+        scenario=handles.scenario.name,
+        controller=handles.controller,
+        seed=int(handles.seed),
+        plan={
+            "feasible": plan.feasible,
+            "message": plan.message,
+            "path": plan.path.tolist(),
+            "grid": {"cell_size": plan.cell_size, "theta_slices": plan.theta_slices},
+        },
+        support_feet=None if feet is None else feet.points.tolist(),
+        build_time_s=build_time,
     )
 
 

@@ -46,6 +46,8 @@ class PlanState:
         failed_replans: re-plans that found no path (the old one was kept).
         avoided: cells ``(i, j, k)`` of the planner's active grid that
             re-plans treat as blocked (regions where the run got stuck).
+        recoveries: how many of the ``avoid_cells`` input's stuck states
+            have been re-planned around.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -57,6 +59,7 @@ class PlanState:
     replans: int = 0
     failed_replans: int = 0
     avoided: frozenset = frozenset()
+    recoveries: int = 0
 
     @property
     def segment(self) -> Segment | None:
@@ -131,11 +134,21 @@ class PlannerSystem(LeafSystem):
         self._tolerance = float(tolerance)
         self._initial = PlanState(tuple(first_segments))
         self.estimated_pose_input = self.DeclareVectorInputPort("estimated_pose", 3)
+        self.avoid_cells_input = self.DeclareAbstractInputPort(
+            "avoid_cells", AbstractValue.Make(())
+        )
         self._state = self.DeclareAbstractState(AbstractValue.Make(self._initial))
+        # The recovery must act at the very step a stuck state is declared,
+        # before any system reads the segment; the periodic update then
+        # advances along whatever path the recovery left (Drake hands both
+        # handlers of one step the same state: per-step first).
+        self.DeclarePerStepUnrestrictedUpdateEvent(self._recover)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
-        self.plan_state_output = self.DeclareStateOutputPort("plan_state", self._state)
-        ticket = {self.abstract_state_ticket(self._state)}
+        self.plan_state_output = self.DeclareAbstractOutputPort(
+            "plan_state", lambda: AbstractValue.Make(self._initial), self._calc_plan_state
+        )
+        ticket = {self.plan_state_output.cache_entry().ticket()}
         self.segment_output = self.DeclareAbstractOutputPort(
             "segment",
             lambda: AbstractValue.Make(Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))),
@@ -151,18 +164,39 @@ class PlannerSystem(LeafSystem):
         return self._planner
 
     def plan_state(self, context) -> PlanState:
-        return context.get_abstract_state(self._state).get_value()
+        """The plan as of ``context``: its state, re-planned around any stuck
+        state the ``avoid_cells`` input has added."""
+        return self.plan_state_output.Eval(context)
 
     def _initialize(self, context, state) -> None:
         state.get_mutable_abstract_state(self._state).set_value(self._initial)
 
-    def _update(self, context, state) -> None:
+    def _calc_plan_state(self, context, output) -> None:
         plan: PlanState = context.get_abstract_state(self._state).get_value()
+        requests = self.avoid_cells_input.Eval(context) if self._avoid_connected(context) else ()
+        if len(requests) > plan.recoveries:
+            estimate = self.estimated_pose_input.Eval(context)
+            for cells in requests[plan.recoveries :]:
+                plan = self.avoiding(plan, estimate, cells)
+        output.set_value(plan)
+
+    def _avoid_connected(self, context) -> bool:
+        return self.avoid_cells_input.HasValue(context)
+
+    def _recover(self, context, state) -> None:
+        plan = self.plan_state_output.Eval(context)
+        if plan is not context.get_abstract_state(self._state).get_value():
+            state.get_mutable_abstract_state(self._state).set_value(plan)
+
+    def _update(self, context, state) -> None:
+        plan: PlanState = state.get_abstract_state(self._state).get_value()
         if not plan.segments:
             return
         estimate = self.estimated_pose_input.Eval(context)
         new = self.advance(plan, estimate)
         if new is not plan:
+            if new.recoveries != plan.recoveries:
+                new = dataclasses.replace(new, recoveries=plan.recoveries)
             state.get_mutable_abstract_state(self._state).set_value(new)
 
     def advance(self, plan: PlanState, estimate: np.ndarray) -> PlanState:
@@ -209,16 +243,13 @@ class PlannerSystem(LeafSystem):
             return PlanState(segments, index, plan.replans, plan.failed_replans, plan.avoided)
         return plan
 
-    def avoid(self, context, cells) -> bool:
-        """Re-plans from the current estimate treating ``cells`` (of the
+    def avoiding(self, plan: PlanState, estimate: np.ndarray, cells) -> PlanState:
+        """The plan re-made from ``estimate`` treating ``cells`` (of the
         active grid; with those avoided before) as blocked: the recovery
-        from a stuck state. Called by the runner between simulation steps.
-        If no path avoids them, the path from the estimate without them is
-        taken, and the avoided set is cleared. Returns whether a path
-        avoiding the cells was found."""
-        plan = self.plan_state(context)
+        from a stuck state. If no path avoids them, the path from the
+        estimate without them is taken, and the avoided set is cleared."""
         avoided = plan.avoided | frozenset(tuple(int(v) for v in c) for c in cells)
-        estimate = self.estimated_pose_input.Eval(context)
+        recoveries = plan.recoveries + 1
         reference = plan.segment.start[2] if plan.segments else 0.0
         pose = align_angle(estimate, reference)
         result = self._plan_from(pose, avoided)
@@ -227,13 +258,10 @@ class PlannerSystem(LeafSystem):
             avoided = frozenset()
             result = self._plan_from(pose, avoided)
         if result.feasible and result.segments:
-            new = PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans, avoided)
-        else:
-            new = PlanState(
-                plan.segments, plan.index, plan.replans, plan.failed_replans + 1, avoided
-            )
-        context.get_mutable_abstract_state(self._state).set_value(new)
-        return found
+            return PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans, avoided,
+                             recoveries)  # fmt: skip
+        return PlanState(plan.segments, plan.index, plan.replans, plan.failed_replans + 1,
+                         avoided, recoveries)  # fmt: skip
 
     def _plan_from(self, pose: np.ndarray, avoided: frozenset = frozenset()):
         """``Planner.plan_from`` as a pure function of ``pose``: a grid level

@@ -1,0 +1,116 @@
+"""The episode monitor system: keeps the episode's record and decides when
+it ends."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from drake_push.control.monitor import EpisodeLog, EpisodeSettings
+from drake_push.planning.planner import GridPlanner
+from drake_push.sim.push_executor import ExecutorState  # (moving to control.records)
+from drake_push.sim.world import planar_pose
+
+
+def part_tilt(X_WP: RigidTransform) -> float:
+    """Angle (rad) between the part's z axis and the world's: 0 while it
+    rests flat on its supports."""
+    R_WP = X_WP.rotation().matrix()
+    return float(np.arccos(np.clip(R_WP[2, 2], -1.0, 1.0)))
+
+
+class EpisodeMonitor(LeafSystem):
+    """Records the true pose, watches each push's outcome, and says when the
+    episode is over: the goal reached, a stuck state (limit cycle, trap;
+    see :mod:`drake_push.control.monitor`) met once too often, or the push
+    budget spent. The rules are the pure :meth:`EpisodeLog.pushed`.
+
+    The first ``run.max_traps`` stuck states are not the end: their cells go
+    out on ``avoid_cells`` and the planner re-plans around them.
+
+    Ports:
+        input ``body_poses``: the plant's body poses (the part's true pose).
+        input ``executor_state``: the push executor's
+            :class:`~drake_push.control.records.ExecutorState`.
+        output ``episode_log``: the :class:`EpisodeLog`, with what the
+            current inputs add (so a simulator monitor reading it at the end
+            of a step sees the push just completed, as the next step's
+            update will record it).
+        output ``avoid_cells``: per stuck state re-planned around, its cells
+            of the planner's active grid (abstract tuple of tuples).
+
+    Parameter: the :class:`EpisodeSettings` (goal, tolerance, budget).
+
+    State: one abstract :class:`EpisodeLog`, changed only by a per-step
+    unrestricted update (it must see every step: the trajectory is sampled
+    every 50 ms and a push may end at any executor tick).
+    """
+
+    def __init__(self, part_body_index: int, planner: GridPlanner, settings: EpisodeSettings):
+        super().__init__()
+        self._body = int(part_body_index)
+        self._planner = planner
+        # A parameter, not setup: a run may change its budget (run_episode's
+        # max_pushes) without rebuilding the diagram.
+        self._settings = self.DeclareAbstractParameter(AbstractValue.Make(settings))
+        self.body_poses_input = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()])
+        )
+        self.executor_state_input = self.DeclareAbstractInputPort(
+            "executor_state", AbstractValue.Make(ExecutorState(((0.0, 0.0, 0.0, 0.0),)))
+        )
+        self._state = self.DeclareAbstractState(AbstractValue.Make(EpisodeLog()))
+        self.DeclarePerStepUnrestrictedUpdateEvent(self._update)
+        self.episode_log_output = self.DeclareAbstractOutputPort(
+            "episode_log", lambda: AbstractValue.Make(EpisodeLog()), self._calc_log
+        )
+        self.avoid_cells_output = self.DeclareAbstractOutputPort(
+            "avoid_cells",
+            lambda: AbstractValue.Make(()),
+            lambda context, output: output.set_value(self.episode_log_output.Eval(context).avoid),
+            prerequisites_of_calc={self.episode_log_output.cache_entry().ticket()},
+        )
+
+    def settings(self, context) -> EpisodeSettings:
+        return context.get_abstract_parameter(self._settings).get_value()
+
+    def set_max_pushes(self, context, max_pushes: int) -> None:
+        """Changes the push budget of the episode simulated in ``context``."""
+        value = context.get_mutable_abstract_parameter(self._settings)
+        value.set_value(dataclasses.replace(value.get_value(), max_pushes=int(max_pushes)))
+
+    def episode_log(self, context) -> EpisodeLog:
+        """The record as of ``context`` (its state and what its inputs add)."""
+        return self.episode_log_output.Eval(context)
+
+    def _calc_log(self, context, output) -> None:
+        log: EpisodeLog = context.get_abstract_state(self._state).get_value()
+        time = context.get_time()
+        executor: ExecutorState = self.executor_state_input.Eval(context)
+        sample = log.due(time)
+        if log.reason or not (sample or executor.pushes != log.pushes):
+            output.set_value(log)  # nothing to record or decide at this step
+            return
+        settings = self.settings(context)
+        X_WP = self.body_poses_input.Eval(context)[self._body]
+        pose = planar_pose(X_WP)
+        if sample:
+            log = log.sampled(time, pose, part_tilt(X_WP), settings)
+        if executor.pushes != log.pushes:
+            cell = self._planner.grid.cell_of(pose)
+            distance = self._planner.distance_to_goal(pose) if cell is not None else np.inf
+            pushes = executor.pushes
+            log = log.pushed(pushes, executor.log[:pushes], pose, cell, distance, settings)
+        output.set_value(log)
+
+    def _update(self, context, state) -> None:
+        log = self.episode_log_output.Eval(context)
+        if log is not context.get_abstract_state(self._state).get_value():
+            state.get_mutable_abstract_state(self._state).set_value(log)
+
+
+__all__ = ["EpisodeMonitor", "part_tilt"]
