@@ -71,6 +71,7 @@ def test_the_diagram_has_the_named_subsystems(corridor):
         "context_sensor",
         "switching_controller",
         "push_executor",
+        "episode_monitor",
     }
     assert corridor.planner_system.get_name() == "planner"
     assert corridor.context_sensor.get_name() == "context_sensor"
@@ -91,6 +92,9 @@ def test_the_diagram_is_wired_as_its_docstring_draws(corridor):
         ("planner", "segment", "switching_controller", "segment"),
         ("switching_controller", "push_command", "push_executor", "push_command"),
         ("push_executor", "pusher_desired_state", "plant", desired),
+        ("plant", "body_poses", "episode_monitor", "body_poses"),
+        ("push_executor", "executor_state", "episode_monitor", "executor_state"),
+        ("episode_monitor", "avoid_cells", "planner", "avoid_cells"),
     }
     # The desired-state port is the pusher instance's, not the part's.
     assert desired.startswith("pusher")
