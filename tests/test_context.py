@@ -23,11 +23,11 @@ from drake_push.control.context import (
     subset_table,
 )
 from drake_push.control.factory import learned_table, make_controller
+from drake_push.control.records import ExecutorState
 from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
 from drake_push.scenario import scenario_from_dict
 from drake_push.shapes import shape
-from drake_push.sim.push_executor import ExecutorState
 from drake_push.sim.switching_controller import SwitchingController
 
 PEG = shape("peg")

@@ -15,6 +15,8 @@ from shapely.geometry import Polygon as ShapelyPolygon
 
 from drake_push.control.actions import Action, generate_actions
 from drake_push.control.factory import make_controller
+from drake_push.control.pusher_path import APPROACH, MAX_APPROACH, interpolate
+from drake_push.control.records import PlanState, PushCommand
 from drake_push.planning.cspace import Grid
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
@@ -23,14 +25,9 @@ from drake_push.scenario import load_scenario
 from drake_push.shapes import SHAPES
 from drake_push.sim.context_sensor import ContextSensor, context_code, local_context
 from drake_push.sim.diagram import make_diagram
-from drake_push.sim.planner_system import PlannerSystem, PlanState, align_angle
-from drake_push.sim.push_executor import (
-    APPROACH,
-    MAX_APPROACH,
-    PushExecutor,
-    interpolate,
-)
-from drake_push.sim.switching_controller import PushCommand, SwitchingController
+from drake_push.sim.planner_system import PlannerSystem, align_angle
+from drake_push.sim.push_executor import PushExecutor
+from drake_push.sim.switching_controller import SwitchingController
 
 from .conftest import ROOT
 
@@ -537,7 +534,7 @@ def test_a_lifted_pusher_lowers_only_at_the_approach_point(action):
     # (by the pusher's radius and the sensing margin, so that it cannot land
     # on the true part) ...
     part = ShapelyPolygon(L_PART.placed(ESTIMATE))
-    assert part.distance(ShapelyPoint(approach)) >= RADIUS + executor._sensing_margin - 1e-9
+    assert part.distance(ShapelyPoint(approach)) >= RADIUS + executor.sensing_margin - 1e-9
     assert part.distance(ShapelyPoint(approach)) <= MAX_APPROACH + RADIUS
     # ... and every low waypoint lies on the push line from there.
     u = np.array(record.direction)
@@ -562,7 +559,7 @@ def test_a_lifted_pusher_lowers_only_at_the_approach_point(action):
         if np.allclose(w[k, 1:4], [*approach, PUSH_HEIGHT])
         and not np.allclose(w[k + 1, 1:3], approach)
     ]
-    margin = executor._sensing_margin
+    margin = executor.sensing_margin
     if not np.allclose(w[i + 1, 1:3], end, atol=1e-12):
         # The fast part ends where the disc stops clearing the whole
         # estimated part by the sensing margin (sampled every millimetre).

@@ -4,13 +4,13 @@ leaves it."""
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_push.control.controllers import segment_progress
+from drake_push.control.records import PlanState
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
 
@@ -33,41 +33,6 @@ def distance_to_segment(pose: np.ndarray, segment: Segment, rotation_weight: flo
 #: When the planner system re-plans: when the estimate leaves the tube
 #: about the path, or at every update.
 REPLAN_MODES = ("tube", "continual")
-
-
-@dataclass(frozen=True)
-class PlanState:
-    """The planner system's state.
-
-    Attributes:
-        segments: the path being followed (world frame, unwrapped angles).
-        index: the segment being followed.
-        replans: how many times the path was re-planned.
-        failed_replans: re-plans that found no path (the old one was kept).
-        avoided: cells ``(i, j, k)`` of the planner's active grid that
-            re-plans treat as blocked (regions where the run got stuck).
-    """
-
-    def __deepcopy__(self, memo: dict):
-        # Immutable: Drake copies abstract state on every update; sharing is safe.
-        return self
-
-    segments: tuple[Segment, ...]
-    index: int = 0
-    replans: int = 0
-    failed_replans: int = 0
-    avoided: frozenset = frozenset()
-
-    @property
-    def segment(self) -> Segment | None:
-        return self.segments[self.index] if self.segments else None
-
-    @property
-    def path(self) -> np.ndarray:
-        """``(K + 1, 3)`` configurations of the path being followed."""
-        if not self.segments:
-            return np.zeros((0, 3))
-        return np.array([self.segments[0].start] + [s.end for s in self.segments])
 
 
 class PlannerSystem(LeafSystem):

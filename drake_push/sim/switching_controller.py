@@ -4,15 +4,14 @@ context and the current segment, and emits the next push."""
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from drake_push.control.actions import Action
 from drake_push.control.context import ContextController, ContextKey, ContextRule, RuleLibrary
 from drake_push.control.controllers import Controller
+from drake_push.control.records import ExecutorState, PushCommand
 from drake_push.planning.types import Segment
 from drake_push.sim.context_sensor import context_code
 from drake_push.sim.planner_system import align_angle
@@ -21,34 +20,6 @@ from drake_push.sim.planner_system import align_angle
 CONTROLLER_STREAM = 4
 #: The name of the local-context controller.
 CONTEXT = "context"
-
-
-@dataclass(frozen=True)
-class PushCommand:
-    """What the switching controller asks the executor to do.
-
-    Attributes:
-        action: the push, in the part frame (``None``: nothing to do).
-        pose_estimate: the estimate it was chosen for (angle aligned to the
-            segment); the executor places the pusher by it.
-        controller: the name of the controller that chose it.
-        context: the local context code it was chosen in.
-        rule: the context rule used (``str(ContextKey)``; empty for the
-            free-space controllers).
-        predicted_trap: the context controller predicts that no available
-            push makes progress here.
-    """
-
-    def __deepcopy__(self, memo: dict):
-        # Immutable: Drake copies abstract state on every update; sharing is safe.
-        return self
-
-    action: Action | None
-    pose_estimate: tuple[float, float, float]
-    controller: str = ""
-    context: int = 0
-    rule: str = ""
-    predicted_trap: bool = False
 
 
 class SwitchingController(LeafSystem):
@@ -128,8 +99,6 @@ class SwitchingController(LeafSystem):
         }
         self._library_state = None
         if context_controller is not None:
-            from drake_push.sim.push_executor import ExecutorState  # (it imports this module)
-
             self.executor_state_input = self.DeclareAbstractInputPort(
                 "executor_state", AbstractValue.Make(ExecutorState(((0.0, 0.0, 0.0, 0.0),)))
             )
