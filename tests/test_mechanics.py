@@ -22,7 +22,14 @@ from drake_push.mechanics import (
     solve_quasistatic,
     uniform_supports,
 )
-from drake_push.mechanics.supports import MIN_AREA_FRACTION, MIN_LOAD_SHARE, barycentric
+from drake_push.mechanics.supports import (
+    FOOT_MIN_AREA_FRACTION,
+    FOOT_MIN_LOAD_SHARE,
+    MIN_AREA_FRACTION,
+    MIN_LOAD_SHARE,
+    barycentric,
+    sample_feet,
+)
 from drake_push.polygon import Polygon
 from drake_push.shapes import shape
 
@@ -155,6 +162,25 @@ def test_three_point_supports_are_seeded():
     b = sample_three_point_supports(shape("L"), 20, np.random.default_rng(3), weight=2.0)
     np.testing.assert_array_equal(a.points, b.points)
     np.testing.assert_allclose(a.loads.sum(axis=1), 2.0)
+
+
+@pytest.mark.parametrize("name", SHAPES)
+def test_feet_are_one_strict_draw_from_their_own_stream(name):
+    polygon = shape(name)
+    for seed, index, stream in [(0, 0, 1), (4, 0, 6), (4, 2, 6), (7, 1, 1)]:
+        feet = sample_feet(polygon, seed, index, stream=stream)
+        # The words of the episodes recorded before issue 11: the index only
+        # for sets after the first.
+        words = [seed, stream] + ([index] if index else [])
+        d = sample_three_point_supports(polygon, 1, np.random.default_rng(words),
+                                        min_load_share=FOOT_MIN_LOAD_SHARE,
+                                        min_area_fraction=FOOT_MIN_AREA_FRACTION)  # fmt: skip
+        np.testing.assert_array_equal(feet.points, d.points[0])
+        np.testing.assert_array_equal(feet.loads, d.loads[0])
+        assert feet.points.shape == (3, 2) and feet.loads.sum() == pytest.approx(1.0)
+        assert feet.loads.min() >= FOOT_MIN_LOAD_SHARE and polygon.contains(feet.points).all()
+    assert not np.array_equal(sample_feet(polygon, 4, 0, stream=6).points,
+                              sample_feet(polygon, 4, 1, stream=6).points)  # fmt: skip
 
 
 def test_uniform_supports_cover_the_footprint():

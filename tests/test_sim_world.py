@@ -21,9 +21,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from shapely.geometry import Polygon as ShapelyPolygon
 
+from drake_push.mechanics.supports import sample_feet
 from drake_push.polygon import Polygon, rotation
 from drake_push.scenario import Scenario, ScenarioError, scenario_from_dict
-from drake_push.sim.diagram import make_diagram, sample_feet
+from drake_push.sim.diagram import SUPPORT_STREAM, make_diagram
 from drake_push.sim.world import (
     START_CLEARANCE,
     add_world,
@@ -52,7 +53,11 @@ def scenario_variant(name: str, **sections) -> Scenario:
 
 def build_world(scenario, seed: int = 0):
     builder = DiagramBuilder()
-    feet = None if scenario.physics.supports == "uniform" else sample_feet(scenario, seed)
+    feet = (
+        None
+        if scenario.physics.supports == "uniform"
+        else sample_feet(scenario.part, seed, stream=SUPPORT_STREAM)
+    )
     world = add_world(builder, scenario, feet)
     return world, builder.Build()
 
@@ -224,7 +229,7 @@ def test_swapped_feet_carry_the_part_with_their_own_shares():
     the active set touches the table: moved to set 2, the load shares are
     set 2's barycentric weights; a reset brings set 0 back."""
     scenario = scenario_variant("l_shape_free_a")
-    feet = [sample_feet(scenario, 5, index) for index in range(3)]
+    feet = [sample_feet(scenario.part, 5, index, stream=SUPPORT_STREAM) for index in range(3)]
     builder = DiagramBuilder()
     world = add_world(builder, scenario, feet)
     diagram = builder.Build()

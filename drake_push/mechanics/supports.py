@@ -28,6 +28,13 @@ from drake_push.polygon import Polygon
 MIN_LOAD_SHARE = 0.05
 #: ... and the triangle's area is at least this fraction of the footprint's.
 MIN_AREA_FRACTION = 0.02
+#: Feet are drawn more strictly than the controllers' model distributions:
+#: the pusher's force, above the table, and the feet's friction, on it, make
+#: a tipping moment; with every foot carrying at least a fifth of the weight
+#: the centre of mass sits far enough inside the feet's triangle that pushes
+#: do not unload a foot (at 0.12, feet lifted and parts rocked by 1-6 deg).
+FOOT_MIN_LOAD_SHARE = 0.2
+FOOT_MIN_AREA_FRACTION = 0.15
 
 
 @dataclass(frozen=True)
@@ -145,6 +152,35 @@ def sample_three_point_supports(
         points = np.concatenate([points, trial[ok]])
         loads = np.concatenate([loads, weight * lam[ok]])
     return SupportDistribution(points[:count], loads[:count])
+
+
+def sample_feet(polygon: Polygon, seed: int, index: int = 0, *, stream: int) -> SupportDistribution:
+    """The three support feet (part frame) of set ``index`` of episode
+    ``seed``: one balanced three-point distribution drawn, with the stricter
+    ``FOOT_MIN_*`` rejection rules, from ``default_rng([seed, stream])``
+    (``[seed, stream, index]`` for ``index > 0``). ``stream`` is the caller's
+    random stream (the episode's feet and the trials' each have their own).
+
+    Returns:
+        ``points (3, 2)`` and ``loads (3,)``, the loads summing to 1.
+
+    Example:
+        >>> from drake_push.shapes import shape
+        >>> feet = sample_feet(shape("L"), 0, stream=1)
+        >>> feet.points.shape, bool(np.isclose(feet.loads.sum(), 1.0))
+        ((3, 2), True)
+    """
+    words = [int(seed), int(stream)] + ([int(index)] if index else [])
+    rng = np.random.default_rng(words)
+    d = sample_three_point_supports(
+        polygon,
+        1,
+        rng,
+        weight=1.0,
+        min_load_share=FOOT_MIN_LOAD_SHARE,
+        min_area_fraction=FOOT_MIN_AREA_FRACTION,
+    )
+    return SupportDistribution(d.points[0], d.loads[0])
 
 
 def uniform_supports(

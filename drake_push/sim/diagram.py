@@ -23,7 +23,8 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from drake_push.control.context import ContextController, RuleLibrary, part_signature
 from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTROLLER_NAMES, make_controller
-from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
+from drake_push.mechanics import supports
+from drake_push.mechanics.supports import SupportDistribution
 from drake_push.planning.cspace import CSpace, build_cspace, make_grid
 from drake_push.planning.planner import Planner, PlanResult
 from drake_push.scenario import Scenario
@@ -42,13 +43,6 @@ from drake_push.sim.world import (
 
 #: Random stream of the support feet's positions.
 SUPPORT_STREAM = 1
-#: Feet are drawn more strictly than the controllers' model distributions:
-#: the pusher's force, above the table, and the feet's friction, on it, make
-#: a tipping moment; with every foot carrying at least a fifth of the weight
-#: the centre of mass sits far enough inside the feet's triangle that pushes
-#: do not unload a foot (at 0.12, feet lifted and parts rocked by 1-6 deg).
-FOOT_MIN_LOAD_SHARE = 0.2
-FOOT_MIN_AREA_FRACTION = 0.15
 #: How high the pusher's bottom rides when pushing (m above the table).
 PUSH_HEIGHT = 0.002
 #: The pusher lowers this much further from the estimated part than the
@@ -65,20 +59,10 @@ ALL_CONTROLLERS = CONTROLLER_NAMES + (CONTEXT,)
 def sample_feet(
     scenario: Scenario, seed: int, index: int = 0, stream: int = SUPPORT_STREAM
 ) -> SupportDistribution:
-    """The three support points (part frame) of set ``index`` of episode
-    ``seed`` (``stream``: the random stream; trials use their own)."""
-    words = [int(seed), int(stream)] + ([int(index)] if index else [])
-    rng = np.random.default_rng(words)
-    polygon = scenario.part
-    d = sample_three_point_supports(
-        polygon,
-        1,
-        rng,
-        weight=1.0,
-        min_load_share=FOOT_MIN_LOAD_SHARE,
-        min_area_fraction=FOOT_MIN_AREA_FRACTION,
-    )
-    return SupportDistribution(d.points[0], d.loads[0])
+    """The support feet of ``scenario``'s part, set ``index`` of episode
+    ``seed``: :func:`drake_push.mechanics.supports.sample_feet` on its
+    polygon. (Kept here for notebook 03, which imports it from this module.)"""
+    return supports.sample_feet(scenario.part, seed, index, stream=stream)
 
 
 @dataclass
@@ -232,7 +216,10 @@ def make_diagram(
     feet = None
     if physics.supports != "uniform":
         sets = physics.support_sets if physics.resample_supports_every > 0 else 1
-        feet = [sample_feet(scenario, seed, index) for index in range(sets)]
+        feet = [
+            supports.sample_feet(scenario.part, seed, index, stream=SUPPORT_STREAM)
+            for index in range(sets)
+        ]
     world = add_world(builder, scenario, feet)
     plant = world.plant
     settings = scenario.context
@@ -299,7 +286,7 @@ def make_diagram(
         )  # fmt: skip
         learner = TrialLearner(
             TrialWorld(scenario, settings.trial_samples, seed, PUSH_HEIGHT),
-            free.table.actions, executor, handles.lift_height, mu, radius,
+            free.table.actions, executor.settings, seed, mu, radius,
         )  # fmt: skip
         handles.learner = learner
     switching = builder.AddNamedSystem(

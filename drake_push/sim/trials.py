@@ -36,7 +36,8 @@ not overlap an obstacle). Each sample's push direction is turned by an error
 uniform within the scenario's push-direction noise, so the table's spread
 covers what a real push may do. An action whose approach the executor would
 refuse in that pose (the pusher cannot be lowered clear of the part and the
-obstacles, as :meth:`PushExecutor.plan_push` decides) is *unavailable*.
+obstacles, as :func:`~drake_push.control.pusher_path.plan_pusher_path`
+decides for the executor) is *unavailable*.
 """
 
 from __future__ import annotations
@@ -65,8 +66,11 @@ from drake_push.control.context import (
     describe_context,
     subset_table,
 )
+from drake_push.control.pusher_path import PusherPathSettings, plan_pusher_path
+from drake_push.control.records import PushCommand
 from drake_push.control.rollout import wrap_angle
 from drake_push.mechanics.pusher import pusher_start
+from drake_push.mechanics.supports import sample_feet
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
 from drake_push.scenario import Scenario
@@ -278,9 +282,6 @@ class TrialWorld:
 
     Args:
         scenario: the task (part, obstacles, physics, pusher, noise).
-        reachable: ``reachable(action_index, pose) -> bool`` tells whether
-            the executor would make that push there (see
-            :meth:`drake_push.sim.push_executor.PushExecutor.plan_push`).
         samples: trials per action (each on its own feet set).
         seed: seeds the trial feet and direction errors (not the episode's
             own streams: a trial does not know the true feet).
@@ -299,8 +300,6 @@ class TrialWorld:
     def __init__(self, scenario: Scenario, samples: int = 2, seed: int = 0,
                  push_height: float = 0.002, *, workers: int | str | None = None,
                  cpp_pusher: bool = True, feet_contexts: bool = True):  # fmt: skip
-        from drake_push.sim.diagram import sample_feet  # (imports this module's users)
-
         # The trial world steps at the context settings' trial_time_step.
         plant = dict(scenario.physics.plant)
         plant["time_step"] = scenario.context.trial_time_step
@@ -315,7 +314,7 @@ class TrialWorld:
         feet = None
         if scenario.physics.supports != "uniform":
             feet = [
-                sample_feet(scenario, self.seed, j, TRIAL_SUPPORT_STREAM)
+                sample_feet(scenario.part, self.seed, j, stream=TRIAL_SUPPORT_STREAM)
                 for j in range(self.samples)
             ]
         self.world: World = add_world(builder, scenario, feet)
@@ -528,22 +527,27 @@ class TrialLearner:
         world: the trial world.
         actions: the action set every rule is learnt over (the free-space
             table's, so that rules and the free table are comparable).
-        executor: the episode's executor; its :meth:`plan_push` decides
-            which pushes can be made from the trial pose.
-        lift_height: where the executor's pusher rides when lifted (m).
+        pusher_path: the episode's executor's path settings
+            (:attr:`PushExecutor.settings
+            <drake_push.sim.push_executor.PushExecutor.settings>`):
+            :func:`~drake_push.control.pusher_path.plan_pusher_path` decides
+            with them which pushes can be made from the trial pose, the
+            pusher coming lifted (at their ``lift_height``).
+        seed: the episode's seed (the executor's direction errors: a push
+            is tried as the episode's first would be made).
         mu_contact, pusher_radius: recorded in the rule's table.
         progress: called with a line of text when a rule is learnt (it
             takes seconds: the run would otherwise seem to hang).
     """
 
-    def __init__(self, world: TrialWorld, actions: ActionSet, executor, lift_height: float,
-                 mu_contact: float, pusher_radius: float,
+    def __init__(self, world: TrialWorld, actions: ActionSet, pusher_path: PusherPathSettings,
+                 seed: int, mu_contact: float, pusher_radius: float,
                  progress: Callable[[str], None] | None = None):  # fmt: skip
         self.progress = progress
         self.world = world
         self.actions = actions
-        self.executor = executor
-        self.lift_height = float(lift_height)
+        self.pusher_path = pusher_path
+        self.seed = int(seed)
         self.mu_contact = float(mu_contact)
         self.pusher_radius = float(pusher_radius)
         self.neighbours = NEIGHBOURHOODS[world.scenario.context.neighbourhood]
@@ -551,15 +555,14 @@ class TrialLearner:
     def available(self, pose: np.ndarray) -> np.ndarray:
         """``(A,)`` whether the executor would make each push from ``pose``
         (its approach can be lowered clear of the part and the obstacles)."""
-        from drake_push.sim.switching_controller import PushCommand
-
-        here = np.array([pose[0], pose[1], self.lift_height])
+        p_WPusher = np.array([pose[0], pose[1], self.pusher_path.lift_height])
         pose_tuple = tuple(map(float, pose))
         ok = np.zeros(len(self.actions), dtype=bool)
         for a in range(len(self.actions)):
-            _, record = self.executor.plan_push(
-                PushCommand(self.actions[a], pose_tuple), 0, here, 0.0
-            )
+            _, record = plan_pusher_path(
+                self.pusher_path, PushCommand(self.actions[a], pose_tuple), p_WPusher,
+                seed=self.seed, index=0, time=0.0,
+            )  # fmt: skip
             ok[a] = not record.blocked
         return ok
 
