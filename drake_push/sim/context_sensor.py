@@ -96,13 +96,14 @@ class ContextSensor(LeafSystem):
         )
 
     def true_pose(self, context) -> np.ndarray:
-        return planar_pose(self.body_poses_input.Eval(context)[self._body])
+        X_WP = self.body_poses_input.Eval(context)[self._body]
+        return planar_pose(X_WP)
 
     def tilt(self, context) -> float:
         """Angle (rad) between the part's z axis and the world's: 0 while it
         rests flat on its supports."""
-        R = self.body_poses_input.Eval(context)[self._body].rotation().matrix()
-        return float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+        R_WP = self.body_poses_input.Eval(context)[self._body].rotation().matrix()
+        return float(np.arccos(np.clip(R_WP[2, 2], -1.0, 1.0)))
 
     def _calc_true_pose(self, context, out) -> None:
         out.SetFromVector(self.true_pose(context))

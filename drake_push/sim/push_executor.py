@@ -77,8 +77,9 @@ class PushExecutor(LeafSystem):
             low_transit=low_transit,
         )
         self._seed = int(seed)
-        q0 = np.asarray(initial_position, dtype=np.float64)
-        self._initial = ExecutorState(((0.0, float(q0[0]), float(q0[1]), float(q0[2])),))
+        p_WPusher = np.asarray(initial_position, dtype=np.float64)
+        corner = (0.0, float(p_WPusher[0]), float(p_WPusher[1]), float(p_WPusher[2]))
+        self._initial = ExecutorState((corner,))
         self.push_command_input = self.DeclareAbstractInputPort(
             "push_command", AbstractValue.Make(PushCommand(None, (0.0, 0.0, 0.0)))
         )
@@ -142,8 +143,8 @@ class PushExecutor(LeafSystem):
         if command.action is None:
             new = ExecutorState(current.waypoints[-1:], pushes, False, current.log)
         else:
-            here = np.asarray(current.waypoints[-1][1:])
-            waypoints, record = self.plan_push(command, pushes, here, time)
+            p_WPusher = np.asarray(current.waypoints[-1][1:])
+            waypoints, record = self.plan_push(command, pushes, p_WPusher, time)
             new = ExecutorState(waypoints, pushes, True, current.log + (record,))
         state.get_mutable_abstract_state(self._state).set_value(new)
 

@@ -125,8 +125,10 @@ class TransitShortcut:
         now = root_context.get_time()
         # The checked way starts at the pusher's actual position (the PD
         # lags the path by a little).
-        here = self._plant.GetPositions(plant_context, self._world.pusher)
-        waypoints = ((now, *map(float, here)),) + tuple(w for w in state.waypoints if w[0] > now)
+        p_WPusher = self._plant.GetPositions(plant_context, self._world.pusher)
+        waypoints = ((now, *map(float, p_WPusher)),) + tuple(
+            w for w in state.waypoints if w[0] > now
+        )
         return clear_window(waypoints, now, min(end, state.end_time), world, MIN_SKIP)
 
     def skip_now(self, root_context, until: float) -> Skip | None:
@@ -142,10 +144,11 @@ class TransitShortcut:
         """Moves the pusher on to where its path has it at ``until``."""
         executor = self._executor
         executor_context = executor.GetMyMutableContextFromRoot(root_context)
-        q, v = executor.skip_ahead(executor_context, until)
+        p_WPusher, v_WPusher = executor.skip_ahead(executor_context, until)
         plant_context = self._plant.GetMyMutableContextFromRoot(root_context)
-        self._plant.SetPositions(plant_context, self._world.pusher, q)
-        self._plant.SetVelocities(plant_context, self._world.pusher, v)
+        # The pusher's joints are its world x, y, z.
+        self._plant.SetPositions(plant_context, self._world.pusher, p_WPusher)
+        self._plant.SetVelocities(plant_context, self._world.pusher, v_WPusher)
         state = executor.executor_state(executor_context)
         record = state.log[-1]
         return Skip(len(state.log) - 1, root_context.get_time(), until - root_context.get_time(),

@@ -409,36 +409,36 @@ class TrialWorld:
         world, plant = self.world, self.world.plant
         context, simulator = self._context_for(sample)
         plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant.SetFreeBodyPose(
-            plant_context,
-            world.part_body,
-            part_pose_transform(pose, world.part_z + START_CLEARANCE),
-        )
+        X_WP = part_pose_transform(pose, world.part_z + START_CLEARANCE)
+        plant.SetFreeBodyPose(plant_context, world.part_body, X_WP)
         length = float(np.linalg.norm(vector))
-        u = vector / max(length, 1e-12)
-        touching = pusher_start(self.scenario.part, point[None], self.scenario.pusher.radius)[0]
-        R = rotation(pose[2])
-        start = pose[:2] + R @ (touching - TRIAL_BACK_OFF * u)
-        u_world = R @ u
-        plant.SetPositions(plant_context, world.pusher, [start[0], start[1], self.push_height])
+        u_P = vector / max(length, 1e-12)
+        p_PTouch = pusher_start(self.scenario.part, point[None], self.scenario.pusher.radius)[0]
+        R_WP = rotation(pose[2])
+        p_WStart = pose[:2] + R_WP @ (p_PTouch - TRIAL_BACK_OFF * u_P)
+        u_W = R_WP @ u_P
+        plant.SetPositions(
+            plant_context, world.pusher, [p_WStart[0], p_WStart[1], self.push_height]
+        )
         speed = self.scenario.pusher.push_speed
         duration = (TRIAL_BACK_OFF + length) / speed
         if self.cpp_pusher:
             self.pusher_source.UpdateTrajectory(
-                push_trajectory(start, self.push_height, u_world, speed, duration)
+                push_trajectory(p_WStart, self.push_height, u_W, speed, duration)
             )
         else:
             self.pusher_source.set_push(
                 self.pusher_source.GetMyMutableContextFromRoot(context),
-                start, self.push_height, u_world, speed, duration,
+                p_WStart, self.push_height, u_W, speed, duration,
             )  # fmt: skip
         simulator.Initialize()
         simulator.AdvanceTo(duration + TRIAL_SETTLE)
-        after = planar_pose(plant.EvalBodyPoseInWorld(plant_context, world.part_body))
+        X_WP_after = plant.EvalBodyPoseInWorld(plant_context, world.part_body)
+        after = planar_pose(X_WP_after)
         world_delta = after - pose
         world_delta[2] = wrap_angle(world_delta[2])
-        local = R.T @ world_delta[:2]
-        return np.array([local[0], local[1], world_delta[2]])
+        delta_P = R_WP.T @ world_delta[:2]  # in the starting part frame
+        return np.array([delta_P[0], delta_P[1], world_delta[2]])
 
     def _outcomes(self, pose, actions: ActionSet, jobs: list, vectors: list) -> dict:
         """Outcome of each job ``(action, sample)`` by index, shared with
