@@ -6,7 +6,8 @@ its outcome, until told to stop or its input closes (the parent is gone).
 A separate interpreter (not ``multiprocessing``): it never re-imports the
 parent's ``__main__``, so any script or notebook can learn rules with it.
 
-Messages are pickled frames (an 8-byte length, then the pickle):
+Messages are pickled frames (an 8-byte length, then the pickle; see
+:func:`drake_push.sim.trials.send`):
 
 * to the worker: ``("init", scenario, samples, seed, push_height, options)``,
   ``("job", run, index, pose, point, vector, sample)``, ``("stop",)``;
@@ -17,39 +18,10 @@ Messages are pickled frames (an 8-byte length, then the pickle):
 from __future__ import annotations
 
 import os
-import pickle
-import struct
 import sys
 import traceback
 
-_HEADER = struct.Struct("<Q")
-
-
-def send(fd: int, message) -> None:
-    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-    view = memoryview(_HEADER.pack(len(data)) + data)
-    while view:
-        view = view[os.write(fd, view) :]
-
-
-def _read_exactly(fd: int, size: int) -> bytes | None:
-    chunks, left = [], size
-    while left:
-        chunk = os.read(fd, left)
-        if not chunk:
-            return None
-        chunks.append(chunk)
-        left -= len(chunk)
-    return b"".join(chunks)
-
-
-def receive(fd: int):
-    """The next message, or ``None`` at the end of the stream."""
-    header = _read_exactly(fd, _HEADER.size)
-    if header is None:
-        return None
-    data = _read_exactly(fd, _HEADER.unpack(header)[0])
-    return None if data is None else pickle.loads(data)
+from drake_push.sim.trials import TrialWorld, receive, send
 
 
 def main(read_fd: int, write_fd: int) -> int:
@@ -61,8 +33,6 @@ def main(read_fd: int, write_fd: int) -> int:
             return 0
         try:
             if message[0] == "init":
-                from drake_push.sim.trials import TrialWorld
-
                 _, scenario, samples, seed, push_height, options = message
                 world = TrialWorld(scenario, samples, seed, push_height, workers=0, **options)
                 send(write_fd, ("ready",))

@@ -44,7 +44,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import select
+import struct
 import subprocess
 import sys
 import time
@@ -74,7 +76,6 @@ from drake_push.mechanics.supports import sample_feet
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
 from drake_push.scenario import Scenario
-from drake_push.sim.trial_worker import receive, send
 from drake_push.sim.world import START_CLEARANCE, World, add_world, part_pose_transform, planar_pose
 
 #: Random streams (second word of ``default_rng`` seeds) of the trials.
@@ -142,6 +143,39 @@ def trial_workers(value: int | str | None = None) -> int:
             f"{TRIAL_WORKERS_ENV}: must be auto or a whole number >= 0, got {raw!r}"
         ) from None
     return count
+
+
+#: A frame's header: the length of the pickle that follows.
+_HEADER = struct.Struct("<Q")
+
+
+def send(fd: int, message) -> None:
+    """Writes ``message`` to ``fd`` as one frame: its pickle's length (8
+    bytes), then the pickle (the messages of :mod:`drake_push.sim.trial_worker`)."""
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(_HEADER.pack(len(data)) + data)
+    while view:
+        view = view[os.write(fd, view) :]
+
+
+def _read_exactly(fd: int, size: int) -> bytes | None:
+    chunks, left = [], size
+    while left:
+        chunk = os.read(fd, left)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
+
+
+def receive(fd: int):
+    """The next message, or ``None`` at the end of the stream."""
+    header = _read_exactly(fd, _HEADER.size)
+    if header is None:
+        return None
+    data = _read_exactly(fd, _HEADER.unpack(header)[0])
+    return None if data is None else pickle.loads(data)
 
 
 def _stop_worker(process: subprocess.Popen, write_fd: int, read_fd: int) -> None:
