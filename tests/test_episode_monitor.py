@@ -18,12 +18,12 @@ from drake_push.control.monitor import (
     EpisodeSettings,
     Rows,
 )
+from drake_push.control.records import ExecutorState
 from drake_push.planning.planner import Planner
 from drake_push.scenario import load_scenario
 from drake_push.sim.diagram import episode_settings
 from drake_push.sim.episode_monitor import EpisodeMonitor, part_tilt
 from drake_push.sim.planner_system import PlannerSystem
-from drake_push.sim.push_executor import ExecutorState
 
 from .conftest import ROOT
 

@@ -11,8 +11,8 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 from drake_push.control.monitor import EpisodeLog, EpisodeSettings
+from drake_push.control.records import ExecutorState
 from drake_push.planning.planner import GridPlanner
-from drake_push.sim.push_executor import ExecutorState  # (moving to control.records)
 from drake_push.sim.world import planar_pose
 
 

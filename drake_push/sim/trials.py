@@ -36,14 +36,17 @@ not overlap an obstacle). Each sample's push direction is turned by an error
 uniform within the scenario's push-direction noise, so the table's spread
 covers what a real push may do. An action whose approach the executor would
 refuse in that pose (the pusher cannot be lowered clear of the part and the
-obstacles, as :meth:`PushExecutor.plan_push` decides) is *unavailable*.
+obstacles, as :func:`~drake_push.control.pusher_path.plan_pusher_path`
+decides for the executor) is *unavailable*.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import select
+import struct
 import subprocess
 import sys
 import time
@@ -65,12 +68,14 @@ from drake_push.control.context import (
     describe_context,
     subset_table,
 )
+from drake_push.control.pusher_path import PusherPathSettings, plan_pusher_path
+from drake_push.control.records import PushCommand
 from drake_push.control.rollout import wrap_angle
 from drake_push.mechanics.pusher import pusher_start
+from drake_push.mechanics.supports import sample_feet
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
 from drake_push.scenario import Scenario
-from drake_push.sim.trial_worker import receive, send
 from drake_push.sim.world import START_CLEARANCE, World, add_world, part_pose_transform, planar_pose
 
 #: Random streams (second word of ``default_rng`` seeds) of the trials.
@@ -138,6 +143,39 @@ def trial_workers(value: int | str | None = None) -> int:
             f"{TRIAL_WORKERS_ENV}: must be auto or a whole number >= 0, got {raw!r}"
         ) from None
     return count
+
+
+#: A frame's header: the length of the pickle that follows.
+_HEADER = struct.Struct("<Q")
+
+
+def send(fd: int, message) -> None:
+    """Writes ``message`` to ``fd`` as one frame: its pickle's length (8
+    bytes), then the pickle (the messages of :mod:`drake_push.sim.trial_worker`)."""
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(_HEADER.pack(len(data)) + data)
+    while view:
+        view = view[os.write(fd, view) :]
+
+
+def _read_exactly(fd: int, size: int) -> bytes | None:
+    chunks, left = [], size
+    while left:
+        chunk = os.read(fd, left)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
+
+
+def receive(fd: int):
+    """The next message, or ``None`` at the end of the stream."""
+    header = _read_exactly(fd, _HEADER.size)
+    if header is None:
+        return None
+    data = _read_exactly(fd, _HEADER.unpack(header)[0])
+    return None if data is None else pickle.loads(data)
 
 
 def _stop_worker(process: subprocess.Popen, write_fd: int, read_fd: int) -> None:
@@ -278,9 +316,6 @@ class TrialWorld:
 
     Args:
         scenario: the task (part, obstacles, physics, pusher, noise).
-        reachable: ``reachable(action_index, pose) -> bool`` tells whether
-            the executor would make that push there (see
-            :meth:`drake_push.sim.push_executor.PushExecutor.plan_push`).
         samples: trials per action (each on its own feet set).
         seed: seeds the trial feet and direction errors (not the episode's
             own streams: a trial does not know the true feet).
@@ -299,8 +334,6 @@ class TrialWorld:
     def __init__(self, scenario: Scenario, samples: int = 2, seed: int = 0,
                  push_height: float = 0.002, *, workers: int | str | None = None,
                  cpp_pusher: bool = True, feet_contexts: bool = True):  # fmt: skip
-        from drake_push.sim.diagram import sample_feet  # (imports this module's users)
-
         # The trial world steps at the context settings' trial_time_step.
         plant = dict(scenario.physics.plant)
         plant["time_step"] = scenario.context.trial_time_step
@@ -315,7 +348,7 @@ class TrialWorld:
         feet = None
         if scenario.physics.supports != "uniform":
             feet = [
-                sample_feet(scenario, self.seed, j, TRIAL_SUPPORT_STREAM)
+                sample_feet(scenario.part, self.seed, j, stream=TRIAL_SUPPORT_STREAM)
                 for j in range(self.samples)
             ]
         self.world: World = add_world(builder, scenario, feet)
@@ -410,36 +443,36 @@ class TrialWorld:
         world, plant = self.world, self.world.plant
         context, simulator = self._context_for(sample)
         plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant.SetFreeBodyPose(
-            plant_context,
-            world.part_body,
-            part_pose_transform(pose, world.part_z + START_CLEARANCE),
-        )
+        X_WP = part_pose_transform(pose, world.part_z + START_CLEARANCE)
+        plant.SetFreeBodyPose(plant_context, world.part_body, X_WP)
         length = float(np.linalg.norm(vector))
-        u = vector / max(length, 1e-12)
-        touching = pusher_start(self.scenario.part, point[None], self.scenario.pusher.radius)[0]
-        R = rotation(pose[2])
-        start = pose[:2] + R @ (touching - TRIAL_BACK_OFF * u)
-        u_world = R @ u
-        plant.SetPositions(plant_context, world.pusher, [start[0], start[1], self.push_height])
+        u_P = vector / max(length, 1e-12)
+        p_PTouch = pusher_start(self.scenario.part, point[None], self.scenario.pusher.radius)[0]
+        R_WP = rotation(pose[2])
+        p_WStart = pose[:2] + R_WP @ (p_PTouch - TRIAL_BACK_OFF * u_P)
+        u_W = R_WP @ u_P
+        plant.SetPositions(
+            plant_context, world.pusher, [p_WStart[0], p_WStart[1], self.push_height]
+        )
         speed = self.scenario.pusher.push_speed
         duration = (TRIAL_BACK_OFF + length) / speed
         if self.cpp_pusher:
             self.pusher_source.UpdateTrajectory(
-                push_trajectory(start, self.push_height, u_world, speed, duration)
+                push_trajectory(p_WStart, self.push_height, u_W, speed, duration)
             )
         else:
             self.pusher_source.set_push(
                 self.pusher_source.GetMyMutableContextFromRoot(context),
-                start, self.push_height, u_world, speed, duration,
+                p_WStart, self.push_height, u_W, speed, duration,
             )  # fmt: skip
         simulator.Initialize()
         simulator.AdvanceTo(duration + TRIAL_SETTLE)
-        after = planar_pose(plant.EvalBodyPoseInWorld(plant_context, world.part_body))
+        X_WP_after = plant.EvalBodyPoseInWorld(plant_context, world.part_body)
+        after = planar_pose(X_WP_after)
         world_delta = after - pose
         world_delta[2] = wrap_angle(world_delta[2])
-        local = R.T @ world_delta[:2]
-        return np.array([local[0], local[1], world_delta[2]])
+        delta_P = R_WP.T @ world_delta[:2]  # in the starting part frame
+        return np.array([delta_P[0], delta_P[1], world_delta[2]])
 
     def _outcomes(self, pose, actions: ActionSet, jobs: list, vectors: list) -> dict:
         """Outcome of each job ``(action, sample)`` by index, shared with
@@ -528,22 +561,27 @@ class TrialLearner:
         world: the trial world.
         actions: the action set every rule is learnt over (the free-space
             table's, so that rules and the free table are comparable).
-        executor: the episode's executor; its :meth:`plan_push` decides
-            which pushes can be made from the trial pose.
-        lift_height: where the executor's pusher rides when lifted (m).
+        pusher_path: the episode's executor's path settings
+            (:attr:`PushExecutor.settings
+            <drake_push.sim.push_executor.PushExecutor.settings>`):
+            :func:`~drake_push.control.pusher_path.plan_pusher_path` decides
+            with them which pushes can be made from the trial pose, the
+            pusher coming lifted (at their ``lift_height``).
+        seed: the episode's seed (the executor's direction errors: a push
+            is tried as the episode's first would be made).
         mu_contact, pusher_radius: recorded in the rule's table.
         progress: called with a line of text when a rule is learnt (it
             takes seconds: the run would otherwise seem to hang).
     """
 
-    def __init__(self, world: TrialWorld, actions: ActionSet, executor, lift_height: float,
-                 mu_contact: float, pusher_radius: float,
+    def __init__(self, world: TrialWorld, actions: ActionSet, pusher_path: PusherPathSettings,
+                 seed: int, mu_contact: float, pusher_radius: float,
                  progress: Callable[[str], None] | None = None):  # fmt: skip
         self.progress = progress
         self.world = world
         self.actions = actions
-        self.executor = executor
-        self.lift_height = float(lift_height)
+        self.pusher_path = pusher_path
+        self.seed = int(seed)
         self.mu_contact = float(mu_contact)
         self.pusher_radius = float(pusher_radius)
         self.neighbours = NEIGHBOURHOODS[world.scenario.context.neighbourhood]
@@ -551,15 +589,14 @@ class TrialLearner:
     def available(self, pose: np.ndarray) -> np.ndarray:
         """``(A,)`` whether the executor would make each push from ``pose``
         (its approach can be lowered clear of the part and the obstacles)."""
-        from drake_push.sim.switching_controller import PushCommand
-
-        here = np.array([pose[0], pose[1], self.lift_height])
+        p_WPusher = np.array([pose[0], pose[1], self.pusher_path.lift_height])
         pose_tuple = tuple(map(float, pose))
         ok = np.zeros(len(self.actions), dtype=bool)
         for a in range(len(self.actions)):
-            _, record = self.executor.plan_push(
-                PushCommand(self.actions[a], pose_tuple), 0, here, 0.0
-            )
+            _, record = plan_pusher_path(
+                self.pusher_path, PushCommand(self.actions[a], pose_tuple), p_WPusher,
+                seed=self.seed, index=0, time=0.0,
+            )  # fmt: skip
             ok[a] = not record.blocked
         return ok
 
