@@ -76,8 +76,9 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from drake_push.angles import wrap_angle  # noqa: E402
 from drake_push.planning.collision import CollisionChecker, densify  # noqa: E402
-from drake_push.planning.planner import GridPlanner, PlanResult, plan, wrap_angle  # noqa: E402
+from drake_push.planning.planner import GridPlanner, PlanResult, plan  # noqa: E402
 from drake_push.scenario import Scenario, load_scenario  # noqa: E402
 
 #: The part may move at most this far between two checked poses of a motion.

@@ -9,9 +9,10 @@ import pytest
 import scipy.sparse
 import scipy.sparse.csgraph
 
+from drake_push.angles import wrap_angle
 from drake_push.planning import search
 from drake_push.planning.collision import CollisionChecker, densify
-from drake_push.planning.planner import GridPlanner, plan, wrap_angle
+from drake_push.planning.planner import GridPlanner, plan
 from drake_push.scenario import load_scenario
 
 from .conftest import INFEASIBLE, ROOT, SCENARIO_FILES

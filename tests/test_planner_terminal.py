@@ -11,6 +11,7 @@ import pytest
 import scipy.sparse
 import scipy.sparse.csgraph
 
+from drake_push.angles import wrap_angle
 from drake_push.planning import search
 from drake_push.planning.collision import CollisionChecker, densify
 from drake_push.planning.planner import (
@@ -19,7 +20,6 @@ from drake_push.planning.planner import (
     GridPlanner,
     Planner,
     plan,
-    wrap_angle,
 )
 from drake_push.scenario import load_scenario, scenario_from_dict
 

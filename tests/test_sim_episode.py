@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
 import re
 
 import numpy as np
@@ -19,6 +18,7 @@ import yaml
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
+from drake_push.angles import wrap_angle
 from drake_push.cli import main
 from drake_push.control.monitor import (
     CHATTER_RADIUS,
@@ -43,10 +43,6 @@ TRAPPED_FREE_SPACE = {"corner_trap"}
 SHORT_RUN = golden.SHORT_RUN
 #: How far the part may press into a compliant obstacle or rim (m).
 PENETRATION = 0.002
-
-
-def wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 # --- A short run of every scenario -----------------------------------------
@@ -87,7 +83,7 @@ def test_the_trajectory_samples_the_whole_run(short_run):
     # the trajectory's angles are unwrapped, the final pose's wrapped).
     last = result.trajectory[-1][1:]
     assert last[:2] == result.final_pose[:2]
-    assert abs(wrap(last[2] - result.final_pose[2])) < 1e-12
+    assert abs(wrap_angle(last[2] - result.final_pose[2])) < 1e-12
 
 
 def test_the_episode_is_the_recorded_one(short_run):
@@ -179,7 +175,7 @@ def test_the_l_task_reaches_the_goal():
     assert np.linalg.norm(final[:2] - scenario.goal[:2]) == pytest.approx(
         error["position"], abs=1e-12
     )
-    assert abs(wrap(final[2] - scenario.goal[2])) == pytest.approx(error["angle"], abs=1e-12)
+    assert abs(wrap_angle(final[2] - scenario.goal[2])) == pytest.approx(error["angle"], abs=1e-12)
     assert 5 <= result.pushes < scenario.run.max_pushes
     assert not result.limit_cycle
     assert result.sim_time_s < scenario.run.max_sim_time
@@ -333,11 +329,11 @@ def test_run_writes_the_result_as_json(tmp_path, capsys):
     np.testing.assert_allclose(trajectory[0, 1:], [0.40, 0.40, 0.8], atol=1e-3)
     final = document["final_pose"]
     assert final[:2] == trajectory[-1, 1:3].tolist()
-    assert abs(wrap(final[2] - trajectory[-1, 3])) < 1e-12
+    assert abs(wrap_angle(final[2] - trajectory[-1, 3])) < 1e-12
     goal = np.zeros(3)
     assert document["final_error"]["position"] == pytest.approx(np.hypot(*final[:2]), abs=1e-12)
     assert document["final_error"]["angle"] == pytest.approx(
-        abs(wrap(final[2] - goal[2])), abs=1e-12
+        abs(wrap_angle(final[2] - goal[2])), abs=1e-12
     )
     assert "did not reach the goal" in capsys.readouterr().out
 

@@ -13,6 +13,7 @@ from shapely.geometry import LineString
 from shapely.geometry import Point as ShapelyPoint
 from shapely.geometry import Polygon as ShapelyPolygon
 
+from drake_push.angles import align_angle
 from drake_push.control.actions import Action, generate_actions
 from drake_push.control.factory import make_controller
 from drake_push.planning.cspace import Grid
@@ -23,7 +24,7 @@ from drake_push.scenario import load_scenario
 from drake_push.shapes import SHAPES
 from drake_push.sim.context_sensor import ContextSensor, context_code, local_context
 from drake_push.sim.diagram import make_diagram
-from drake_push.sim.planner_system import PlannerSystem, PlanState, align_angle
+from drake_push.sim.planner_system import PlannerSystem, PlanState
 from drake_push.sim.push_executor import (
     APPROACH,
     MAX_APPROACH,

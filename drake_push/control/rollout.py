@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_push.angles import angle_difference
 from drake_push.control.actions import Action, boundary_distance
 from drake_push.control.controllers import Controller, segment_progress
 from drake_push.mechanics.pusher import PUSHER_RADIUS, pusher_start
@@ -85,16 +86,11 @@ class Rollout:
         return float(np.linalg.norm(np.diff(self.poses[:, :2], axis=0), axis=1).sum())
 
 
-def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
-    """Angle(s) wrapped to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle), 2 * np.pi)
-
-
 def pose_error(pose: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
     """Position distance and absolute wrapped angle difference."""
     return (
         float(np.hypot(pose[0] - goal[0], pose[1] - goal[1])),
-        float(abs(wrap_angle(pose[2] - goal[2]))),
+        float(abs(angle_difference(pose[2], goal[2]))),
     )
 
 

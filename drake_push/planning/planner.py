@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drake_push.angles import wrap_angle
 from drake_push.planning import compiled, search
 from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import CSpace, Grid, build_cspace, build_surely_blocked, make_grid
@@ -57,11 +58,6 @@ CONNECT_BATCH = 8
 
 class GridTooLargeError(ValueError):
     """The requested resolution would need more cells than :data:`MAX_CELLS`."""
-
-
-def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
-    """Angle wrapped to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,9 @@ from matplotlib.patches import Polygon as PolygonPatch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 from mpl_toolkits.mplot3d.axes3d import Axes3D
 
+from drake_push.angles import wrap_angle
 from drake_push.planning.cspace import CSpace, exact_cobstacle
-from drake_push.planning.planner import GridPlanner, Planner, PlanResult, wrap_angle
+from drake_push.planning.planner import GridPlanner, Planner, PlanResult
 from drake_push.polygon import transform_points
 from drake_push.scenario import Scenario
 

@@ -24,6 +24,7 @@ from pydrake.geometry import Meshcat, Rgba
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
+from drake_push.angles import align_angle, angle_difference
 from drake_push.control.context import RuleLibrary
 from drake_push.control.monitor import (
     LIMIT_CYCLE_PROGRESS,
@@ -34,11 +35,10 @@ from drake_push.control.monitor import (
     detect_trap_run,
     stuck_kind,
 )
-from drake_push.control.rollout import pose_error, wrap_angle
+from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
-from drake_push.sim.planner_system import align_angle
 from drake_push.sim.transit import Skip, TransitShortcut
 
 #: Random stream of the choice of feet set at each re-sampling.
@@ -340,7 +340,7 @@ def run_episode(
             distances.append(active.distance_to_goal(pose) if cell is not None else math.inf)
             positions.append(pose[:2].copy())
             previous = configs[-1]
-            turn = abs(float(wrap_angle(pose[2] - previous[2])))
+            turn = abs(float(angle_difference(pose[2], previous[2])))
             moves.append(float(np.linalg.norm(pose[:2] - previous[:2])) + weight * turn)
             configs.append(pose.copy())
             log = state.log[: state.pushes]

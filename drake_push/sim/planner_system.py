@@ -10,17 +10,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from drake_push.angles import align_angle
 from drake_push.control.controllers import segment_progress
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
-
-
-def align_angle(pose: np.ndarray, reference: float) -> np.ndarray:
-    """``pose`` with its angle moved by whole turns to lie within pi of
-    ``reference`` (sensed angles wrap; a path's angles are unwrapped)."""
-    pose = np.array(pose, dtype=np.float64)
-    pose[2] = reference + np.mod(pose[2] - reference + np.pi, 2 * np.pi) - np.pi
-    return pose
 
 
 def distance_to_segment(pose: np.ndarray, segment: Segment, rotation_weight: float) -> float:

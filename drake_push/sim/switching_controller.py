@@ -10,12 +10,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from drake_push.angles import align_angle
 from drake_push.control.actions import Action
 from drake_push.control.context import ContextController, ContextKey, ContextRule, RuleLibrary
 from drake_push.control.controllers import Controller
 from drake_push.planning.types import Segment
 from drake_push.sim.context_sensor import context_code
-from drake_push.sim.planner_system import align_angle
 
 #: Random stream of the controllers' own choices.
 CONTROLLER_STREAM = 4

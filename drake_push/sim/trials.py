@@ -57,6 +57,7 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from drake_push.angles import wrap_angle
 from drake_push.control.actions import ActionSet, ForwardTable
 from drake_push.control.context import (
     NEIGHBOURHOODS,
@@ -65,7 +66,6 @@ from drake_push.control.context import (
     describe_context,
     subset_table,
 )
-from drake_push.control.rollout import wrap_angle
 from drake_push.mechanics.pusher import pusher_start
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
