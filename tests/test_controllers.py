@@ -13,6 +13,7 @@ from drake_push.control import (
     GeometricController,
     HandCodedController,
     LearnedController,
+    advance_segment,
     build_forward_table,
     generate_actions,
     rollout,
@@ -267,3 +268,42 @@ def test_pusher_placed_from_the_estimate_lands_where_it_meets_the_part():
     # Believed 6 cm to the right: the disc passes beside the part.
     missed = execute_push(polygon, supports, action, 0.0, 0.3, estimate_error=[0.06, 0, 0])
     np.testing.assert_array_equal(missed, 0.0)
+
+
+# --- The segment-advance rule ---------------------------------------------
+
+#: An L-shaped path: along x, then along y while turning a quarter turn.
+PATH = (
+    Segment((0.0, 0.0, 0.0), (0.2, 0.0, 0.0)),
+    Segment((0.2, 0.0, 0.0), (0.2, 0.2, np.pi / 2)),
+    Segment((0.2, 0.2, np.pi / 2), (0.3, 0.2, np.pi / 2)),
+)
+
+
+def test_advance_segment_keeps_a_segment_until_its_end_is_near_or_passed():
+    assert advance_segment(np.array([0.1, 0.01, 0.0]), PATH, 0, 0.05, 0.01)[0] == 0
+    # Within the tolerance of the end (but short of it): the next segment.
+    assert advance_segment(np.array([0.192, 0.0, 0.0]), PATH, 0, 0.05, 0.01)[0] == 1
+    assert advance_segment(np.array([0.185, 0.0, 0.0]), PATH, 0, 0.05, 0.01)[0] == 0
+    # Projecting past the end, however far to the side.
+    assert advance_segment(np.array([0.25, -0.05, 0.0]), PATH, 0, 0.05, 0.01)[0] == 1
+    # Several at once, and never past the last one.
+    assert advance_segment(np.array([0.4, 0.2, np.pi / 2]), PATH, 0, 0.05, 0.01)[0] == 2
+    assert advance_segment(np.array([0.4, 0.2, np.pi / 2]), PATH, 2, 0.05, 0.01)[0] == 2
+
+
+def test_advance_segment_weights_rotation_by_the_callers_weight():
+    # At the corner in position but a quarter turn short of the second end:
+    pose = np.array([0.2, 0.2, 0.0])
+    assert advance_segment(pose, PATH, 1, 0.0, 0.01)[0] == 2
+    assert advance_segment(pose, PATH, 1, 0.05, 0.01)[0] == 1
+
+
+def test_advance_segment_aligns_a_wrapped_angle_unless_told_not_to():
+    pose = np.array([0.2, 0.15, np.pi / 2 - 2 * np.pi])  # near the corner, a turn off
+    index, aligned = advance_segment(pose, PATH, 1, 0.05, 0.01)
+    assert index == 1
+    assert aligned[2] == pytest.approx(np.pi / 2, abs=1e-12)
+    np.testing.assert_array_equal(aligned[:2], pose[:2])
+    index, same = advance_segment(PATH[1].end, PATH, 1, 0.05, 0.01, align=False)
+    assert index == 2 and same.tolist() == list(PATH[1].end)

@@ -17,6 +17,7 @@ from drake_push.control.controllers import (
     GeometricController,
     HandCodedController,
     LearnedController,
+    advance_segment,
     segment_progress,
     wanted_motion,
 )
@@ -33,6 +34,7 @@ __all__ = [
     "LearnedController",
     "Noise",
     "Rollout",
+    "advance_segment",
     "build_forward_table",
     "generate_actions",
     "rollout",

@@ -30,11 +30,13 @@ This module is pure numpy; it imports no pydrake.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
+from drake_push.angles import align_angle
 from drake_push.control.actions import (
     Action,
     ActionSet,
@@ -70,6 +72,59 @@ def segment_progress(pose: np.ndarray, segment: Segment, rotation_weight: float)
     if length2 == 0.0:
         return 1.0
     return float(np.clip(((np.asarray(pose) - segment.start) * w) @ delta / length2, 0.0, 1.0))
+
+
+def advance_segment(
+    pose: np.ndarray,
+    segments: Sequence[Segment],
+    index: int,
+    rotation_weight: float,
+    tolerance: float,
+    *,
+    align: bool = True,
+) -> tuple[int, np.ndarray]:
+    """The segment to follow from ``pose``: the next one is taken while
+    ``pose`` projects past the current segment's end, or lies within
+    ``tolerance`` of it (C-space distance, rotation weighted by
+    ``rotation_weight`` m/rad); the last segment is never left.
+
+    Args:
+        pose: ``(x, y, theta)``, e.g. a sensed estimate.
+        segments: the path (world frame, unwrapped angles).
+        index: the segment followed so far.
+        rotation_weight: m/rad in the projection and the distance.
+        tolerance: how near a segment's end counts as there (m).
+        align: move ``pose``'s angle by whole turns to within pi of each
+            segment's before comparing (sensed angles wrap); ``False`` for
+            poses already on the path's turn (a rollout's, which are
+            composed and never wrapped).
+
+    Returns:
+        The index of the segment to follow, and ``pose`` (with ``align``,
+        aligned to that segment's start angle).
+
+    >>> path = [Segment((0.0, 0.0, 0.0), (0.1, 0.0, 0.0)), Segment((0.1, 0.0, 0.0), (0.1, 0.1, 0.0))]
+    >>> advance_segment(np.array([0.095, 0.0, 0.0]), path, 0, 0.05, 0.01)[0]
+    1
+    >>> advance_segment(np.array([0.05, 0.0, 2 * np.pi]), path, 0, 0.05, 0.01)[1].tolist()
+    [0.05, 0.0, 0.0]
+    """
+    w = np.array([1.0, 1.0, rotation_weight])
+    pose = np.asarray(pose, dtype=np.float64)
+    if align:
+        pose = align_angle(pose, segments[index].start[2])
+    while index < len(segments) - 1:
+        segment = segments[index]
+        if align:
+            pose = align_angle(pose, segment.end[2])
+        near_end = np.linalg.norm((pose - segment.end) * w) <= tolerance
+        if segment_progress(pose, segment, rotation_weight) >= 1.0 or near_end:
+            index += 1
+        else:
+            break
+    if align:
+        pose = align_angle(pose, segments[index].start[2])
+    return index, pose
 
 
 def wanted_motion(

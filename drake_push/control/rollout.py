@@ -25,7 +25,7 @@ import numpy as np
 
 from drake_push.angles import angle_difference
 from drake_push.control.actions import Action, boundary_distance
-from drake_push.control.controllers import Controller, segment_progress
+from drake_push.control.controllers import Controller, advance_segment
 from drake_push.mechanics.pusher import PUSHER_RADIUS, pusher_start
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
 from drake_push.planning.types import Segment
@@ -202,12 +202,7 @@ def rollout(
         estimate = pose + np.array([offset[0], offset[1], noise.angle * rng.uniform(-1, 1)])
         # Next segment once the estimate projects past this one's end or is
         # within the position tolerance of it (weighted C-space distance).
-        while current < len(segments) - 1 and (
-            segment_progress(estimate, segments[current], weight) >= 1.0
-            or np.linalg.norm((estimate - segments[current].end) * [1.0, 1.0, weight])
-            <= tolerance[0]
-        ):
-            current += 1
+        current, _ = advance_segment(estimate, segments, current, weight, tolerance[0], align=False)
         action = controller.act(estimate, segments[current], rng)
         supports = sample_three_point_supports(polygon, 1, rng)
         supports = SupportDistribution(supports.points[0], supports.loads[0])

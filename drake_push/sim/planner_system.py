@@ -11,7 +11,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_push.angles import align_angle
-from drake_push.control.controllers import segment_progress
+from drake_push.control.controllers import advance_segment, segment_progress
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
 
@@ -180,17 +180,7 @@ class PlannerSystem(LeafSystem):
             route_changed = not np.allclose(result.segments[0].end, segments[index].end, atol=1e-9)
             return PlanState(result.segments, 0, plan.replans + int(route_changed),
                              plan.failed_replans, plan.avoided)  # fmt: skip
-        pose = align_angle(estimate, segments[index].start[2])
-        w = np.array([1.0, 1.0, self._weight])
-        while index < len(segments) - 1:
-            seg = segments[index]
-            pose = align_angle(pose, seg.end[2])
-            near_end = np.linalg.norm((pose - seg.end) * w) <= self._tolerance
-            if segment_progress(pose, seg, self._weight) >= 1.0 or near_end:
-                index += 1
-            else:
-                break
-        pose = align_angle(pose, segments[index].start[2])
+        index, pose = advance_segment(estimate, segments, index, self._weight, self._tolerance)
         if distance_to_segment(pose, segments[index], self._weight) > self._tube:
             result = self._plan_from(pose, plan.avoided)
             if result.feasible and result.segments:
