@@ -209,7 +209,15 @@ class PusherSettings:
 
 @dataclass(frozen=True)
 class NoiseSettings:
-    """Sensing and execution noise (the paper's: 1 cm, +/- 10 degrees)."""
+    """Sensing and execution noise (the paper's: 1 cm, +/- 10 degrees); also
+    the free-space rollout's (``drake_push.control.Noise`` is this type).
+
+    Attributes:
+        position: position sensing error, uniform in a disc of this radius (m).
+        direction: push direction error, uniform in ``[-direction, direction]`` (rad).
+        angle: orientation sensing error, uniform in ``[-angle, angle]`` (rad);
+            not in the paper, zero by default.
+    """
 
     position: float = 0.01
     direction: float = math.radians(10.0)

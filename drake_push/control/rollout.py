@@ -30,26 +30,16 @@ from drake_push.mechanics.pusher import PUSHER_RADIUS, pusher_start
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon, rotation
+from drake_push.scenario import NoiseSettings
 
+#: The paper's execution and sensing noise: the scenario's schema, one type
+#: (fields by keyword only: its order is the scenario file's).
+Noise = NoiseSettings
 
-@dataclass(frozen=True)
-class Noise:
-    """The paper's execution and sensing noise.
-
-    Attributes:
-        direction: push direction error, uniform in ``[-direction, direction]`` (rad).
-        position: position sensing error, uniform in a disc of this radius (m).
-        angle: orientation sensing error, uniform in ``[-angle, angle]`` (rad);
-            not in the paper, zero by default.
-    """
-
-    direction: float = np.radians(10.0)
-    position: float = 0.01
-    angle: float = 0.0
-
-
+#: The paper's noise (the scenario's defaults): the rollout's default.
+PAPER_NOISE = NoiseSettings()
 #: No noise at all.
-NO_NOISE = Noise(0.0, 0.0, 0.0)
+NO_NOISE = NoiseSettings(position=0.0, direction=0.0, angle=0.0)
 
 
 @dataclass(frozen=True)
@@ -163,7 +153,7 @@ def rollout(
     controller: Controller,
     segments: Sequence[Segment],
     rng: np.random.Generator,
-    noise: Noise = Noise(),
+    noise: NoiseSettings = PAPER_NOISE,
     mu_contact: float = 0.3,
     pusher_radius: float = PUSHER_RADIUS,
     tolerance: tuple[float, float] = (0.01, 0.1),
