@@ -53,9 +53,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from drake_push.registry import CONTROLLER_NAMES
+
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ("wall_slide", "gap_turn", "peg_in_hole", "peg_in_hole_seated", "corner_trap")
-CONTROLLERS = ("handcoded", "geometric", "learned", "context")
+CONTROLLERS = CONTROLLER_NAMES
 
 
 def log(message: str) -> None:

@@ -76,8 +76,10 @@ for folder in (REPO, REPO / "benchmarks"):
 
 from bench_mechanics import YU_2016  # noqa: E402
 
+from drake_push.registry import FREE_SPACE_CONTROLLERS  # noqa: E402
+
 L_TASKS = ("l_shape_free_a", "l_shape_free_b")
-CONTROLLERS = ("handcoded", "geometric", "learned")
+CONTROLLERS = FREE_SPACE_CONTROLLERS
 #: Targets (from the issue).
 REAL_TIME_TARGET = 4.0
 EPISODE_WALL_TARGET_S = 10.0

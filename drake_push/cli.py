@@ -40,6 +40,7 @@ from pathlib import Path
 
 from drake_push.files import write_atomically
 from drake_push.planning.planner import GridTooLargeError
+from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES
 from drake_push.scenario import Scenario, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
@@ -161,7 +162,7 @@ def command_run(args) -> int:
     rules_path = Path(args.rules) if args.rules else None
     library = None
     if rules_path is not None:
-        if args.controller != "context":
+        if args.controller != CONTEXT_CONTROLLER:
             raise UsageError("--rules needs --controller context (only it uses context rules)")
         if args.cache_dir is not None:
             raise UsageError("--rules and --cache-dir do not go together: --rules FILE uses that "
@@ -172,11 +173,11 @@ def command_run(args) -> int:
     if args.cache_dir is not None:
         if args.no_cache:
             raise UsageError("--cache-dir and --no-cache do not go together")
-        if args.controller != "context":
+        if args.controller != CONTEXT_CONTROLLER:
             raise UsageError("--cache-dir needs --controller context (only it uses context rules)")
     # The user's rule cache: with the context controller, unless told otherwise.
     cache = None
-    if args.controller == "context" and rules_path is None and not args.no_cache:
+    if args.controller == CONTEXT_CONTROLLER and rules_path is None and not args.no_cache:
         cache = _rule_cache(args.cache_dir)
     scenario = load_scenario(path)
 
@@ -398,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="a scenario YAML file, or the name of a built-in scenario")
     r.add_argument(
         "--controller",
-        choices=("handcoded", "geometric", "learned", "context"),
+        choices=CONTROLLER_NAMES,
         default="learned",
         help="a free-space controller, or context: the local-context switching controller, "
         "learning a rule per context met (default: learned)",

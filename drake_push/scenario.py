@@ -70,6 +70,7 @@ import numpy as np
 import yaml
 
 from drake_push.polygon import Polygon, PolygonError, convex_separation, transform_points
+from drake_push.registry import NEIGHBOURHOOD_NAMES
 from drake_push.shapes import SHAPES
 
 #: Coarse-to-fine grid schedule: (cell size in m, theta slices). The planner
@@ -237,10 +238,6 @@ class RunSettings:
     max_sim_time: float = 900.0
     max_traps: int = 5
     skip_transit: bool = True
-
-
-#: Neighbourhoods a context can be read with (see ``drake_push.sim.context_sensor``).
-NEIGHBOURHOODS = ("orthogonal", "full", "deep")
 
 
 @dataclass(frozen=True)
@@ -522,9 +519,9 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
 def _context_settings(r: _Reader, c: Any) -> ContextSettings:
     r.mapping("context", c, {f: False for f in ContextSettings.__dataclass_fields__})
     neighbourhood = c.get("neighbourhood", "orthogonal")
-    if neighbourhood not in NEIGHBOURHOODS:
+    if neighbourhood not in NEIGHBOURHOOD_NAMES:
         r.fail("context.neighbourhood",
-               f"must be one of {', '.join(NEIGHBOURHOODS)}, got {neighbourhood!r}")  # fmt: skip
+               f"must be one of {', '.join(NEIGHBOURHOOD_NAMES)}, got {neighbourhood!r}")  # fmt: skip
     numbers = {k: v for k, v in c.items() if k != "neighbourhood"}
     settings = _dataclass_from(r, "context", numbers, ContextSettings)
     if settings.theta_slices < 4:

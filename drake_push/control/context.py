@@ -48,31 +48,7 @@ from drake_push.files import write_atomically
 from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon
-
-#: The six orthogonal neighbours of a cell, in the order of the context's bits.
-ORTHOGONAL_NEIGHBOURS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64
-)
-
-#: Every cell around one (the 26 of its 3 x 3 x 3 block).
-FULL_NEIGHBOURS = np.array(
-    [
-        [i, j, k]
-        for i in (-1, 0, 1)
-        for j in (-1, 0, 1)
-        for k in (-1, 0, 1)
-        if (i, j, k) != (0, 0, 0)
-    ],
-    dtype=np.int64,
-)
-
-#: Neighbourhoods by the names ``context.neighbourhood`` takes: the paper's
-#: orthogonal six, all 26, or the orthogonal ones one and two cells deep.
-NEIGHBOURHOODS = {
-    "orthogonal": ORTHOGONAL_NEIGHBOURS,
-    "full": FULL_NEIGHBOURS,
-    "deep": np.concatenate([ORTHOGONAL_NEIGHBOURS, 2 * ORTHOGONAL_NEIGHBOURS]),
-}
+from drake_push.registry import FULL_NEIGHBOURS, NEIGHBOURHOODS, ORTHOGONAL_NEIGHBOURS
 
 
 def local_context(

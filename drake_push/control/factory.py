@@ -23,9 +23,26 @@ from drake_push.control.controllers import (
 from drake_push.mechanics.pusher import PUSHER_RADIUS
 from drake_push.mechanics.supports import sample_three_point_supports
 from drake_push.polygon import Polygon
+from drake_push.registry import (
+    CONTEXT_CONTROLLER,
+    CONTROLLER_NAMES,
+    FREE_SPACE_CONTROLLERS,
+    check_controller,
+)
 
-#: The free-space controllers, by the names the command line takes.
-CONTROLLER_NAMES = ("handcoded", "geometric", "learned")
+# The controllers' names (FREE_SPACE_CONTROLLERS, CONTEXT_CONTROLLER, and
+# CONTROLLER_NAMES: all of them) and the one check of a name live in
+# drake_push.registry, which the command line reads without importing this
+# layer; they are this module's too.
+__all__ = [
+    "CONTEXT_CONTROLLER",
+    "CONTROLLER_NAMES",
+    "FREE_SPACE_CONTROLLERS",
+    "check_controller",
+    "learned_table",
+    "make_controller",
+    "table_key",
+]
 
 #: Pressure distributions the learned controller's forward table averages
 #: over (the paper's model of the part's unknown support).
@@ -134,7 +151,7 @@ def make_controller(
     """A free-space controller for ``polygon``.
 
     Args:
-        name: one of :data:`CONTROLLER_NAMES`.
+        name: one of :data:`FREE_SPACE_CONTROLLERS`.
         polygon: the part, in its own frame.
         mu_contact: the pusher-part friction the controller's model assumes.
         pusher_radius: the pusher's radius.
@@ -143,15 +160,13 @@ def make_controller(
             per episode, so it does not depend on the episode's seed).
 
     Raises:
-        ValueError: for an unknown name.
+        ValueError: for an unknown name (naming the known ones).
     """
-    if name == "handcoded":
-        return HandCodedController(polygon, mu_contact=mu_contact, pusher_radius=pusher_radius)
-    if name == "geometric":
-        return GeometricController(polygon, mu_contact=mu_contact, pusher_radius=pusher_radius)
+    check_controller(name, FREE_SPACE_CONTROLLERS)
     if name == "learned":
         return LearnedController.from_table(
             polygon,
             learned_table(polygon, float(mu_contact), float(pusher_radius), int(table_seed)),
         )
-    raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLER_NAMES)}")
+    kind = {"handcoded": HandCodedController, "geometric": GeometricController}[name]
+    return kind(polygon, mu_contact=mu_contact, pusher_radius=pusher_radius)

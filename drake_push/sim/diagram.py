@@ -22,7 +22,7 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
 from drake_push.control.context import ContextController, RuleLibrary, part_signature
 from drake_push.control.controllers import Controller
-from drake_push.control.factory import CONTROLLER_NAMES, make_controller
+from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, make_controller
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
 from drake_push.planning.cspace import CSpace, build_cspace, make_grid
 from drake_push.planning.planner import Planner, PlanResult
@@ -30,7 +30,7 @@ from drake_push.scenario import Scenario
 from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
 from drake_push.sim.planner_system import PlannerSystem
 from drake_push.sim.push_executor import PushExecutor
-from drake_push.sim.switching_controller import CONTEXT, SwitchingController
+from drake_push.sim.switching_controller import SwitchingController
 from drake_push.sim.trials import TrialLearner, TrialWorld
 from drake_push.sim.world import (
     RIM_HEIGHT,
@@ -58,8 +58,6 @@ SENSING_MARGIN_EXTRA = 0.002
 SENSOR_PERIOD = 0.05
 PLANNER_PERIOD = 0.05
 EXECUTOR_PERIOD = 0.01
-#: Every controller name ``make_diagram`` (and ``drake-push run``) takes.
-ALL_CONTROLLERS = CONTROLLER_NAMES + (CONTEXT,)
 
 
 def sample_feet(
@@ -203,12 +201,9 @@ def make_diagram(
     Raises:
         ValueError: for an unknown controller name.
     """
-    local_context = controller == CONTEXT and controllers is None
+    local_context = controller == CONTEXT_CONTROLLER and controllers is None
     if controllers is None:
-        if controller not in ALL_CONTROLLERS:
-            raise ValueError(
-                f"unknown controller {controller!r}; known: {', '.join(ALL_CONTROLLERS)}"
-            )
+        check_controller(controller)
         base = "learned" if local_context else controller
         controllers = {
             base: make_controller(

@@ -14,13 +14,12 @@ from drake_push.angles import align_angle
 from drake_push.control.actions import Action
 from drake_push.control.context import ContextController, ContextKey, ContextRule, RuleLibrary
 from drake_push.control.controllers import Controller
+from drake_push.control.factory import CONTEXT_CONTROLLER as CONTEXT
 from drake_push.planning.types import Segment
 from drake_push.sim.context_sensor import context_code
 
 #: Random stream of the controllers' own choices.
 CONTROLLER_STREAM = 4
-#: The name of the local-context controller.
-CONTEXT = "context"
 
 
 @dataclass(frozen=True)
