@@ -74,6 +74,8 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_push.streams import Stream, stream_rng
+
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = (0.002, 0.005, 0.010, 0.020)
 #: The episodes' push length (m) and the executor's travel speed (m/s).
@@ -267,7 +269,7 @@ def set_pusher_motion(tw, context, start, z: float, u, speed: float, duration: f
 def direction_errors(scenario, pushes: int, samples: int, seed: int) -> np.ndarray:
     """``(pushes, samples)`` push-direction errors (rad), uniform within the
     scenario's noise; the same at every step."""
-    rng = np.random.default_rng([seed, 10, 0])
+    rng = stream_rng(seed, Stream.TIMESTEP_BENCH, 0)
     return scenario.noise.direction * rng.uniform(-1.0, 1.0, (pushes, samples))
 
 

@@ -161,6 +161,19 @@ class ContextKey:
     def __str__(self) -> str:
         return f"{self.code}" if self.sector == 0 else f"{self.code}/{self.sector}"
 
+    @property
+    def stream_word(self) -> int:
+        """The context as one integer, ``code * 64 + sector``: the last word
+        of the random stream of its rule's trials
+        (``drake_push.streams.Stream.TRIAL_DIRECTION``), so each context's
+        trials draw their own direction errors. Distinct for distinct keys
+        of a neighbourhood while there are at most 64 sectors.
+
+        >>> ContextKey("part", "orthogonal", 5, 2).stream_word
+        322
+        """
+        return self.code * 64 + self.sector
+
 
 @dataclass(frozen=True)
 class ContextRule:

@@ -16,6 +16,7 @@ from drake_push.control.context import (  # the context's pure math, re-exported
 )
 from drake_push.planning.cspace import Grid
 from drake_push.sim.world import planar_pose
+from drake_push.streams import Stream, stream_rng
 
 __all__ = [
     "FULL_NEIGHBOURS",
@@ -25,9 +26,6 @@ __all__ = [
     "context_code",
     "local_context",
 ]
-
-#: Random streams (the second word of each ``default_rng`` seed).
-SENSOR_STREAM = 2
 
 
 class ContextSensor(LeafSystem):
@@ -108,7 +106,7 @@ class ContextSensor(LeafSystem):
         out.SetFromVector(self.true_pose(context))
 
     def _draw(self, context, sample: int) -> np.ndarray:
-        rng = np.random.default_rng([self._seed, SENSOR_STREAM, sample])
+        rng = stream_rng(self._seed, Stream.SENSOR, sample)
         radius = self._position_noise * np.sqrt(rng.random())
         angle = rng.uniform(-np.pi, np.pi)
         pose = self.true_pose(context)

@@ -39,9 +39,8 @@ from drake_push.sim.world import (
     add_world,
     part_pose_transform,
 )
+from drake_push.streams import Stream
 
-#: Random stream of the support feet's positions.
-SUPPORT_STREAM = 1
 #: Feet are drawn more strictly than the controllers' model distributions:
 #: the pusher's force, above the table, and the feet's friction, on it, make
 #: a tipping moment; with every foot carrying at least a fifth of the weight
@@ -61,7 +60,7 @@ EXECUTOR_PERIOD = 0.01
 
 
 def sample_feet(
-    scenario: Scenario, seed: int, index: int = 0, stream: int = SUPPORT_STREAM
+    scenario: Scenario, seed: int, index: int = 0, stream: int = Stream.SUPPORTS
 ) -> SupportDistribution:
     """The three support points (part frame) of set ``index`` of episode
     ``seed`` (``stream``: the random stream; trials use their own)."""

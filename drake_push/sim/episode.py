@@ -40,9 +40,8 @@ from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
 from drake_push.sim.transit import Skip, TransitShortcut
+from drake_push.streams import Stream, stream_rng
 
-#: Random stream of the choice of feet set at each re-sampling.
-SUPPORT_CHANGE_STREAM = 5
 #: The true pose is recorded this often (s of simulated time).
 TRAJECTORY_PERIOD = 0.05
 
@@ -441,7 +440,7 @@ def run_episode(
             continue
         if not status.pop("resample", False):
             break
-        rng = np.random.default_rng([int(seed), SUPPORT_CHANGE_STREAM, len(support_changes)])
+        rng = stream_rng(int(seed), Stream.SUPPORT_CHANGE, len(support_changes))
         new = (active_feet + int(rng.integers(1, len(handles.world.feet_sets)))) % len(
             handles.world.feet_sets
         )

@@ -14,9 +14,8 @@ from drake_push.control.actions import Action, boundary_distance
 from drake_push.mechanics.pusher import pusher_start
 from drake_push.polygon import Polygon, rotation
 from drake_push.sim.switching_controller import PushCommand
+from drake_push.streams import Stream, stream_rng
 
-#: Random stream of the push-direction error.
-DIRECTION_STREAM = 3
 #: How far behind the contact point a push starts at least (m), as in the
 #: rollout; further (in steps of APPROACH_STEP, up to MAX_APPROACH) until the
 #: pusher clears the estimated part by the sensing margin.
@@ -259,7 +258,7 @@ class PushExecutor(LeafSystem):
         """The pusher's path for push ``index`` from position ``here``."""
         action = command.action
         estimate = np.asarray(command.pose_estimate, dtype=np.float64)
-        rng = np.random.default_rng([self._seed, DIRECTION_STREAM, index])
+        rng = stream_rng(self._seed, Stream.PUSH_DIRECTION, index)
         error = self._direction_noise * rng.uniform(-1.0, 1.0)
         polygon, radius = self._polygon, self._radius
         length = float(np.linalg.norm(action.vector))

@@ -17,9 +17,7 @@ from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTEXT_CONTROLLER as CONTEXT
 from drake_push.planning.types import Segment
 from drake_push.sim.context_sensor import context_code
-
-#: Random stream of the controllers' own choices.
-CONTROLLER_STREAM = 4
+from drake_push.streams import Stream, stream_rng
 
 
 @dataclass(frozen=True)
@@ -195,9 +193,7 @@ class SwitchingController(LeafSystem):
             return PushCommand(decision.action, tuple(map(float, pose)), CONTEXT, code,
                                str(key), decision.predicted_trap)  # fmt: skip
         name = self.choose(context_bits)
-        rng = np.random.default_rng(
-            [self._seed, CONTROLLER_STREAM, int(round(time / self._period))]
-        )
+        rng = stream_rng(self._seed, Stream.CONTROLLER, int(round(time / self._period)))
         action = self._controllers[name].act(pose, segment, rng)
         return PushCommand(action, tuple(map(float, pose)), name, code)
 

@@ -72,10 +72,8 @@ from drake_push.polygon import rotation
 from drake_push.scenario import Scenario
 from drake_push.sim.trial_worker import receive, send
 from drake_push.sim.world import START_CLEARANCE, World, add_world, part_pose_transform, planar_pose
+from drake_push.streams import Stream, stream_rng
 
-#: Random streams (second word of ``default_rng`` seeds) of the trials.
-TRIAL_SUPPORT_STREAM = 6
-TRIAL_DIRECTION_STREAM = 7
 #: The pusher starts this far behind the contact, along the push (m).
 TRIAL_BACK_OFF = 0.003
 #: Simulated time after the push for the part to come to rest (s).
@@ -315,7 +313,7 @@ class TrialWorld:
         feet = None
         if scenario.physics.supports != "uniform":
             feet = [
-                sample_feet(scenario, self.seed, j, TRIAL_SUPPORT_STREAM)
+                sample_feet(scenario, self.seed, j, Stream.TRIAL_SUPPORTS)
                 for j in range(self.samples)
             ]
         self.world: World = add_world(builder, scenario, feet)
@@ -510,7 +508,7 @@ class TrialWorld:
         pose = self.clear_pose(pose)
         count = len(actions)
         out = np.zeros((count, self.samples, 3))
-        rng = np.random.default_rng([self.seed, TRIAL_DIRECTION_STREAM, int(key)])
+        rng = stream_rng(self.seed, Stream.TRIAL_DIRECTION, int(key))
         errors = self.scenario.noise.direction * rng.uniform(-1.0, 1.0, (count, self.samples))
         jobs = [(a, s) for a in np.flatnonzero(available) for s in range(self.samples)]
         vectors = [rotation(errors[a, s]) @ actions.vectors[a] for a, s in jobs]
@@ -575,7 +573,7 @@ class TrialLearner:
                 f"at ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.2f}): {int(available.sum())} of "
                 f"{len(available)} pushes can be made there, {int(available.sum()) * self.world.samples} trials"
             )
-        result = self.world.run(pose, self.actions, available, key=key.code * 64 + key.sector)
+        result = self.world.run(pose, self.actions, available, key=key.stream_word)
         table = ForwardTable(self.actions, result.samples, self.mu_contact, self.pusher_radius)
         rule = ContextRule(
             key, subset_table(table, available), tuple(map(float, result.pose)),
