@@ -13,7 +13,7 @@ from shapely.geometry import LineString
 from shapely.geometry import Point as ShapelyPoint
 from shapely.geometry import Polygon as ShapelyPolygon
 
-from drake_push.angles import align_angle
+from drake_push.angles import align_angle, wrap_angle
 from drake_push.control.actions import Action, generate_actions
 from drake_push.control.factory import make_controller
 from drake_push.planning.cspace import Grid
@@ -361,7 +361,7 @@ def test_advance_replans_when_the_estimate_leaves_the_tube(free_planner):
     np.testing.assert_allclose(new.segments[0].start, outside, atol=1e-12)
     goal = planner.scenario.goal
     np.testing.assert_allclose(new.segments[-1].end[:2], goal[:2], atol=1e-12)
-    assert abs(np.mod(new.segments[-1].end[2] - goal[2] + np.pi, 2 * np.pi) - np.pi) < 1e-9
+    assert abs(wrap_angle(new.segments[-1].end[2] - goal[2])) < 1e-9
     # A second excursion counts a second re-plan.
     again = system.advance(new, new.segments[0].start + 0.06 * normal)
     assert again.replans == 2

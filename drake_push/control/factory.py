@@ -38,6 +38,7 @@ __all__ = [
     "CONTEXT_CONTROLLER",
     "CONTROLLER_NAMES",
     "FREE_SPACE_CONTROLLERS",
+    "TABLE_DISTRIBUTIONS",
     "check_controller",
     "learned_table",
     "make_controller",
