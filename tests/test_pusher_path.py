@@ -17,7 +17,6 @@ from shapely.geometry import Polygon as ShapelyPolygon
 from drake_push.control.actions import generate_actions
 from drake_push.control.pusher_path import (
     APPROACH,
-    DIRECTION_STREAM,
     MAX_APPROACH,
     PusherPathSettings,
     direction_error,
@@ -194,11 +193,6 @@ def test_the_direction_error_stays_within_the_noise_bound(case):
     _, record = path(exact, command, here, index=3, seed=case)
     assert record.direction_error == 0.0
     np.testing.assert_allclose(record.direction, commanded, atol=1e-15)
-
-
-def test_the_direction_stream_is_the_third():
-    # The episodes recorded before issue 11 drew their errors from stream 3.
-    assert DIRECTION_STREAM == 3
 
 
 def test_a_blocked_push_waits_in_place():

@@ -48,31 +48,7 @@ from drake_push.files import write_atomically
 from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon
-
-#: The six orthogonal neighbours of a cell, in the order of the context's bits.
-ORTHOGONAL_NEIGHBOURS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64
-)
-
-#: Every cell around one (the 26 of its 3 x 3 x 3 block).
-FULL_NEIGHBOURS = np.array(
-    [
-        [i, j, k]
-        for i in (-1, 0, 1)
-        for j in (-1, 0, 1)
-        for k in (-1, 0, 1)
-        if (i, j, k) != (0, 0, 0)
-    ],
-    dtype=np.int64,
-)
-
-#: Neighbourhoods by the names ``context.neighbourhood`` takes: the paper's
-#: orthogonal six, all 26, or the orthogonal ones one and two cells deep.
-NEIGHBOURHOODS = {
-    "orthogonal": ORTHOGONAL_NEIGHBOURS,
-    "full": FULL_NEIGHBOURS,
-    "deep": np.concatenate([ORTHOGONAL_NEIGHBOURS, 2 * ORTHOGONAL_NEIGHBOURS]),
-}
+from drake_push.registry import FULL_NEIGHBOURS, NEIGHBOURHOODS, ORTHOGONAL_NEIGHBOURS
 
 
 def local_context(
@@ -184,6 +160,19 @@ class ContextKey:
 
     def __str__(self) -> str:
         return f"{self.code}" if self.sector == 0 else f"{self.code}/{self.sector}"
+
+    @property
+    def stream_word(self) -> int:
+        """The context as one integer, ``code * 64 + sector``: the last word
+        of the random stream of its rule's trials
+        (``drake_push.streams.Stream.TRIAL_DIRECTION``), so each context's
+        trials draw their own direction errors. Distinct for distinct keys
+        of a neighbourhood while there are at most 64 sectors.
+
+        >>> ContextKey("part", "orthogonal", 5, 2).stream_word
+        322
+        """
+        return self.code * 64 + self.sector
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drake_push.control.rollout import pose_error, wrap_angle
+from drake_push.angles import align_angle, angle_difference
+from drake_push.control.rollout import pose_error
 
 LIMIT_CYCLE_WINDOW = 24
 LIMIT_CYCLE_REVISITS = 4
@@ -324,7 +325,7 @@ class EpisodeLog:
         """With a trajectory row at ``time`` (the angle unwrapped)."""
         period = settings.trajectory_period
         previous = self.trajectory[-1][3] if len(self.trajectory) else float(settings.start[2])
-        theta = previous + np.mod(float(pose[2]) - previous + np.pi, 2 * np.pi) - np.pi
+        theta = align_angle(pose, previous)[2]
         return dataclasses.replace(
             self,
             trajectory=self.trajectory.append([time, float(pose[0]), float(pose[1]), float(theta)]),
@@ -345,7 +346,7 @@ class EpisodeLog:
         if distance_to_goal <= settings.position_tolerance and angle <= settings.angle_tolerance:
             return dataclasses.replace(new, reason="success")
         previous = self.last_pose if self.last_pose is not None else settings.start
-        turn = abs(float(wrap_angle(pose[2] - previous[2])))
+        turn = abs(float(angle_difference(pose[2], previous[2])))
         moved = float(np.linalg.norm(np.asarray(pose[:2]) - np.asarray(previous[:2])))
         new = dataclasses.replace(
             new,

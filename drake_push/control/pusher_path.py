@@ -39,9 +39,8 @@ from drake_push.control.actions import boundary_distance
 from drake_push.control.records import PushCommand, PushRecord, Waypoint
 from drake_push.mechanics.pusher import pusher_start
 from drake_push.polygon import Polygon, rotation
+from drake_push.streams import Stream, stream_rng
 
-#: Random stream of the push-direction error.
-DIRECTION_STREAM = 3
 #: How far behind the contact point a push starts at least (m), as in the
 #: rollout; further (in steps of APPROACH_STEP, up to MAX_APPROACH) until the
 #: pusher clears the estimated part by the sensing margin.
@@ -118,9 +117,9 @@ class PusherPathSettings:
 def direction_error(settings: PusherPathSettings, seed: int, index: int) -> float:
     """The push-direction error (rad) of push ``index`` of episode ``seed``:
     uniform in ``[-direction_noise, direction_noise]``, from
-    ``default_rng([seed, DIRECTION_STREAM, index])`` (a pure function of
+    ``stream_rng(seed, Stream.PUSH_DIRECTION, index)`` (a pure function of
     the seed and the push's index)."""
-    rng = np.random.default_rng([int(seed), DIRECTION_STREAM, int(index)])
+    rng = stream_rng(int(seed), Stream.PUSH_DIRECTION, int(index))
     return settings.direction_noise * rng.uniform(-1.0, 1.0)
 
 
@@ -316,7 +315,6 @@ __all__ = [
     "APPROACH",
     "APPROACH_STEP",
     "BLOCKED_WAIT",
-    "DIRECTION_STREAM",
     "DWELL",
     "MAX_APPROACH",
     "RETRACT",

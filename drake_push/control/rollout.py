@@ -23,32 +23,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_push.angles import angle_difference
 from drake_push.control.actions import Action, boundary_distance
-from drake_push.control.controllers import Controller, segment_progress
+from drake_push.control.controllers import Controller, advance_segment
 from drake_push.mechanics.pusher import PUSHER_RADIUS, pusher_start
 from drake_push.mechanics.supports import SupportDistribution, sample_three_point_supports
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon, rotation
+from drake_push.scenario import NoiseSettings
 
+#: The paper's execution and sensing noise: the scenario's schema, one type
+#: (fields by keyword only: its order is the scenario file's).
+Noise = NoiseSettings
 
-@dataclass(frozen=True)
-class Noise:
-    """The paper's execution and sensing noise.
-
-    Attributes:
-        direction: push direction error, uniform in ``[-direction, direction]`` (rad).
-        position: position sensing error, uniform in a disc of this radius (m).
-        angle: orientation sensing error, uniform in ``[-angle, angle]`` (rad);
-            not in the paper, zero by default.
-    """
-
-    direction: float = np.radians(10.0)
-    position: float = 0.01
-    angle: float = 0.0
-
-
+#: The paper's noise (the scenario's defaults): the rollout's default.
+PAPER_NOISE = NoiseSettings()
 #: No noise at all.
-NO_NOISE = Noise(0.0, 0.0, 0.0)
+NO_NOISE = NoiseSettings(position=0.0, direction=0.0, angle=0.0)
 
 
 @dataclass(frozen=True)
@@ -85,16 +76,11 @@ class Rollout:
         return float(np.linalg.norm(np.diff(self.poses[:, :2], axis=0), axis=1).sum())
 
 
-def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
-    """Angle(s) wrapped to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle), 2 * np.pi)
-
-
 def pose_error(pose: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
     """Position distance and absolute wrapped angle difference."""
     return (
         float(np.hypot(pose[0] - goal[0], pose[1] - goal[1])),
-        float(abs(wrap_angle(pose[2] - goal[2]))),
+        float(abs(angle_difference(pose[2], goal[2]))),
     )
 
 
@@ -167,7 +153,7 @@ def rollout(
     controller: Controller,
     segments: Sequence[Segment],
     rng: np.random.Generator,
-    noise: Noise = Noise(),
+    noise: NoiseSettings = PAPER_NOISE,
     mu_contact: float = 0.3,
     pusher_radius: float = PUSHER_RADIUS,
     tolerance: tuple[float, float] = (0.01, 0.1),
@@ -206,12 +192,7 @@ def rollout(
         estimate = pose + np.array([offset[0], offset[1], noise.angle * rng.uniform(-1, 1)])
         # Next segment once the estimate projects past this one's end or is
         # within the position tolerance of it (weighted C-space distance).
-        while current < len(segments) - 1 and (
-            segment_progress(estimate, segments[current], weight) >= 1.0
-            or np.linalg.norm((estimate - segments[current].end) * [1.0, 1.0, weight])
-            <= tolerance[0]
-        ):
-            current += 1
+        current, _ = advance_segment(estimate, segments, current, weight, tolerance[0], align=False)
         action = controller.act(estimate, segments[current], rng)
         supports = sample_three_point_supports(polygon, 1, rng)
         supports = SupportDistribution(supports.points[0], supports.loads[0])

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from drake_push.polygon import Polygon
+from drake_push.streams import Stream
 
 #: Rejection rule for degenerate triangles: a sample is kept only if every
 #: barycentric weight of the centre of mass is at least this (no support
@@ -154,12 +155,15 @@ def sample_three_point_supports(
     return SupportDistribution(points[:count], loads[:count])
 
 
-def sample_feet(polygon: Polygon, seed: int, index: int = 0, *, stream: int) -> SupportDistribution:
+def sample_feet(
+    polygon: Polygon, seed: int, index: int = 0, *, stream: int = Stream.SUPPORTS
+) -> SupportDistribution:
     """The three support feet (part frame) of set ``index`` of episode
     ``seed``: one balanced three-point distribution drawn, with the stricter
     ``FOOT_MIN_*`` rejection rules, from ``default_rng([seed, stream])``
-    (``[seed, stream, index]`` for ``index > 0``). ``stream`` is the caller's
-    random stream (the episode's feet and the trials' each have their own).
+    (``[seed, stream, index]`` for ``index > 0``). ``stream``: the random
+    stream (:class:`~drake_push.streams.Stream`; the episode's feet by
+    default, the trials' have their own).
 
     Returns:
         ``points (3, 2)`` and ``loads (3,)``, the loads summing to 1.

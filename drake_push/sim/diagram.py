@@ -25,10 +25,9 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
 from drake_push.control.context import ContextController, RuleLibrary, part_signature
 from drake_push.control.controllers import Controller
-from drake_push.control.factory import CONTROLLER_NAMES, make_controller
+from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, make_controller
 from drake_push.control.monitor import EpisodeSettings
 from drake_push.mechanics import supports
-from drake_push.mechanics.supports import SupportDistribution
 from drake_push.planning.cspace import CSpace, build_cspace, make_grid
 from drake_push.planning.planner import Planner, PlanResult
 from drake_push.scenario import Scenario
@@ -36,7 +35,7 @@ from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
 from drake_push.sim.episode_monitor import EpisodeMonitor
 from drake_push.sim.planner_system import PlannerSystem
 from drake_push.sim.push_executor import PushExecutor
-from drake_push.sim.switching_controller import CONTEXT, SwitchingController
+from drake_push.sim.switching_controller import SwitchingController
 from drake_push.sim.trials import TrialLearner, TrialWorld
 from drake_push.sim.world import (
     RIM_HEIGHT,
@@ -46,8 +45,6 @@ from drake_push.sim.world import (
     part_pose_transform,
 )
 
-#: Random stream of the support feet's positions.
-SUPPORT_STREAM = 1
 #: How high the pusher's bottom rides when pushing (m above the table).
 PUSH_HEIGHT = 0.002
 #: The pusher lowers this much further from the estimated part than the
@@ -57,17 +54,6 @@ SENSING_MARGIN_EXTRA = 0.002
 SENSOR_PERIOD = 0.05
 PLANNER_PERIOD = 0.05
 EXECUTOR_PERIOD = 0.01
-#: Every controller name ``make_diagram`` (and ``drake-push run``) takes.
-ALL_CONTROLLERS = CONTROLLER_NAMES + (CONTEXT,)
-
-
-def sample_feet(
-    scenario: Scenario, seed: int, index: int = 0, stream: int = SUPPORT_STREAM
-) -> SupportDistribution:
-    """The support feet of ``scenario``'s part, set ``index`` of episode
-    ``seed``: :func:`drake_push.mechanics.supports.sample_feet` on its
-    polygon. (Kept here for notebook 03, which imports it from this module.)"""
-    return supports.sample_feet(scenario.part, seed, index, stream=stream)
 
 
 @dataclass(frozen=True)
@@ -230,12 +216,9 @@ def make_diagram(
     options = dataclasses.replace(options or DiagramOptions(), **changes)
     controller, seed = options.controller, options.seed
     controllers = options.controllers
-    local_context = controller == CONTEXT and controllers is None
+    local_context = controller == CONTEXT_CONTROLLER and controllers is None
     if controllers is None:
-        if controller not in ALL_CONTROLLERS:
-            raise ValueError(
-                f"unknown controller {controller!r}; known: {', '.join(ALL_CONTROLLERS)}"
-            )
+        check_controller(controller)
         base = "learned" if local_context else controller
         controllers = {
             base: make_controller(
@@ -260,10 +243,7 @@ def make_diagram(
     feet = None
     if physics.supports != "uniform":
         sets = physics.support_sets if physics.resample_supports_every > 0 else 1
-        feet = [
-            supports.sample_feet(scenario.part, seed, index, stream=SUPPORT_STREAM)
-            for index in range(sets)
-        ]
+        feet = [supports.sample_feet(scenario.part, seed, index) for index in range(sets)]
     world = add_world(builder, scenario, feet)
     plant = world.plant
     settings = scenario.context

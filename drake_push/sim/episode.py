@@ -24,17 +24,15 @@ from pydrake.geometry import Meshcat, Rgba
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
+from drake_push.angles import align_angle
 from drake_push.control.context import RuleLibrary
 from drake_push.control.monitor import EpisodeLog
 from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.diagram import PushingDiagram, make_diagram
-from drake_push.sim.planner_system import align_angle
 from drake_push.sim.transit import Skip, TransitShortcut
-
-#: Random stream of the choice of feet set at each re-sampling.
-SUPPORT_CHANGE_STREAM = 5
+from drake_push.streams import Stream, stream_rng
 
 
 @dataclass
@@ -449,8 +447,7 @@ class _Runner:
         that no system may make: proximity roles live in the scene graph)."""
         self.resample_due = False
         world = self.handles.world
-        words = [int(self.handles.seed), SUPPORT_CHANGE_STREAM, len(self.support_changes)]
-        rng = np.random.default_rng(words)
+        rng = stream_rng(int(self.handles.seed), Stream.SUPPORT_CHANGE, len(self.support_changes))
         sets = len(world.feet_sets)
         new = (self.active_feet + int(rng.integers(1, sets))) % sets
         world.set_active_feet(self.context, new, self.active_feet)
