@@ -5,8 +5,9 @@ The import graph is derived from the source (every ``import`` statement in
 every module of the package, at module level or inside a function, so a
 local import cannot hide a cycle). The layers, bottom to top:
 
-1. **geometry**: polygons, shapes, angles, random streams, file writing,
-   and the scenario schema they describe;
+1. **geometry**: polygons, shapes, angles, random streams, the names of
+   controllers and neighbourhoods, file writing, and the scenario schema
+   they describe;
 2. **planning and mechanics**: C-space, search, planners; quasi-static
    pushing and its supports;
 3. **control**: actions, controllers, local context, the episode's rules;
@@ -32,7 +33,8 @@ PACKAGE = Path(__file__).resolve().parent.parent / "drake_push"
 #: are placed by their package).
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("geometry", ("drake_push.polygon", "drake_push.shapes", "drake_push.angles",
-                  "drake_push.streams", "drake_push.files", "drake_push.scenario")),
+                  "drake_push.streams", "drake_push.registry", "drake_push.files",
+                  "drake_push.scenario")),
     ("planning and mechanics", ("drake_push.planning", "drake_push.mechanics")),
     ("control", ("drake_push.control",)),
     ("sim", ("drake_push.sim",)),
