@@ -256,14 +256,14 @@ def make_diagram(
     sensor = builder.AddNamedSystem(
         "context_sensor",
         ContextSensor(
-            int(world.part_body.index()),
-            context_cspace.free,
-            context_cspace.grid,
-            seed,
-            scenario.noise.position,
-            scenario.noise.angle,
-            SENSOR_PERIOD,
-            NEIGHBOURHOODS[settings.neighbourhood],
+            part_body_index=int(world.part_body.index()),
+            free=context_cspace.free,
+            grid=context_cspace.grid,
+            seed=seed,
+            position_noise=scenario.noise.position,
+            angle_noise=scenario.noise.angle,
+            period=SENSOR_PERIOD,
+            neighbours=NEIGHBOURHOODS[settings.neighbourhood],
         ),
     )
     planner_system = builder.AddNamedSystem(
@@ -281,17 +281,17 @@ def make_diagram(
     executor = builder.AddNamedSystem(
         "push_executor",
         PushExecutor(
-            scenario.part,
-            [o.polygon for o in scenario.obstacles],
-            scenario.bounds,
-            scenario.pusher.radius,
-            seed,
-            np.array([start[0], start[1], lift]),
-            PUSH_HEIGHT,
-            lift,
-            scenario.pusher.push_speed,
-            scenario.pusher.travel_speed,
-            scenario.noise.direction,
+            polygon=scenario.part,
+            obstacles=[o.polygon for o in scenario.obstacles],
+            bounds=scenario.bounds,
+            pusher_radius=scenario.pusher.radius,
+            seed=seed,
+            initial_position=np.array([start[0], start[1], lift]),
+            push_height=PUSH_HEIGHT,
+            lift_height=lift,
+            push_speed=scenario.pusher.push_speed,
+            travel_speed=scenario.pusher.travel_speed,
+            direction_noise=scenario.noise.direction,
             period=EXECUTOR_PERIOD,
             sensing_margin=scenario.noise.position + SENSING_MARGIN_EXTRA,
             # Skipped, a lifted move costs no simulated time; a low one
@@ -304,33 +304,39 @@ def make_diagram(
         free = controllers["learned"]
         mu, radius = scenario.physics.friction.pusher_part, scenario.pusher.radius
         context_controller = ContextController(
-            free, part_signature(scenario.part, mu, radius), settings.neighbourhood,
-            settings.orientation_sectors,
-        )  # fmt: skip
+            free,
+            part_signature(scenario.part, mu, radius),
+            neighbourhood=settings.neighbourhood,
+            sectors=settings.orientation_sectors,
+        )
         learner = TrialLearner(
             TrialWorld(scenario, settings.trial_samples, seed, PUSH_HEIGHT),
-            free.table.actions, executor.settings, seed, mu, radius,
-        )  # fmt: skip
+            actions=free.table.actions,
+            pusher_path=executor.settings,
+            seed=seed,
+            mu_contact=mu,
+            pusher_radius=radius,
+        )
     switching = builder.AddNamedSystem(
         "switching_controller",
         SwitchingController(
             controllers,
-            controller,
-            seed,
-            options.rules,
-            EXECUTOR_PERIOD,
-            sensor.context_output.size(),
-            context_controller,
-            learner,
-            options.library,
-        ),  # fmt: skip
+            default=controller,
+            seed=seed,
+            rules=options.rules,
+            period=EXECUTOR_PERIOD,
+            context_size=sensor.context_output.size(),
+            context_controller=context_controller,
+            learner=learner,
+            library=options.library,
+        ),
     )
     monitor = builder.AddNamedSystem(
         "episode_monitor",
         EpisodeMonitor(
-            int(world.part_body.index()),
-            planner.active,
-            episode_settings(scenario, planner.rotation_weight),
+            part_body_index=int(world.part_body.index()),
+            planner=planner.active,
+            settings=episode_settings(scenario, planner.rotation_weight),
         ),
     )
     if local_context:
