@@ -17,9 +17,11 @@ Optional keys added by this project (all with defaults):
 
 ``physics``
     The simulated world (``drake-push run``). ``plant``: fields of Drake's
-    ``MultibodyPlantConfig`` (default ``time_step: 0.005``,
+    ``MultibodyPlantConfig``, applied by Drake in the sim layer
+    (``drake_push.sim.config``) over this project's defaults
+    (:data:`PLANT_CONFIG_DEFAULTS`: ``time_step: 0.005``,
     ``discrete_contact_approximation: lagged``, ``contact_model:
-    hydroelastic``); ``supports``: ``three_point`` (three stiff feet at
+    hydroelastic``) and Drake's own for the rest; ``supports``: ``three_point`` (three stiff feet at
     positions drawn from the episode's seed, the default) or ``uniform`` (the
     part's finely meshed bottom face on the table); ``foot_radius`` (m);
     ``friction``: the pair coefficients ``pusher_part``, ``part_table``,
@@ -41,7 +43,10 @@ Optional keys added by this project (all with defaults):
 ``run``
     ``max_pushes`` (default 300) and ``max_sim_time`` (s, default 900): the
     episode's budget; ``max_traps`` (default 5): trap states met before the
-    run gives up.
+    run gives up; ``skip_transit`` (default true); ``simulator``: fields of
+    Drake's ``SimulatorConfig`` for the episode's simulator, applied by
+    Drake (``drake_push.sim.config.apply_simulator_config``; default none:
+    the simulator as built).
 
 ``context``
     The local context (``--controller context``): ``neighbourhood``
@@ -55,13 +60,21 @@ Optional keys added by this project (all with defaults):
     default 0.01: the trial world's plant step; trials at 10 ms differ from
     5 ms ones by a median 0.1 mm and 0.1 deg in contact, at half the cost).
 
+Any key can also be set from outside the file, as a dotted-key override
+(``noise.position=0.005``, ``drake-push run --set``): :func:`load_scenario`'s
+``overrides`` and :func:`with_overrides` apply them to the scenario's data
+and read the result with the same checks as a file.
+
 This module is pure numpy; it imports no pydrake.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 import re
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -85,7 +98,16 @@ DEFAULT_LEVELS: tuple[tuple[float, int], ...] = (
 
 
 class ScenarioError(ValueError):
-    """A scenario file (or dict) is not valid; the message names file and key."""
+    """A scenario file (or dict) is not valid; the message names file and key.
+
+    Attributes:
+        key: the dotted key at fault (``""`` for the whole file, ``None``
+            when no key is to blame, e.g. an unreadable file).
+    """
+
+    def __init__(self, message: str, key: str | None = None):
+        super().__init__(message)
+        self.key = key
 
 
 @dataclass(frozen=True)
@@ -128,10 +150,9 @@ class PlannerSettings:
     replan: str = "tube"
 
 
-#: ``MultibodyPlantConfig`` fields a scenario may set, with their types and the
-#: values this project uses by default (see ``../shared/drake-notes.md``: the
-#: "lagged" approximation kept the part's normal force steady; 5 ms steps
-#: stayed within 0.7 mm of 0.5 ms ones while sliding along a wall).
+#: ``MultibodyPlantConfig`` fields a scenario may set, with the types their
+#: values are checked against here (Drake fills and checks the struct itself,
+#: ``drake_push.sim.config``; a test keeps these names equal to Drake's).
 PLANT_CONFIG_FIELDS: dict[str, type] = {
     "time_step": float,
     "penetration_allowance": float,
@@ -143,15 +164,35 @@ PLANT_CONFIG_FIELDS: dict[str, type] = {
     "adjacent_bodies_collision_filters": bool,
     "use_sampled_output_ports": bool,
 }
+#: This project's defaults for ``physics.plant``, over Drake's own (see
+#: ``../shared/drake-notes.md``: the "lagged" approximation kept the part's
+#: normal force steady; 5 ms steps stayed within 0.7 mm of 0.5 ms ones while
+#: sliding along a wall; strict hydroelastic contact refuses a geometry
+#: without hydroelastic properties instead of falling back to points).
 PLANT_CONFIG_DEFAULTS: dict[str, Any] = {
     "time_step": 0.005,
     "discrete_contact_approximation": "lagged",
     "contact_model": "hydroelastic",
 }
+#: The text values Drake accepts (checked here so that ``drake-push plan``
+#: refuses them too; a test builds a plant with each).
 _PLANT_CHOICES = {
     "contact_model": ("hydroelastic", "hydroelastic_with_fallback", "point"),
     "discrete_contact_approximation": ("lagged", "sap", "similar", "tamsi"),
     "contact_surface_representation": ("polygon", "triangle"),
+}
+
+
+#: ``SimulatorConfig`` fields ``run.simulator`` may set, with their value
+#: types (a test keeps these names equal to Drake's).
+SIMULATOR_CONFIG_FIELDS: dict[str, type] = {
+    "integration_scheme": str,
+    "max_step_size": float,
+    "accuracy": float,
+    "use_error_control": bool,
+    "start_time": float,
+    "target_realtime_rate": float,
+    "publish_every_time_step": bool,
 }
 
 
@@ -177,9 +218,11 @@ class HydroelasticModuli:
 
 @dataclass(frozen=True)
 class PhysicsSettings:
-    """The simulated world. ``plant`` holds ``MultibodyPlantConfig`` fields."""
+    """The simulated world. ``plant`` holds the ``MultibodyPlantConfig``
+    fields the scenario sets, as ``(name, value)`` pairs in its order; the
+    sim layer applies them over :data:`PLANT_CONFIG_DEFAULTS`."""
 
-    plant: tuple[tuple[str, Any], ...] = tuple(PLANT_CONFIG_DEFAULTS.items())
+    plant: tuple[tuple[str, Any], ...] = ()
     supports: str = "three_point"
     foot_radius: float = 0.003
     friction: Friction = field(default_factory=Friction)
@@ -191,7 +234,9 @@ class PhysicsSettings:
 
     @property
     def plant_config(self) -> dict[str, Any]:
-        return dict(self.plant)
+        """The fields that differ from Drake's defaults: this project's
+        defaults with the scenario's settings over them."""
+        return {**PLANT_CONFIG_DEFAULTS, **dict(self.plant)}
 
     @property
     def time_step(self) -> float:
@@ -229,6 +274,8 @@ class RunSettings:
     max_sim_time: float = 900.0
     max_traps: int = 5
     skip_transit: bool = True
+    #: ``SimulatorConfig`` fields the scenario sets, ``(name, value)`` pairs.
+    simulator: tuple[tuple[str, Any], ...] = ()
 
 
 #: Neighbourhoods a context can be read with (see ``drake_push.sim.context_sensor``).
@@ -313,7 +360,7 @@ class _Reader:
 
     def fail(self, key: str, message: str) -> None:
         where = f"{self.source}: {key}: " if key else f"{self.source}: "
-        raise ScenarioError(where + message)
+        raise ScenarioError(where + message, key)
 
     def mapping(self, key: str, value: Any, known: dict[str, bool]) -> dict:
         if not isinstance(value, dict):
@@ -444,7 +491,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     physics = _physics_settings(r, data.get("physics") or {})
     pusher = _dataclass_from(r, "pusher", data.get("pusher") or {}, PusherSettings)
     noise = _dataclass_from(r, "noise", data.get("noise") or {}, NoiseSettings, nonnegative=True)
-    run = _dataclass_from(r, "run", data.get("run") or {}, RunSettings)
+    run = _run_settings(r, data.get("run") or {})
     context = _context_settings(r, data.get("context") or {})
 
     scenario = Scenario(
@@ -548,6 +595,32 @@ def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bo
     return cls(**values)
 
 
+def _run_settings(r: _Reader, value: Any) -> RunSettings:
+    r.mapping("run", value, {f: False for f in RunSettings.__dataclass_fields__})
+    flat = {k: v for k, v in value.items() if k != "simulator"}
+    run = _dataclass_from(r, "run", flat, RunSettings)
+    raw = r.mapping(
+        "run.simulator", value.get("simulator") or {}, dict.fromkeys(SIMULATOR_CONFIG_FIELDS, False)
+    )
+    simulator = {}  # as given: Drake applies it over the simulator as built
+    for name, raw_value in raw.items():
+        key, kind = f"run.simulator.{name}", SIMULATOR_CONFIG_FIELDS[name]
+        if kind is bool:
+            if not isinstance(raw_value, bool):
+                r.fail(key, f"must be true or false, got {raw_value!r}")
+            simulator[name] = raw_value
+        elif kind is str:
+            if not isinstance(raw_value, str):
+                r.fail(key, f"must be text, got {raw_value!r}")
+            simulator[name] = raw_value  # Drake checks the scheme's name
+        else:
+            positive = name in ("max_step_size", "accuracy")
+            simulator[name] = r.number(key, raw_value, positive=positive)
+            if simulator[name] < 0:
+                r.fail(key, f"must be >= 0, got {raw_value!r}")
+    return dataclasses.replace(run, simulator=tuple(simulator.items()))
+
+
 def _nonnegative(r: _Reader, key: str, value: Any) -> float:
     number = r.number(key, value)
     if number < 0:
@@ -558,7 +631,7 @@ def _nonnegative(r: _Reader, key: str, value: Any) -> float:
 def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     defaults = PhysicsSettings()
     r.mapping("physics", p, {f: False for f in defaults.__dataclass_fields__})
-    plant = dict(PLANT_CONFIG_DEFAULTS)
+    plant = {}  # as given: Drake applies it over our defaults (drake_push.sim.config)
     raw_plant = r.mapping(
         "physics.plant", p.get("plant") or {}, dict.fromkeys(PLANT_CONFIG_FIELDS, False)
     )
@@ -577,7 +650,7 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
             if raw not in choices:
                 r.fail(key, f"must be one of {', '.join(choices)}; got {raw!r}")
             plant[name] = raw
-    if plant["time_step"] <= 0:
+    if plant.get("time_step", PLANT_CONFIG_DEFAULTS["time_step"]) <= 0:
         r.fail("physics.plant.time_step", "must be positive: the world is a discrete plant")
     supports = p.get("supports", defaults.supports)
     if supports not in ("three_point", "uniform"):
@@ -638,12 +711,23 @@ def pose_problem(scenario: Scenario, pose: np.ndarray) -> str | None:
     return None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Reads and checks a scenario YAML file.
+#: Overrides: ``KEY=VALUE`` strings, or a mapping of dotted keys to values.
+Overrides = Iterable[str] | Mapping[str, Any]
+
+
+def load_scenario(path: str | Path, overrides: Overrides = ()) -> Scenario:
+    """Reads and checks a scenario YAML file, with ``overrides`` applied.
+
+    Args:
+        path: the YAML file.
+        overrides: dotted-key settings applied to the file's data before it
+            is checked (see :func:`parse_override`), e.g.
+            ``["noise.position=0.005", "run.max_pushes=50"]``.
 
     Raises:
-        ScenarioError: for a missing file, bad YAML, or any bad key; the
-            message names the file and the key.
+        ScenarioError: for a missing file, bad YAML, a malformed override,
+            or any bad key; the message names the file and the key (and the
+            override that set it).
     """
     path = Path(path)
     try:
@@ -654,4 +738,205 @@ def load_scenario(path: str | Path) -> Scenario:
         data = yaml.safe_load(text)
     except yaml.YAMLError as error:
         raise ScenarioError(f"{path}: not valid YAML: {error}") from None
-    return scenario_from_dict(data, source=str(path))
+    return _with_data_overrides(data, overrides, str(path))
+
+
+def with_overrides(scenario: Scenario, overrides: Overrides = (), **settings: Any) -> Scenario:
+    """``scenario`` with dotted-key settings changed, checked as a file is.
+
+    The scenario's data (:func:`scenario_data`) gets the settings and is read
+    again by :func:`scenario_from_dict`, so a bad key or value gets the
+    loader's message.
+
+    >>> s = scenario_from_dict({"name": "t", "bounds": [0, 0, 1, 1], "object": {"shape": "L"},
+    ...                         "start": [0.5, 0.5, 0], "goal": [0.5, 0.5, 1]})
+    >>> with_overrides(s, ["noise.position=0.005"]).noise.position
+    0.005
+    >>> with_overrides(s, **{"run.max_pushes": 50}).run.max_pushes
+    50
+
+    Args:
+        scenario: the scenario to start from (it is not changed).
+        overrides: ``KEY=VALUE`` strings (VALUE read as YAML), or a mapping
+            of dotted keys to Python values.
+        settings: more dotted keys and values, e.g. ``**{"noise.angle": 0.1}``.
+
+    Raises:
+        ScenarioError: for a malformed override, or a bad key or value.
+    """
+    pairs = _override_pairs(overrides, scenario.source) + list(settings.items())
+    return _with_data_overrides(scenario_data(scenario), pairs, scenario.source)
+
+
+def parse_override(text: str, source: str = "<override>") -> tuple[str, Any]:
+    """``"KEY=VALUE"`` as ``(key, value)``, the value read as YAML.
+
+    A number with an exponent that YAML 1.1 leaves as text (``1e-9``) is
+    read as the number it is meant to be.
+
+    >>> parse_override("noise.position=0.005")
+    ('noise.position', 0.005)
+    >>> parse_override("physics.plant.penetration_allowance=1e-4")
+    ('physics.plant.penetration_allowance', 0.0001)
+    >>> parse_override("planner.levels=[[0.02, 16], [0.01, 32]]")
+    ('planner.levels', [[0.02, 16], [0.01, 32]])
+
+    Raises:
+        ScenarioError: when ``text`` is not ``KEY=VALUE`` with a dotted key
+            or VALUE is not valid YAML.
+    """
+    key, equals, raw = text.partition("=")
+    key = key.strip()
+    if not equals:
+        raise ScenarioError(
+            f"{source}: override {text!r}: must be KEY=VALUE, e.g. noise.position=0.005"
+        )
+    _check_override_key(key, f"{source}: override {text!r}")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as error:
+        problem = str(error).replace("\n", " ")
+        raise ScenarioError(f"{source}: override {text!r}: VALUE is not valid YAML: {problem}") from None
+    return key, _exponents_as_numbers(value)
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Iterable[tuple[str, Any]]) -> dict:
+    """A copy of a scenario's ``data`` with each ``(dotted key, value)`` set,
+    the mappings on the way created as needed.
+
+    >>> apply_overrides({"noise": {"angle": 0.1}}, [("noise.position", 0.005), ("run.max_pushes", 5)])
+    {'noise': {'angle': 0.1, 'position': 0.005}, 'run': {'max_pushes': 5}}
+
+    Raises:
+        ScenarioError: when a key is not dotted names, or runs through a value
+            that is not a mapping.
+    """
+    data = copy.deepcopy(dict(data))
+    for key, value in overrides:
+        _check_override_key(key, f"override {key!r}")
+        *path, last = key.split(".")
+        node = data
+        for depth, name in enumerate(path):
+            child = node.get(name)
+            if child is None:
+                child = node[name] = {}
+            elif not isinstance(child, dict):
+                where = ".".join(path[: depth + 1])
+                raise ScenarioError(
+                    f"override {key!r}: {where} is a {type(child).__name__}, not a mapping of keys",
+                    where,
+                )
+            node = child
+        node[last] = value
+    return data
+
+
+def scenario_data(scenario: Scenario) -> dict[str, Any]:
+    """The scenario as the data of a file that reads back to it (what
+    :func:`with_overrides` changes). Settings are written out in full,
+    except a default planner schedule, and a one-level schedule is written
+    as ``cell_size`` and ``theta_slices``.
+
+    Note that the data describes the scenario's values, not the file it came
+    from (a scenario built with ``dataclasses.replace`` is described as it is).
+    """
+
+    def settings(value: Any) -> dict[str, Any]:
+        return {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+
+    def polygon(value: Polygon) -> list[list[float]]:
+        return np.asarray(value.vertices, dtype=float).tolist()
+
+    pushed = scenario.object
+    shape = pushed.shape if pushed.shape is not None and SHAPES.get(pushed.shape) is pushed.polygon else None
+    planner: dict[str, Any] = {"replan": scenario.planner.replan}
+    levels = scenario.planner.levels
+    if len(levels) == 1:
+        planner["cell_size"], planner["theta_slices"] = levels[0]
+    elif tuple(levels) != DEFAULT_LEVELS:
+        planner["levels"] = [list(level) for level in levels]
+    if scenario.planner.rotation_weight is not None:
+        planner["rotation_weight"] = scenario.planner.rotation_weight
+    physics = settings(scenario.physics)
+    physics["plant"] = dict(scenario.physics.plant)
+    physics["friction"] = settings(scenario.physics.friction)
+    physics["hydroelastic_modulus"] = settings(scenario.physics.hydroelastic_modulus)
+    run = settings(scenario.run)
+    run["simulator"] = dict(scenario.run.simulator)
+    return {
+        "name": scenario.name,
+        "description": scenario.description,
+        "bounds": list(scenario.bounds),
+        "object": {
+            **({"shape": shape} if shape is not None else {"polygon": polygon(pushed.polygon)}),
+            "height": pushed.height,
+            "mass": pushed.mass,
+        },
+        "obstacles": [{"name": o.name, "polygon": polygon(o.polygon)} for o in scenario.obstacles],
+        "start": np.asarray(scenario.start, dtype=float).tolist(),
+        "goal": np.asarray(scenario.goal, dtype=float).tolist(),
+        "tolerance": settings(scenario.tolerance),
+        "planner": planner,
+        "physics": physics,
+        "pusher": settings(scenario.pusher),
+        "noise": settings(scenario.noise),
+        "run": run,
+        "context": settings(scenario.context),
+    }
+
+
+def _check_override_key(key: str, where: str) -> None:
+    if not re.fullmatch(r"[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*", key):
+        raise ScenarioError(
+            f"{where}: KEY must be dotted names such as noise.position, got {key!r}"
+        )
+
+
+def _exponents_as_numbers(value: Any) -> Any:
+    """``value`` with the text YAML 1.1 makes of ``1e-9`` read as a number."""
+    if isinstance(value, str) and _looks_numeric(value):
+        return float(value)
+    if isinstance(value, list):
+        return [_exponents_as_numbers(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _exponents_as_numbers(v) for k, v in value.items()}
+    return value
+
+
+def _override_pairs(overrides: Overrides, source: str) -> list[tuple[str, Any]]:
+    if isinstance(overrides, Mapping):
+        return list(overrides.items())
+    if isinstance(overrides, str):
+        overrides = [overrides]  # one KEY=VALUE, not its characters
+    return [item if isinstance(item, tuple) else parse_override(item, source) for item in overrides]
+
+
+def _with_data_overrides(data: Any, overrides: Overrides, source: str) -> Scenario:
+    """``scenario_from_dict`` of ``data`` with ``overrides`` applied; an error
+    at an overridden key says which override set it."""
+    pairs = _override_pairs(overrides, source)
+    if not pairs or not isinstance(data, dict):
+        return scenario_from_dict(data, source=source)  # (the file's own fault first)
+    try:
+        changed = apply_overrides(data, pairs)
+    except ScenarioError as error:
+        raise ScenarioError(f"{source}: {error}", error.key) from None
+    try:
+        return scenario_from_dict(changed, source=source)
+    except ScenarioError as error:
+        culprit = _culprit(error.key, [key for key, _ in pairs])
+        if culprit is None:
+            raise
+        value = dict(pairs)[culprit]
+        raise ScenarioError(f"{error} (set by the override {culprit}={value!r})", error.key) from None
+
+
+def _culprit(key: str | None, overridden: list[str]) -> str | None:
+    """The last override at, inside or above the faulty ``key``, if any."""
+    if not key:
+        return None
+    plain = re.sub(r"\[\d+\]", "", key)  # obstacles[0].polygon -> obstacles.polygon
+    for candidate in reversed(overridden):
+        if plain == candidate or plain.startswith(candidate + ".") or candidate.startswith(plain + "."):
+            return candidate
+    return None

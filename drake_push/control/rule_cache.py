@@ -177,8 +177,10 @@ def physics_description(scenario: Scenario) -> dict[str, Any]:
         if "." in excluded:
             top, sub = excluded.split(".")
             described[top].pop(sub, None)
-    # The plant config is a tuple of (field, value) pairs: order is no physics.
-    described["physics"]["plant"] = dict(sorted(described["physics"]["plant"]))
+    # The plant config as it is applied (the project's defaults under the
+    # scenario's fields), so a default written out is the default; a mapping:
+    # order is no physics.
+    described["physics"]["plant"] = _plain(scenario.physics.plant_config)
     described["actions"] = _plain(_action_set_parameters())
     described["library_format"] = LIBRARY_FORMAT
     described["trial_model_version"] = TRIAL_MODEL_VERSION

@@ -54,12 +54,7 @@ from pydrake.geometry import (
     Sphere,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.plant import (
-    AddMultibodyPlant,
-    CoulombFriction,
-    MultibodyPlant,
-    MultibodyPlantConfig,
-)
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import (
     ModelInstanceIndex,
     PdControllerGains,
@@ -74,6 +69,7 @@ from drake_push.mechanics.supports import SupportDistribution
 from drake_push.planning.cspace import erode_convex
 from drake_push.polygon import Polygon
 from drake_push.scenario import Scenario, ScenarioError
+from drake_push.sim.config import plant_config
 
 #: Colours of the scene (Meshcat).
 PART_COLOUR = np.array([0.85, 0.45, 0.15, 1.0])
@@ -276,8 +272,8 @@ def add_world(
             ``physics.supports: uniform``.
     """
     physics = scenario.physics
+    config = plant_config(scenario)  # Drake reads physics.plant over our defaults
     try:
-        config = MultibodyPlantConfig(**physics.plant_config)
         plant, scene_graph = AddMultibodyPlant(config, builder)
     except (TypeError, ValueError, RuntimeError) as error:
         raise ScenarioError(f"{scenario.source}: physics.plant: {error}") from None
@@ -427,6 +423,13 @@ def add_world(
 def part_pose_transform(pose: np.ndarray, part_z: float) -> RigidTransform:
     """The part body's pose in the world for a planar pose ``(x, y, theta)``."""
     return RigidTransform(RollPitchYaw(0.0, 0.0, float(pose[2])), [pose[0], pose[1], part_z])
+
+
+def tilt(X_WP: RigidTransform) -> float:
+    """Angle (rad) between the part's z axis and the world's: 0 while it
+    rests flat on its supports."""
+    R_WP = X_WP.rotation().matrix()
+    return float(np.arccos(np.clip(R_WP[2, 2], -1.0, 1.0)))
 
 
 def planar_pose(X_WP: RigidTransform) -> np.ndarray:
