@@ -2,10 +2,11 @@
 
     drake-push plan SCENARIO [--json OUT.json] [--plot OUT.png]
                     [--cell-size M --theta-slices N] [--rotation-weight W]
+                    [--set KEY=VALUE ...]
     drake-push run SCENARIO [--controller handcoded|geometric|learned|context] [--seed N]
                    [--rules RULES.npz | --cache-dir DIR | --no-cache]
                    [--json OUT.json] [--html OUT.html] [--meshcat]
-                   [--max-pushes K] [--max-sim-time S]
+                   [--max-pushes K] [--max-sim-time S] [--set KEY=VALUE ...]
     drake-push rules RULES.npz
     drake-push rules --cache [--cache-dir DIR] [--clear-cache]
 
@@ -21,6 +22,13 @@ the rules this run learnt, and the cache is not used. ``rules`` lists a
 library, or (``--cache``) the cache; ``--clear-cache`` empties the cache.
 
 SCENARIO is a scenario file, or the name of one in ``scenarios/``.
+``--set KEY=VALUE`` (repeatable) changes one of its settings, a dotted key
+with a YAML value (``--set noise.position=0.005 --set
+physics.plant.time_step=0.002``), checked as the file is
+(:func:`drake_push.scenario.load_scenario`'s overrides); ``--max-pushes``,
+``--max-sim-time`` and ``--rotation-weight`` are short for
+``--set run.max_pushes=``, ``run.max_sim_time=`` and
+``planner.rotation_weight=``.
 
 Exit status: ``plan``: 0 when a path is found, 1 when there is none;
 ``run``: 0 when the part reached the goal, 1 when it did not (no path,
@@ -40,7 +48,7 @@ from pathlib import Path
 
 from drake_push.files import write_atomically
 from drake_push.planning.planner import GridTooLargeError
-from drake_push.scenario import Scenario, ScenarioError, load_scenario
+from drake_push.scenario import Scenario, ScenarioError, load_scenario, parse_override
 
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -75,6 +83,14 @@ def check_writable(path: Path | None, option: str) -> None:
         raise UsageError(f"{option} {path}: the folder {path.resolve().parent} does not exist")
 
 
+def load_with_settings(path: Path, args, sugar: dict[str, object]) -> Scenario:
+    """The scenario at ``path`` with the ``--set`` overrides, after the
+    settings of the short flags (``sugar``: dotted key to value, ``None``
+    when the flag is not given), so an explicit ``--set`` has the last word."""
+    flags = [(key, value) for key, value in sugar.items() if value is not None]
+    return load_scenario(path, flags + [parse_override(text, str(path)) for text in args.set])
+
+
 def _levels(args, scenario: Scenario):
     if args.cell_size is None and args.theta_slices is None:
         return None
@@ -97,7 +113,9 @@ def command_plan(args) -> int:
     check_writable(plot_out, "--plot")
     if args.rotation_weight is not None and not args.rotation_weight >= 0:
         raise UsageError(f"--rotation-weight must be >= 0, got {args.rotation_weight}")
-    scenario = load_scenario(path)
+    scenario = load_with_settings(
+        path, args, {"planner.rotation_weight": args.rotation_weight}
+    )
     levels = _levels(args, scenario)
 
     def progress(line: str) -> None:
@@ -105,9 +123,7 @@ def command_plan(args) -> int:
             print(f"[{scenario.name}] {line}", file=sys.stderr, flush=True)
 
     started = time.perf_counter()
-    result, planner = plan(
-        scenario, levels=levels, rotation_weight=args.rotation_weight, progress=progress
-    )
+    result, planner = plan(scenario, levels=levels, progress=progress)
     wall = time.perf_counter() - started
 
     if result.feasible:
@@ -178,7 +194,9 @@ def command_run(args) -> int:
     cache = None
     if args.controller == "context" and rules_path is None and not args.no_cache:
         cache = _rule_cache(args.cache_dir)
-    scenario = load_scenario(path)
+    scenario = load_with_settings(
+        path, args, {"run.max_pushes": args.max_pushes, "run.max_sim_time": args.max_sim_time}
+    )
 
     def progress(line: str) -> None:
         if not args.quiet:
@@ -210,8 +228,6 @@ def command_run(args) -> int:
         meshcat=meshcat,
         html=html_out,
         progress=progress,
-        max_pushes=args.max_pushes,
-        max_sim_time=args.max_sim_time,
         library=library,
     )
     error = result.final_error
@@ -385,6 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rotation-weight", type=float, help="metres of path length per radian of rotation"
     )
+    _add_set_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(handler=command_plan)
 
@@ -429,11 +446,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
     r.add_argument(
-        "--max-pushes", type=int, help="push budget (default: the scenario's run.max_pushes)"
+        "--max-pushes",
+        type=int,
+        help="push budget (default: the scenario's run.max_pushes; short for --set run.max_pushes=K)",
     )
     r.add_argument(
-        "--max-sim-time", type=float, help="simulated-time budget, s (default: run.max_sim_time)"
+        "--max-sim-time",
+        type=float,
+        help="simulated-time budget, s (default: run.max_sim_time; short for --set run.max_sim_time=S)",
     )
+    _add_set_argument(r)
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.set_defaults(handler=command_run)
 
@@ -451,6 +473,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lib.set_defaults(handler=command_rules)
     return parser
+
+
+def _add_set_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a scenario setting, a dotted key and a YAML value (e.g. noise.position=0.005, "
+        "physics.plant.time_step=0.002); repeatable, checked as the file is",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

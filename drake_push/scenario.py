@@ -238,6 +238,20 @@ class PhysicsSettings:
         defaults with the scenario's settings over them."""
         return {**PLANT_CONFIG_DEFAULTS, **dict(self.plant)}
 
+    # Equal when they build the same world: ``plant`` compares as applied,
+    # so a default written out is the default, and its order is no physics.
+    def _compared(self) -> tuple:
+        fields = (getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "plant")
+        return (tuple(sorted(self.plant_config.items())), *fields)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PhysicsSettings):
+            return NotImplemented
+        return self._compared() == other._compared()
+
+    def __hash__(self) -> int:
+        return hash(self._compared())
+
     @property
     def time_step(self) -> float:
         return float(self.plant_config["time_step"])
@@ -795,7 +809,7 @@ def parse_override(text: str, source: str = "<override>") -> tuple[str, Any]:
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError as error:
-        problem = str(error).replace("\n", " ")
+        problem = " ".join(str(error).split())  # one line
         raise ScenarioError(f"{source}: override {text!r}: VALUE is not valid YAML: {problem}") from None
     return key, _exponents_as_numbers(value)
 

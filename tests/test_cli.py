@@ -100,3 +100,74 @@ def test_plot_writes_a_png(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert out.stat().st_mode & 0o044  # readable by others, as any written file
     assert out.stat().st_size > 20_000
+
+
+# --- --set KEY=VALUE: the scenario's settings from the command line ---------------
+
+
+def test_plan_set_changes_the_scenarios_grid(tmp_path):
+    out = tmp_path / "plan.json"
+    args = ["plan", str(SCENARIOS / "corridor_turns.yaml"), "--json", str(out), "--quiet",
+            "--set", "planner.cell_size=0.01", "--set", "planner.theta_slices=32"]  # fmt: skip
+    assert main(args) == 0
+    document = json.loads(out.read_text())
+    assert document["grid"] == {"cell_size": 0.01, "theta_slices": 32}
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--set", "noise.position"], "override 'noise.position': must be KEY=VALUE"),
+        (["--set", "=1"], "KEY must be dotted names"),
+        (["--set", "noise.positoin=0.01"], "noise.positoin: unknown key (did you mean 'position'?)"),
+        (["--set", "physics.plant.time_step=-1"], "physics.plant.time_step: must be positive"),
+        (["--set", "planner.replan=sometimes"], "set by the override planner.replan='sometimes'"),
+    ],
+)
+@pytest.mark.parametrize("command", ["plan", "run"])
+def test_a_bad_set_exits_2_with_one_line(command, extra, message, capsys):
+    assert main([command, str(SCENARIOS / "corridor_turns.yaml"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and str(SCENARIOS / "corridor_turns.yaml") in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+class _Captured(Exception):
+    pass
+
+
+@pytest.fixture
+def scenario_run(monkeypatch):
+    """``drake-push run ARGS`` up to the episode: the scenario it would run."""
+    import drake_push.sim.episode
+
+    seen = {}
+
+    def run_episode(scenario, controller, seed, **options):
+        seen.update(scenario=scenario, options=options)
+        raise _Captured
+
+    monkeypatch.setattr(drake_push.sim.episode, "run_episode", run_episode)
+
+    def run(*args: str):
+        with pytest.raises(_Captured):
+            main(["run", str(SCENARIOS / "corridor_turns.yaml"), "--quiet", *args])
+        return seen["scenario"]
+
+    return run
+
+
+def test_run_set_reaches_the_episodes_scenario(scenario_run):
+    scenario = scenario_run("--set", "noise.position=0.005", "--set", "run.skip_transit=false",
+                            "--set", "physics.plant.time_step=0.002")  # fmt: skip
+    assert scenario.noise.position == 0.005 and scenario.run.skip_transit is False
+    assert scenario.physics.time_step == 0.002
+
+
+def test_the_budget_flags_are_short_for_a_set(scenario_run):
+    by_flags = scenario_run("--max-pushes", "7", "--max-sim-time", "12.5")
+    by_set = scenario_run("--set", "run.max_pushes=7", "--set", "run.max_sim_time=12.5")
+    assert by_flags.run == by_set.run
+    assert (by_flags.run.max_pushes, by_flags.run.max_sim_time) == (7, 12.5)
+    # An explicit --set has the last word over the short flag.
+    assert scenario_run("--max-pushes", "7", "--set", "run.max_pushes=9").run.max_pushes == 9

@@ -10,7 +10,17 @@ import numpy as np
 import pytest
 import yaml
 
-from drake_push.scenario import DEFAULT_LEVELS, ScenarioError, load_scenario, scenario_from_dict
+from drake_push.scenario import (
+    DEFAULT_LEVELS,
+    PLANT_CONFIG_DEFAULTS,
+    ScenarioError,
+    apply_overrides,
+    load_scenario,
+    parse_override,
+    scenario_data,
+    scenario_from_dict,
+    with_overrides,
+)
 from drake_push.shapes import SHAPES
 
 from .conftest import SCENARIO_FILES, scenario_ids
@@ -196,3 +206,179 @@ def test_touching_an_obstacle_is_allowed():
     # The object's right edge x = 0.15 touches wall_a's left edge exactly.
     scenario = scenario_from_dict(_mutate(_set(["start"], [0.05, 0.0, 0.0])))
     assert scenario.start[0] == 0.05
+
+
+# --- Overrides: one way to change a setting ---------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text, key, value",
+    [
+        ("noise.position=0.005", "noise.position", 0.005),
+        ("run.max_pushes=50", "run.max_pushes", 50),
+        ("physics.plant.time_step=0.002", "physics.plant.time_step", 0.002),
+        ("context.neighbourhood=full", "context.neighbourhood", "full"),
+        ("run.skip_transit=false", "run.skip_transit", False),
+        ("start=[0.1, 0.2, 0]", "start", [0.1, 0.2, 0]),
+        # YAML 1.1 reads 1e-9 as text; an override means the number.
+        ("physics.plant.penetration_allowance=1e-4", "physics.plant.penetration_allowance", 1e-4),
+        ("planner.levels=[[0.02, 16], [1e-2, 32]]", "planner.levels", [[0.02, 16], [0.01, 32]]),
+        (" noise.angle = 0.1", "noise.angle", 0.1),
+        ("description=a = b", "description", "a = b"),
+    ],
+)
+def test_an_override_is_a_dotted_key_and_a_yaml_value(text, key, value):
+    parsed_key, parsed = parse_override(text)
+    assert parsed_key == key
+    assert parsed == value and type(parsed) is type(value)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("noise.position", "must be KEY=VALUE"),
+        ("=0.005", "KEY must be dotted names"),
+        ("noise..position=1", "KEY must be dotted names"),
+        (".noise=1", "KEY must be dotted names"),
+        ("noise.position=[1", "VALUE is not valid YAML"),
+    ],
+)
+def test_a_malformed_override_is_one_clear_error(text, message):
+    with pytest.raises(ScenarioError, match=message) as error:
+        load_scenario(SCENARIO_FILES[0], [text])
+    assert str(SCENARIO_FILES[0]) in str(error.value) and repr(text) in str(error.value)
+    assert len(str(error.value).splitlines()) == 1
+
+
+def test_overrides_create_the_mappings_on_their_way_and_leave_the_data_alone():
+    data = {"noise": {"angle": 0.1}, "physics": None}
+    changed = apply_overrides(data, [("noise.position", 0.005), ("physics.plant.time_step", 0.002)])
+    assert changed == {
+        "noise": {"angle": 0.1, "position": 0.005},
+        "physics": {"plant": {"time_step": 0.002}},
+    }
+    assert data == {"noise": {"angle": 0.1}, "physics": None}
+    with pytest.raises(ScenarioError, match="bounds is a list, not a mapping"):
+        apply_overrides({"bounds": [0, 0, 1, 1]}, [("bounds.xmin", 0.1)])
+
+
+def test_load_scenario_applies_overrides_with_the_files_checks():
+    path = SCENARIO_FILES[0]
+    scenario = load_scenario(
+        path,
+        ["noise.position=0.005", "run.max_pushes=50", "physics.plant.time_step=0.002",
+         "context.neighbourhood=full"],
+    )  # fmt: skip
+    assert scenario.noise.position == 0.005 and scenario.run.max_pushes == 50
+    assert scenario.physics.time_step == 0.002 and scenario.context.neighbourhood == "full"
+    assert scenario.source == str(path)
+    plain = load_scenario(path)
+    assert (scenario.name, scenario.bounds, scenario.pusher) == (plain.name, plain.bounds, plain.pusher)
+    # The later override of a key wins, as a later line of a file would.
+    assert load_scenario(path, ["run.max_pushes=5", "run.max_pushes=7"]).run.max_pushes == 7
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("noise.positoin=0.01", r"noise\.positoin: unknown key \(did you mean 'position'\?\)"),
+        ("noise.position=-1", r"noise\.position: must be >= 0"),
+        ("physics.plant.timestep=0.01", r"physics\.plant\.timestep: unknown key"),
+        ("physics.plant.contact_model=soft", r"physics\.plant\.contact_model: must be one of"),
+        ("run.max_pushes=0", r"run\.max_pushes: must be an integer >= 1"),
+        ("context.neighbourhood=fuller", r"context\.neighbourhood: must be one of"),
+        ("start=[9, 9, 0]", r"start: pose \[9\.0, 9\.0, 0\.0\] puts the object off the table"),
+        ("colour=red", r"colour: unknown key"),
+    ],
+)
+def test_a_bad_override_gets_the_loaders_message_and_says_it_was_an_override(override, key):
+    path = SCENARIO_FILES[0]
+    with pytest.raises(ScenarioError, match=rf"^{path}: {key}.*\(set by the override ") as error:
+        load_scenario(path, [override])
+    assert override.split("=")[0] in str(error.value)
+    assert len(str(error.value).splitlines()) == 1
+
+
+def test_a_files_own_fault_is_not_blamed_on_an_override(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    data = {**copy.deepcopy(VALID), "noise": {"position": -1}}
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ScenarioError, match=r"noise\.position: must be >= 0, got -1$"):
+        load_scenario(bad, ["run.max_pushes=5"])
+
+
+@pytest.mark.parametrize("path", SCENARIO_FILES, ids=scenario_ids(SCENARIO_FILES))
+def test_a_scenarios_data_reads_back_to_the_same_scenario(path):
+    scenario = load_scenario(path)
+    again = scenario_from_dict(scenario_data(scenario), source=scenario.source)
+    for name in ("name", "description", "bounds", "tolerance", "planner", "physics", "pusher",
+                 "noise", "run", "context", "source"):  # fmt: skip
+        assert getattr(again, name) == getattr(scenario, name), name
+    np.testing.assert_array_equal(again.start, scenario.start)
+    np.testing.assert_array_equal(again.goal, scenario.goal)
+    assert again.object.shape == scenario.object.shape
+    np.testing.assert_array_equal(again.part.vertices, scenario.part.vertices)
+    assert [o.name for o in again.obstacles] == [o.name for o in scenario.obstacles]
+    for a, b in zip(again.obstacles, scenario.obstacles):
+        np.testing.assert_array_equal(a.polygon.vertices, b.polygon.vertices)
+
+
+def test_with_overrides_changes_a_loaded_scenario_and_only_what_it_names():
+    scenario = load_scenario(SCENARIO_FILES[0])
+    changed = with_overrides(scenario, ["noise.position=0.005"], **{"run.max_pushes": 50})
+    assert changed.noise.position == 0.005 and changed.run.max_pushes == 50
+    assert changed.noise.direction == scenario.noise.direction
+    assert changed.physics == scenario.physics and changed.context == scenario.context
+    assert scenario.noise.position != 0.005  # a new value; the old one is untouched
+    assert with_overrides(scenario, {"planner.replan": "continual"}).planner.replan == "continual"
+    one_level = with_overrides(scenario, ["planner.cell_size=0.01", "planner.theta_slices=32"])
+    assert one_level.planner.levels == ((0.01, 32),)
+    assert with_overrides(one_level, ["planner.cell_size=0.005"]).planner.levels == ((0.005, 32),)
+    with pytest.raises(ScenarioError, match=r"noise\.positoin: unknown key.*set by the override"):
+        with_overrides(scenario, **{"noise.positoin": 0.005})
+
+
+def test_physics_plant_keeps_what_the_file_gives_and_reads_the_defaults_under_it():
+    scenario = scenario_from_dict(copy.deepcopy(VALID))
+    assert scenario.physics.plant == ()
+    assert scenario.physics.plant_config == PLANT_CONFIG_DEFAULTS
+    assert scenario.physics.time_step == 0.005
+    data = {**copy.deepcopy(VALID), "physics": {"plant": {"penetration_allowance": 0.002,
+                                                          "time_step": 0.002}}}  # fmt: skip
+    scenario = scenario_from_dict(data)
+    assert scenario.physics.plant == (("penetration_allowance", 0.002), ("time_step", 0.002))
+    assert scenario.physics.plant_config == {**PLANT_CONFIG_DEFAULTS, "time_step": 0.002,
+                                             "penetration_allowance": 0.002}  # fmt: skip
+    assert scenario.physics.time_step == 0.002
+
+
+@pytest.mark.parametrize(
+    "simulator, message",
+    [
+        ({"accuracy": 0}, r"run\.simulator\.accuracy: must be positive"),
+        ({"use_error_control": 1}, r"run\.simulator\.use_error_control: must be true or false"),
+        ({"integration_scheme": 3}, r"run\.simulator\.integration_scheme: must be text"),
+        ({"max_step": 0.1}, r"run\.simulator\.max_step: unknown key"),
+    ],
+)
+def test_a_bad_simulator_setting_names_its_key(simulator, message):
+    data = {**copy.deepcopy(VALID), "run": {"simulator": simulator}}
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict(data, "bad.yaml")
+
+
+def test_the_simulator_settings_are_kept_as_given():
+    assert scenario_from_dict(copy.deepcopy(VALID)).run.simulator == ()
+    data = {**copy.deepcopy(VALID), "run": {"max_pushes": 3, "simulator": {"accuracy": 1e-3}}}
+    run = scenario_from_dict(data).run
+    assert run.simulator == (("accuracy", 0.001),) and run.max_pushes == 3
+
+
+def test_physics_with_a_default_written_out_is_the_default_physics():
+    plain = scenario_from_dict(copy.deepcopy(VALID)).physics
+    stated = {**copy.deepcopy(VALID), "physics": {"plant": {"contact_model": "hydroelastic",
+                                                            "time_step": 0.005}}}  # fmt: skip
+    assert scenario_from_dict(stated).physics == plain
+    assert hash(scenario_from_dict(stated).physics) == hash(plain)
+    other = {**copy.deepcopy(VALID), "physics": {"plant": {"time_step": 0.002}}}
+    assert scenario_from_dict(other).physics != plain

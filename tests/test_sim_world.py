@@ -14,15 +14,30 @@ import copy
 import numpy as np
 import pytest
 import yaml
-from pydrake.math import RotationMatrix
-from pydrake.multibody.plant import CalcContactFrictionFromSurfaceProperties, ContactModel
+from pydrake.geometry import HydroelasticContactRepresentation
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import (
+    CalcContactFrictionFromSurfaceProperties,
+    ContactModel,
+    DiscreteContactApproximation,
+    MultibodyPlantConfig,
+)
 from pydrake.multibody.tree import CalcSpatialInertia, SpatialInertia
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ExtractSimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.primitives import ConstantVectorSource
 from shapely.geometry import Polygon as ShapelyPolygon
 
 from drake_push.polygon import Polygon, rotation
-from drake_push.scenario import Scenario, ScenarioError, scenario_from_dict
+from drake_push.scenario import (
+    _PLANT_CHOICES,
+    PLANT_CONFIG_FIELDS,
+    SIMULATOR_CONFIG_FIELDS,
+    Scenario,
+    ScenarioError,
+    scenario_from_dict,
+)
+from drake_push.sim.config import apply_simulator_config, plant_config
 from drake_push.sim.diagram import make_diagram, sample_feet
 from drake_push.sim.world import (
     START_CLEARANCE,
@@ -30,6 +45,7 @@ from drake_push.sim.world import (
     part_pose_transform,
     planar_pose,
     prism_inertia,
+    tilt,
 )
 
 from .conftest import ROOT
@@ -408,3 +424,85 @@ def test_the_friction_error_names_the_file():
     )
     with pytest.raises(ScenarioError, match="corridor_turns_variant.yaml"):
         build_world(scenario)
+
+
+# --- physics.plant and run.simulator: Drake's structs, applied by Drake ------------
+
+
+def test_the_plant_fields_the_loader_accepts_are_drakes_with_drakes_types():
+    """A field added to (or removed from) MultibodyPlantConfig is noticed."""
+    drake_fields = [f.name for f in MultibodyPlantConfig.__fields__]
+    assert set(PLANT_CONFIG_FIELDS) == set(drake_fields)
+    defaults = MultibodyPlantConfig()
+    for name, kind in PLANT_CONFIG_FIELDS.items():
+        assert type(getattr(defaults, name)) is kind, name
+    assert set(SIMULATOR_CONFIG_FIELDS) == {f.name for f in SimulatorConfig.__fields__}
+    for name, kind in SIMULATOR_CONFIG_FIELDS.items():
+        assert type(getattr(SimulatorConfig(), name)) is kind, name
+
+
+def test_the_built_plant_has_the_projects_settings():
+    scenario = scenario_variant("l_shape_free_a")
+    assert scenario.physics.plant == ()  # the file sets none
+    config = plant_config(scenario)
+    assert config.time_step == 0.005
+    assert config.discrete_contact_approximation == "lagged"
+    assert config.contact_model == "hydroelastic"
+    # The rest are Drake's own defaults, not copies of them.
+    for name in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold",
+                 "contact_surface_representation", "adjacent_bodies_collision_filters",
+                 "use_sampled_output_ports"):  # fmt: skip
+        assert getattr(config, name) == getattr(MultibodyPlantConfig(), name), name
+    builder = DiagramBuilder()
+    world = add_world(builder, scenario, sample_feet(scenario, 0))
+    plant = world.plant
+    assert plant.time_step() == 0.005
+    assert plant.get_contact_model() == ContactModel.kHydroelastic
+    assert plant.get_discrete_contact_approximation() == DiscreteContactApproximation.kLagged
+    assert plant.get_contact_surface_representation() == HydroelasticContactRepresentation.kPolygon
+
+
+def test_the_scenarios_plant_fields_go_over_the_defaults():
+    scenario = scenario_variant(
+        "l_shape_free_a", physics={"plant": {"time_step": 0.002, "penetration_allowance": 0.002}}
+    )
+    config = plant_config(scenario)
+    assert (config.time_step, config.penetration_allowance) == (0.002, 0.002)
+    assert config.contact_model == "hydroelastic"
+    world = add_world(DiagramBuilder(), scenario, sample_feet(scenario, 0))
+    assert world.plant.time_step() == 0.002
+
+
+@pytest.mark.parametrize(
+    "name, value", [(name, value) for name, values in _PLANT_CHOICES.items() for value in values]
+)
+def test_drake_accepts_every_text_value_the_loader_accepts(name, value):
+    scenario = scenario_variant("l_shape_free_a", physics={"plant": {name: value}})
+    assert getattr(plant_config(scenario), name) == value
+
+
+def test_a_simulator_without_settings_is_left_as_built_and_settings_are_applied():
+    scenario = scenario_variant("l_shape_free_a")
+    simulator = Simulator(ConstantVectorSource([1.0]))
+    before = ExtractSimulatorConfig(simulator)
+    apply_simulator_config(simulator, scenario)
+    assert repr(ExtractSimulatorConfig(simulator)) == repr(before)
+    changed = scenario_variant(
+        "l_shape_free_a", run={"simulator": {"target_realtime_rate": 2.0, "accuracy": 1e-3}}
+    )
+    apply_simulator_config(simulator, changed)
+    after = ExtractSimulatorConfig(simulator)
+    assert (after.target_realtime_rate, after.accuracy) == (2.0, 1e-3)
+    assert after.integration_scheme == before.integration_scheme
+
+
+def test_drake_refuses_an_unknown_integration_scheme_naming_the_key():
+    scenario = scenario_variant("l_shape_free_a", run={"simulator": {"integration_scheme": "magic"}})
+    with pytest.raises(ScenarioError, match=r"run\.simulator: .*magic"):
+        apply_simulator_config(Simulator(ConstantVectorSource([1.0])), scenario)
+
+
+def test_the_tilt_of_a_pose_is_the_angle_of_its_z_axis():
+    assert tilt(part_pose_transform(np.array([0.1, 0.2, 1.0]), 0.01)) == 0.0
+    X_WP = RigidTransform(RollPitchYaw(0.1, 0.0, 0.5), [0.0, 0.0, 0.0])
+    assert tilt(X_WP) == pytest.approx(0.1)
