@@ -45,9 +45,10 @@ import numpy as np
 from drake_push.control.actions import Action, ActionSet, ForwardTable
 from drake_push.control.controllers import LearnedController, wanted_motion
 from drake_push.files import write_atomically
-from drake_push.planning.cspace import Grid
+from drake_push.planning.cspace import CSpace, Grid, build_cspace, make_grid
 from drake_push.planning.types import Segment
 from drake_push.polygon import Polygon
+from drake_push.scenario import Scenario
 
 #: The six orthogonal neighbours of a cell, in the order of the context's bits.
 ORTHOGONAL_NEIGHBOURS = np.array(
@@ -440,8 +441,26 @@ def progress_gain(table: ForwardTable, wanted: np.ndarray, rotation_weight: floa
     return float(1.0 - residual.min() / baseline)
 
 
+def context_cspace(scenario: Scenario) -> CSpace:
+    """The C-space the local context is read on: the scenario's part,
+    obstacles and table on the ``context`` settings' grid (``cell_size``,
+    ``theta_slices``), anchored at the goal so the goal is a cell centre.
+
+    This is the grid the episode's context sensor reads and rules are
+    learnt for, and what a notebook draws.
+    """
+    settings = scenario.context
+    return build_cspace(
+        scenario.part,
+        [o.polygon for o in scenario.obstacles],
+        scenario.bounds,
+        make_grid(scenario.bounds, settings.cell_size, settings.theta_slices, scenario.goal),
+    )
+
+
 __all__ = [
     "FREE_CONTEXT",
+    "context_cspace",
     "FULL_NEIGHBOURS",
     "NEIGHBOURHOODS",
     "ORTHOGONAL_NEIGHBOURS",
