@@ -44,34 +44,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
-import numpy as np
-import yaml
+from common import load, load_variant, log, scenario_path, variant_file
+from common import median as _median
 
-ROOT = Path(__file__).resolve().parents[1]
 TASKS = ("wall_slide", "gap_turn", "peg_in_hole", "peg_in_hole_seated", "corner_trap")
 CONTROLLERS = ("handcoded", "geometric", "learned", "context")
 
 
-def log(message: str) -> None:
-    print(f"[bench_context {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-
-def load() -> str:
-    return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
-
-
-def scenario_path(name: str) -> Path:
-    return ROOT / "scenarios" / f"{name}.yaml"
-
-
-def median(values, fmt: str = "{:.0f}") -> str:
-    return fmt.format(float(np.median(values))) if len(values) else "-"
+#: The tables' medians: counts and seconds, to the unit.
+median = partial(_median, fmt="{:.0f}")
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -145,28 +132,17 @@ def bench_table(seeds: int, workers: int) -> dict:
     )  # fmt: skip
 
 
-def with_settings(name: str, folder: Path, section: str, **settings) -> Path:
-    """A copy of scenario ``name`` in ``folder`` with ``section`` updated."""
-    data = yaml.safe_load(scenario_path(name).read_text())
-    data[section] = {**data.get(section, {}), **settings}
-    target = folder / f"{name}.yaml"
-    target.write_text(yaml.safe_dump(data))
-    return target
-
-
 def bench_neighbourhoods(seeds: int, workers: int) -> dict:
     from drake_push.sim.episode import run_episodes
 
     tasks = ("peg_in_hole_seated", "corner_trap")
     kinds = ("orthogonal", "deep", "full")
     log(f"neighbourhoods: {len(tasks)} tasks x {len(kinds)} x {seeds} seeds; {load()}")
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as folder:
         jobs, labels = [], []
         for kind in kinds:
-            folder = Path(tmp) / kind
-            folder.mkdir()
             for task in tasks:
-                path = with_settings(task, folder, "context", neighbourhood=kind)
+                path = variant_file(task, Path(folder), {"context.neighbourhood": kind})
                 for seed in range(seeds):
                     jobs.append((path, "context", seed))
                     labels.append((task, f"context, {kind}"))
@@ -183,17 +159,15 @@ def bench_variants(seeds: int, workers: int) -> dict:
     tasks = ("gap_turn", "peg_in_hole_seated", "corner_trap")
     variants = {
         "default (1 cm, 32 slices, 1 sector)": {},
-        "4 orientation sectors": {"orientation_sectors": 4},
-        "5 mm / 64-slice context grid": {"cell_size": 0.005, "theta_slices": 64},
+        "4 orientation sectors": {"context.orientation_sectors": 4},
+        "5 mm / 64-slice context grid": {"context.cell_size": 0.005, "context.theta_slices": 64},
     }
     log(f"variants: {len(tasks)} tasks x {len(variants)} x {seeds} seeds; {load()}")
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as folder:
         jobs, labels = [], []
-        for index, (label, settings) in enumerate(variants.items()):
-            folder = Path(tmp) / str(index)
-            folder.mkdir()
+        for label, settings in variants.items():
             for task in tasks:
-                path = with_settings(task, folder, "context", **settings)
+                path = variant_file(task, Path(folder), settings)
                 for seed in range(seeds):
                     jobs.append((path, "context", seed))
                     labels.append((task, f"context, {label}"))
@@ -208,13 +182,11 @@ def bench_replan(seeds: int, workers: int) -> dict:
     from drake_push.sim.episode import run_episodes
 
     log(f"replan: {len(TASKS)} tasks x tube/continual x {seeds} seeds; {load()}")
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as folder:
         jobs, labels = [], []
         for mode in ("tube", "continual"):
-            folder = Path(tmp) / mode
-            folder.mkdir()
             for task in TASKS:
-                path = with_settings(task, folder, "planner", replan=mode)
+                path = variant_file(task, Path(folder), {"planner.replan": mode})
                 for seed in range(seeds):
                     jobs.append((path, "context", seed))
                     labels.append((task, f"context, {mode}"))
@@ -228,12 +200,11 @@ def bench_replan(seeds: int, workers: int) -> dict:
 
 
 def bench_library(seed: int) -> dict:
-    from drake_push.scenario import load_scenario
     from drake_push.sim.episode import run_episode
 
     log(f"library: wall_slide then gap_turn, seed {seed}; {load()}")
-    first = run_episode(load_scenario(scenario_path("wall_slide")), "context", seed)
-    gap = load_scenario(scenario_path("gap_turn"))
+    first = run_episode(load_variant("wall_slide"), "context", seed)
+    gap = load_variant("gap_turn")
     carried = run_episode(gap, "context", seed, library=first.rule_library)
     fresh = run_episode(gap, "context", seed)
     known = {str(r.key) for r in first.rule_library.rules}
@@ -270,7 +241,7 @@ def main() -> None:
     from importlib.metadata import version
 
     print(f"## Local context benchmark\n\ndrake {version('drake')}, "
-          f"{os.cpu_count()} cores, {load()}, command: `python benchmarks/bench_context.py "
+          f"{load()}, command: `python benchmarks/bench_context.py "
           f"{' '.join(sys.argv[1:])}`")  # fmt: skip
     figures = {}
     if "table" in parts:

@@ -17,9 +17,9 @@ Run:
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from common import best_time
 
 from drake_push.control import (
     GeometricController,
@@ -61,16 +61,6 @@ def random_pushes(polygon: Polygon, count: int, rng: np.random.Generator):
         [c * normal[:, 0] - s * normal[:, 1], s * normal[:, 0] + c * normal[:, 1]], 1
     )
     return point, normal, 0.01 * velocity
-
-
-def best_time(fn, repeats: int = 5) -> float:
-    fn()  # compile / warm up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def bench_predictions(count: int = 100_000) -> None:

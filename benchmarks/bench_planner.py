@@ -71,10 +71,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from common import ROOT as REPO
+from common import log, run_from_this_tree
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+run_from_this_tree()
 
 from drake_push.planning.collision import CollisionChecker, densify  # noqa: E402
 from drake_push.planning.planner import GridPlanner, PlanResult, plan, wrap_angle  # noqa: E402
@@ -85,10 +85,6 @@ MOTION_STEP_M = 1e-3
 #: Targets.
 REPLAN_TARGET_S = 1e-3
 INFEASIBLE_TARGET_S = 0.5
-
-
-def log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
 
 
 # ---------------------------------------------------------------- our planner

@@ -61,18 +61,16 @@ import os
 import platform
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from common import ROOT as REPO
+from common import load, load_variant, log, median, run_from_this_tree, scenario_path, variant_file
 
-REPO = Path(__file__).resolve().parents[1]
-for folder in (REPO, REPO / "benchmarks"):
-    if str(folder) not in sys.path:
-        sys.path.insert(0, str(folder))
+run_from_this_tree()
 
 from bench_mechanics import YU_2016  # noqa: E402
 
@@ -94,24 +92,6 @@ YU_SPEED = 0.02
 YU_PUSH_HEIGHT = 0.002
 
 
-def log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
-
-
-def load() -> str:
-    one, five, _ = os.getloadavg()
-    return f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} cores"
-
-
-def median(values, fmt: str = "{:.1f}") -> str:
-    values = [v for v in values if v is not None and math.isfinite(v)]
-    return fmt.format(statistics.median(values)) if values else "-"
-
-
-def scenario_path(name: str) -> Path:
-    return REPO / "scenarios" / f"{name}.yaml"
-
-
 # ------------------------------------------------------------- Yu et al. 2016
 
 
@@ -129,7 +109,7 @@ def yu_drake(time_step: float, checks: bool = True) -> dict:
     )
 
     from drake_push.scenario import scenario_from_dict
-    from drake_push.sim.world import add_world, part_pose_transform, planar_pose
+    from drake_push.sim.world import add_world, planar_pose, tilt
 
     h, r = YU_SIDE / 2, YU_PUSHER_RADIUS
     scenario = scenario_from_dict(
@@ -167,9 +147,7 @@ def yu_drake(time_step: float, checks: bool = True) -> dict:
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     plant_context = world.plant.GetMyMutableContextFromRoot(context)
-    world.plant.SetFreeBodyPose(
-        plant_context, world.part_body, part_pose_transform(np.zeros(3), world.part_z + 1e-5)
-    )
+    world.plant.SetFreeBodyPose(plant_context, world.part_body, world.start_transform(np.zeros(3)))
     world.plant.SetPositions(plant_context, world.pusher, x0)
     build_s = time.perf_counter() - started
     heights, tilts, hydro, point = [], [], 0, 0
@@ -180,7 +158,7 @@ def yu_drake(time_step: float, checks: bool = True) -> dict:
             return EventStatus.Succeeded()
         X = world.plant.EvalBodyPoseInWorld(plant_context, world.part_body)
         heights.append(X.translation()[2] - world.part_z)
-        tilts.append(math.degrees(math.acos(min(1.0, X.rotation().matrix()[2, 2]))))
+        tilts.append(math.degrees(tilt(X)))
         contacts = world.plant.get_contact_results_output_port().Eval(plant_context)
         hydro = max(hydro, contacts.num_hydroelastic_contacts())
         point = max(point, contacts.num_point_pair_contacts())
@@ -293,10 +271,9 @@ def bench_speed(seeds: int) -> dict:
     from pydrake.geometry import Meshcat
 
     from drake_push.control.factory import make_controller
-    from drake_push.scenario import load_scenario
     from drake_push.sim.episode import run_episode
 
-    scenario = load_scenario(scenario_path("l_shape_free_a"))
+    scenario = load_variant("l_shape_free_a")
     log("speed: warm-up (learned controller's table, a Meshcat)")
     make_controller("learned", scenario.part, scenario.physics.friction.pusher_part)
     Meshcat()
@@ -462,18 +439,13 @@ def bench_success(seeds: int, workers: int) -> dict:
 def bench_time_step(seeds: int, workers: int) -> dict:
     """The learned controller's L-task episodes at plant steps of 5 and 10 ms
     (the same seeds, so the same feet and noise draws)."""
-    import yaml
-
     from drake_push.sim.episode import run_episodes
 
     folder = Path(tempfile.mkdtemp(prefix="bench_sim_dt_"))
     jobs, keys = [], []
     for task in L_TASKS:
-        data = yaml.safe_load(scenario_path(task).read_text())
         for dt in (0.005, 0.01):
-            data.setdefault("physics", {})["plant"] = {"time_step": dt}
-            path = folder / f"{task}_{dt * 1000:g}ms.yaml"
-            path.write_text(yaml.safe_dump(data))
+            path = variant_file(task, folder, {"physics.plant.time_step": dt})
             for seed in range(seeds):
                 jobs.append((path, "learned", seed))
                 keys.append((task, dt))

@@ -50,9 +50,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-import yaml
+from common import ROOT, load, log, variant_file
 
-ROOT = Path(__file__).resolve().parents[1]
 QUALITY = (
     ("l_shape_free_a", "learned"),
     ("l_shape_free_b", "learned"),
@@ -63,14 +62,6 @@ QUALITY = (
     ("peg_in_hole_seated", "context"),
     ("wall_slide", "learned"),
 )
-
-
-def log(message: str) -> None:
-    print(f"[bench_speed {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-
-def load() -> str:
-    return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def baseline_tree(commit: str, given: str | None) -> Path:
@@ -199,20 +190,6 @@ def part_free(base: Path, new: Path, seeds: int, work: Path) -> dict:
     return rows
 
 
-def variant_file(work: Path, name: str, changes: dict) -> Path:
-    """The scenario ``name`` with ``changes`` merged into its YAML."""
-    data = yaml.safe_load((ROOT / "scenarios" / f"{name}.yaml").read_text())
-    for key, value in changes.items():
-        section = data
-        *parents, leaf = key.split(".")
-        for parent in parents:
-            section = section.setdefault(parent, {})
-        section[leaf] = value
-    path = work / f"{name}_{abs(hash(json.dumps(changes, sort_keys=True)))}.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 def part_ablation(base: Path, new: Path, seeds: int, work: Path) -> dict:
     variants = {
         "new, as is": {},
@@ -225,7 +202,7 @@ def part_ablation(base: Path, new: Path, seeds: int, work: Path) -> dict:
     for seed in range(seeds):
         rows["baseline"].append(episode(base, "l_shape_free_a", "learned", seed, work))
         for label, changes in variants.items():
-            path = variant_file(work, "l_shape_free_a", changes)
+            path = variant_file("l_shape_free_a", work, changes)
             rows[label].append(episode(new, path, "learned", seed, work))
         log(f"ablation seed {seed} done")
     print(f"\n### Ablation: free-space L episode, whole processes ({load()})\n")

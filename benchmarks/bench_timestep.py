@@ -70,11 +70,10 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
+from common import ROOT, load, log
 
-ROOT = Path(__file__).resolve().parents[1]
 STEPS = (0.002, 0.005, 0.010, 0.020)
 #: The episodes' push length (m) and the executor's travel speed (m/s).
 PUSH_LENGTH = 0.02
@@ -92,14 +91,6 @@ GAP = 0.001
 #: to compare with.
 FLOOR_MM = 0.5
 FLOOR_DEG = 0.5
-
-
-def log(message: str) -> None:
-    print(f"[bench_timestep {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-
-def load() -> str:
-    return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 # --- situations -------------------------------------------------------------
@@ -293,12 +284,13 @@ class Watch:
     def __call__(self, root):
         from pydrake.systems.framework import EventStatus
 
+        from drake_push.sim.world import tilt
+
         tw, world = self.tw, self.tw.world
         plant = world.plant
         pc = plant.GetMyContextFromRoot(root)
         X = plant.EvalBodyPoseInWorld(pc, world.part_body)
-        R = X.rotation().matrix()
-        self.tilt = max(self.tilt, math.degrees(math.acos(min(1.0, max(-1.0, R[2, 2])))))
+        self.tilt = max(self.tilt, math.degrees(tilt(X)))
         self.z.append(X.translation()[2])
         q = plant.GetPositions(pc, world.pusher)
         desired = tw.pusher_source.get_output_port().Eval(
@@ -315,7 +307,6 @@ def free_tracking(tw, start, end, z: float = 0.002) -> dict:
     part, which stays at its scenario start) at the travel speed, then
     holding: its largest lag while moving and its error 0.1 s after the stop
     and its largest overshoot past the end (mm)."""
-    from drake_push.sim.world import START_CLEARANCE, part_pose_transform
 
     world, plant, context = tw.world, tw.world.plant, tw.context
     tw.diagram.SetDefaultContext(context)
@@ -323,7 +314,7 @@ def free_tracking(tw, start, end, z: float = 0.002) -> dict:
     pc = plant.GetMyMutableContextFromRoot(context)
     plant.SetFreeBodyPose(
         pc, world.part_body,
-        part_pose_transform(tw.scenario.start, world.part_z + START_CLEARANCE),
+        world.start_transform(tw.scenario.start),
     )  # fmt: skip
     start, end = np.asarray(start, float), np.asarray(end, float)
     length = float(np.linalg.norm(end - start))
@@ -333,7 +324,7 @@ def free_tracking(tw, start, end, z: float = 0.002) -> dict:
     set_pusher_motion(tw, context, start, z, u, TRAVEL_SPEED, duration)
     lag, after, overshoot = 0.0, 0.0, 0.0
     tw.simulator.Initialize()
-    dt = dict(tw.scenario.physics.plant)["time_step"]  # the trial world's step
+    dt = tw.scenario.physics.time_step  # the trial world's step
     t = 0.0
     while t < duration + 0.1 - 1e-9:
         t = min(t + dt, duration + 0.1)
@@ -355,12 +346,11 @@ def at_rest(tw, samples: int, pose, duration: float = 0.5) -> dict:
     10 um above its feet's contact, as a trial does), its largest tilt, and
     its height range over the last 0.25 s (a part that rocks or bounces on
     its feet shows there)."""
-    from drake_push.sim.world import START_CLEARANCE, part_pose_transform
 
     world, plant, context = tw.world, tw.world.plant, tw.context
     watch = Watch(tw)
     tw.simulator.set_monitor(watch)
-    dt = dict(tw.scenario.physics.plant)["time_step"]
+    dt = tw.scenario.physics.time_step
     drop, tilt, late = [], [], []
     for s in range(samples):
         tw.diagram.SetDefaultContext(context)
@@ -369,7 +359,7 @@ def at_rest(tw, samples: int, pose, duration: float = 0.5) -> dict:
             world.set_active_feet(context, s % len(world.feet_sets), 0)
         pc = plant.GetMyMutableContextFromRoot(context)
         plant.SetFreeBodyPose(pc, world.part_body,
-                              part_pose_transform(np.asarray(pose), world.part_z + START_CLEARANCE))  # fmt: skip
+                              world.start_transform(np.asarray(pose)))  # fmt: skip
         far = np.array([tw.scenario.bounds[0] + 0.01, tw.scenario.bounds[1] + 0.01])
         plant.SetPositions(pc, world.pusher, [far[0], far[1], 0.002])
         set_pusher_motion(tw, context, far, 0.002, np.array([1.0, 0.0]), 0.0, 1.0)

@@ -40,18 +40,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import ROOT, load, log
 
-ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "data" / "trials_9415d43.json"
 KEY = 11  # the direction errors' stream, as a rule's context would pick
-
-
-def log(message: str) -> None:
-    print(f"[bench_trials {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-
-def load() -> str:
-    return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def measure(name: str, options: dict) -> dict:
@@ -112,7 +104,7 @@ def components(name: str = "wall_slide") -> dict:
 
     from drake_push import load_scenario
     from drake_push.sim.trials import TrialWorld
-    from drake_push.sim.world import part_pose_transform
+    from drake_push.sim.world import START_CLEARANCE, part_pose_transform  # (9415d43 has both)
 
     scenario = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
     world = TrialWorld(scenario, 2, 0, 0.002, workers=0, cpp_pusher=False, feet_contexts=False)
@@ -144,7 +136,7 @@ def components(name: str = "wall_slide") -> dict:
         def f():
             reset()
             plant.SetFreeBodyPose(plant.GetMyMutableContextFromRoot(context), world.world.part_body,
-                                  part_pose_transform([0.2, 0.15, 0.0], world.world.part_z + 1e-5))  # fmt: skip
+                                  part_pose_transform([0.2, 0.15, 0.0], world.world.part_z + START_CLEARANCE))  # fmt: skip
             world.simulator.Initialize()
             world.simulator.AdvanceTo(0.01)
 

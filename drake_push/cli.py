@@ -113,9 +113,7 @@ def command_plan(args) -> int:
     check_writable(plot_out, "--plot")
     if args.rotation_weight is not None and not args.rotation_weight >= 0:
         raise UsageError(f"--rotation-weight must be >= 0, got {args.rotation_weight}")
-    scenario = load_with_settings(
-        path, args, {"planner.rotation_weight": args.rotation_weight}
-    )
+    scenario = load_with_settings(path, args, {"planner.rotation_weight": args.rotation_weight})
     levels = _levels(args, scenario)
 
     def progress(line: str) -> None:

@@ -810,7 +810,9 @@ def parse_override(text: str, source: str = "<override>") -> tuple[str, Any]:
         value = yaml.safe_load(raw)
     except yaml.YAMLError as error:
         problem = " ".join(str(error).split())  # one line
-        raise ScenarioError(f"{source}: override {text!r}: VALUE is not valid YAML: {problem}") from None
+        raise ScenarioError(
+            f"{source}: override {text!r}: VALUE is not valid YAML: {problem}"
+        ) from None
     return key, _exponents_as_numbers(value)
 
 
@@ -862,7 +864,11 @@ def scenario_data(scenario: Scenario) -> dict[str, Any]:
         return np.asarray(value.vertices, dtype=float).tolist()
 
     pushed = scenario.object
-    shape = pushed.shape if pushed.shape is not None and SHAPES.get(pushed.shape) is pushed.polygon else None
+    shape = (
+        pushed.shape
+        if pushed.shape is not None and SHAPES.get(pushed.shape) is pushed.polygon
+        else None
+    )
     planner: dict[str, Any] = {"replan": scenario.planner.replan}
     levels = scenario.planner.levels
     if len(levels) == 1:
@@ -942,7 +948,9 @@ def _with_data_overrides(data: Any, overrides: Overrides, source: str) -> Scenar
         if culprit is None:
             raise
         value = dict(pairs)[culprit]
-        raise ScenarioError(f"{error} (set by the override {culprit}={value!r})", error.key) from None
+        raise ScenarioError(
+            f"{error} (set by the override {culprit}={value!r})", error.key
+        ) from None
 
 
 def _culprit(key: str | None, overridden: list[str]) -> str | None:
@@ -951,6 +959,10 @@ def _culprit(key: str | None, overridden: list[str]) -> str | None:
         return None
     plain = re.sub(r"\[\d+\]", "", key)  # obstacles[0].polygon -> obstacles.polygon
     for candidate in reversed(overridden):
-        if plain == candidate or plain.startswith(candidate + ".") or candidate.startswith(plain + "."):
+        if (
+            plain == candidate
+            or plain.startswith(candidate + ".")
+            or candidate.startswith(plain + ".")
+        ):
             return candidate
     return None

@@ -119,7 +119,10 @@ def test_plan_set_changes_the_scenarios_grid(tmp_path):
     [
         (["--set", "noise.position"], "override 'noise.position': must be KEY=VALUE"),
         (["--set", "=1"], "KEY must be dotted names"),
-        (["--set", "noise.positoin=0.01"], "noise.positoin: unknown key (did you mean 'position'?)"),
+        (
+            ["--set", "noise.positoin=0.01"],
+            "noise.positoin: unknown key (did you mean 'position'?)",
+        ),
         (["--set", "physics.plant.time_step=-1"], "physics.plant.time_step: must be positive"),
         (["--set", "planner.replan=sometimes"], "set by the override planner.replan='sometimes'"),
     ],
@@ -132,8 +135,8 @@ def test_a_bad_set_exits_2_with_one_line(command, extra, message, capsys):
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
-class _Captured(Exception):
-    pass
+class _EpisodeReachedError(Exception):
+    """Raised by the stand-in run_episode: the CLI got as far as the episode."""
 
 
 @pytest.fixture
@@ -145,12 +148,12 @@ def scenario_run(monkeypatch):
 
     def run_episode(scenario, controller, seed, **options):
         seen.update(scenario=scenario, options=options)
-        raise _Captured
+        raise _EpisodeReachedError
 
     monkeypatch.setattr(drake_push.sim.episode, "run_episode", run_episode)
 
     def run(*args: str):
-        with pytest.raises(_Captured):
+        with pytest.raises(_EpisodeReachedError):
             main(["run", str(SCENARIOS / "corridor_turns.yaml"), "--quiet", *args])
         return seen["scenario"]
 

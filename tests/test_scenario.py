@@ -273,7 +273,11 @@ def test_load_scenario_applies_overrides_with_the_files_checks():
     assert scenario.physics.time_step == 0.002 and scenario.context.neighbourhood == "full"
     assert scenario.source == str(path)
     plain = load_scenario(path)
-    assert (scenario.name, scenario.bounds, scenario.pusher) == (plain.name, plain.bounds, plain.pusher)
+    assert (scenario.name, scenario.bounds, scenario.pusher) == (
+        plain.name,
+        plain.bounds,
+        plain.pusher,
+    )
     # The later override of a key wins, as a later line of a file would.
     assert load_scenario(path, ["run.max_pushes=5", "run.max_pushes=7"]).run.max_pushes == 7
 

@@ -497,7 +497,9 @@ def test_a_simulator_without_settings_is_left_as_built_and_settings_are_applied(
 
 
 def test_drake_refuses_an_unknown_integration_scheme_naming_the_key():
-    scenario = scenario_variant("l_shape_free_a", run={"simulator": {"integration_scheme": "magic"}})
+    scenario = scenario_variant(
+        "l_shape_free_a", run={"simulator": {"integration_scheme": "magic"}}
+    )
     with pytest.raises(ScenarioError, match=r"run\.simulator: .*magic"):
         apply_simulator_config(Simulator(ConstantVectorSource([1.0])), scenario)
 

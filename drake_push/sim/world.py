@@ -124,6 +124,11 @@ class World:
     foot_visual_ids: tuple[tuple[GeometryId, ...], ...] = ()
     foot_properties: ProximityProperties | None = None
 
+    def start_transform(self, pose: np.ndarray) -> RigidTransform:
+        """``X_WP`` of the part released at planar ``pose``: its resting height
+        plus :data:`START_CLEARANCE`, as episodes and trials start it."""
+        return part_pose_transform(pose, self.part_z + START_CLEARANCE)
+
     def set_active_feet(self, root_context, new: int, old: int) -> None:
         """Makes feet set ``new`` the part's support instead of set ``old``,
         in ``root_context`` only (the model keeps set 0): the old feet lose
