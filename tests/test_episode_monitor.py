@@ -22,7 +22,7 @@ from drake_push.control.records import ExecutorState
 from drake_push.planning.planner import Planner
 from drake_push.scenario import load_scenario
 from drake_push.sim.diagram import episode_settings
-from drake_push.sim.episode_monitor import EpisodeMonitor, part_tilt
+from drake_push.sim.episode_monitor import EpisodeMonitor
 from drake_push.sim.planner_system import PlannerSystem
 
 from .conftest import ROOT
@@ -90,12 +90,6 @@ def test_blocked_pushes_make_a_trap_that_is_re_planned_around_then_ends_the_run(
     assert log.reason == "trapped" and len(log.stuck) == SETTINGS.max_traps + 1
     assert len(log.avoid) == SETTINGS.max_traps  # the last one was not re-planned around
     assert not log.escaped(log.stuck[0])
-
-
-def test_the_part_tilt_of_a_pose():
-    assert part_tilt(RigidTransform()) == 0.0
-    tilted = RigidTransform(RotationMatrix.MakeXRotation(0.05), [0.1, 0.2, 0.0])
-    assert part_tilt(tilted) == pytest.approx(0.05, abs=1e-12)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from drake_push.control.context import (  # the context's pure math, re-exported
     local_context,
 )
 from drake_push.planning.cspace import Grid
-from drake_push.sim.world import planar_pose
+from drake_push.sim.world import planar_pose, tilt
 from drake_push.streams import Stream, stream_rng
 
 __all__ = [
@@ -100,8 +100,7 @@ class ContextSensor(LeafSystem):
     def tilt(self, context) -> float:
         """Angle (rad) between the part's z axis and the world's: 0 while it
         rests flat on its supports."""
-        R_WP = self.body_poses_input.Eval(context)[self._body].rotation().matrix()
-        return float(np.arccos(np.clip(R_WP[2, 2], -1.0, 1.0)))
+        return tilt(self.body_poses_input.Eval(context)[self._body])
 
     def _calc_true_pose(self, context, out) -> None:
         out.SetFromVector(self.true_pose(context))

@@ -24,11 +24,12 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
 from drake_push.control.context import ContextController, RuleLibrary, part_signature
+from drake_push.control.context import context_cspace as build_context_cspace
 from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, make_controller
 from drake_push.control.monitor import EpisodeSettings
 from drake_push.mechanics import supports
-from drake_push.planning.cspace import CSpace, build_cspace, make_grid
+from drake_push.planning.cspace import CSpace
 from drake_push.planning.planner import Planner, PlanResult
 from drake_push.scenario import Scenario
 from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
@@ -39,10 +40,8 @@ from drake_push.sim.switching_controller import SwitchingController
 from drake_push.sim.trials import TrialLearner, TrialWorld
 from drake_push.sim.world import (
     RIM_HEIGHT,
-    START_CLEARANCE,
     World,
     add_world,
-    part_pose_transform,
 )
 
 #: How high the pusher's bottom rides when pushing (m above the table).
@@ -180,7 +179,7 @@ class PushingDiagram:
         plant.SetFreeBodyPose(
             plant_context,
             self.world.part_body,
-            part_pose_transform(start, self.world.part_z + START_CLEARANCE),
+            self.world.start_transform(start),
         )
         plant.SetPositions(plant_context, self.world.pusher, self.initial_pusher_position())
 
@@ -247,12 +246,7 @@ def make_diagram(
     world = add_world(builder, scenario, feet)
     plant = world.plant
     settings = scenario.context
-    context_cspace = build_cspace(
-        scenario.part,
-        [o.polygon for o in scenario.obstacles],
-        scenario.bounds,
-        make_grid(scenario.bounds, settings.cell_size, settings.theta_slices, scenario.goal),
-    )
+    context_cspace = build_context_cspace(scenario)
     sensor = builder.AddNamedSystem(
         "context_sensor",
         ContextSensor(

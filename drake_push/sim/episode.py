@@ -30,6 +30,7 @@ from drake_push.control.monitor import EpisodeLog
 from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
+from drake_push.sim.config import apply_simulator_config
 from drake_push.sim.diagram import PushingDiagram, make_diagram
 from drake_push.sim.transit import Skip, TransitShortcut
 from drake_push.streams import Stream, stream_rng
@@ -327,6 +328,7 @@ def run_episode(
         monitor = handles.episode_monitor
         monitor.set_max_pushes(monitor.GetMyMutableContextFromRoot(context), int(max_pushes))
     simulator = Simulator(handles.diagram, context)
+    apply_simulator_config(simulator, scenario)
     runner = _Runner(handles, context, progress)
     simulator.set_monitor(runner.monitor)
     recording = handles.visualizer is not None and html is not None

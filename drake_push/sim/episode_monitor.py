@@ -13,14 +13,7 @@ from pydrake.systems.framework import LeafSystem
 from drake_push.control.monitor import EpisodeLog, EpisodeSettings
 from drake_push.control.records import ExecutorState
 from drake_push.planning.planner import GridPlanner
-from drake_push.sim.world import planar_pose
-
-
-def part_tilt(X_WP: RigidTransform) -> float:
-    """Angle (rad) between the part's z axis and the world's: 0 while it
-    rests flat on its supports."""
-    R_WP = X_WP.rotation().matrix()
-    return float(np.arccos(np.clip(R_WP[2, 2], -1.0, 1.0)))
+from drake_push.sim.world import planar_pose, tilt
 
 
 class EpisodeMonitor(LeafSystem):
@@ -99,7 +92,7 @@ class EpisodeMonitor(LeafSystem):
         X_WP = self.body_poses_input.Eval(context)[self._body]
         pose = planar_pose(X_WP)
         if sample:
-            log = log.sampled(time, pose, part_tilt(X_WP), settings)
+            log = log.sampled(time, pose, tilt(X_WP), settings)
         if executor.pushes != log.pushes:
             cell = self._planner.grid.cell_of(pose)
             distance = self._planner.distance_to_goal(pose) if cell is not None else np.inf
@@ -113,4 +106,4 @@ class EpisodeMonitor(LeafSystem):
             state.get_mutable_abstract_state(self._state).set_value(log)
 
 
-__all__ = ["EpisodeMonitor", "part_tilt"]
+__all__ = ["EpisodeMonitor"]

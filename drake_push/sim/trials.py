@@ -76,7 +76,7 @@ from drake_push.mechanics.supports import sample_feet
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import rotation
 from drake_push.scenario import Scenario
-from drake_push.sim.world import START_CLEARANCE, World, add_world, part_pose_transform, planar_pose
+from drake_push.sim.world import World, add_world, planar_pose
 from drake_push.streams import Stream, stream_rng
 
 #: The pusher starts this far behind the contact, along the push (m).
@@ -441,7 +441,7 @@ class TrialWorld:
         world, plant = self.world, self.world.plant
         context, simulator = self._context_for(sample)
         plant_context = plant.GetMyMutableContextFromRoot(context)
-        X_WP = part_pose_transform(pose, world.part_z + START_CLEARANCE)
+        X_WP = world.start_transform(pose)
         plant.SetFreeBodyPose(plant_context, world.part_body, X_WP)
         length = float(np.linalg.norm(vector))
         u_P = vector / max(length, 1e-12)
