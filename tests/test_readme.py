@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 import yaml
@@ -62,3 +63,30 @@ def test_readme_names_every_field_of_the_run_json():
     section = text[text.index("## Simulating") : text.index("## Built-in scenarios")]
     missing = [f.name for f in fields(EpisodeResult) if f"`{f.name}`" not in section]
     assert not missing, f"README's drake-push run section does not describe {missing}"
+
+
+def layout_names() -> set[Path]:
+    """The paths the README's layout table names: a name with a ``/`` is
+    from the repository's root, a bare one is in the folder of its row's
+    first path."""
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## What is here") : text.index("## Planning")]
+    named = set()
+    for row in section.splitlines():
+        if not row.startswith("| `"):
+            continue
+        names = re.findall(r"`([^`]+)`", row.split("|")[1])
+        folder = Path(names[0]).parent
+        for name in names:
+            named.add(Path(name.rstrip("/")) if "/" in name else folder / name)
+    return named
+
+
+def test_the_layout_table_matches_the_tree():
+    named = layout_names()
+    missing = sorted(str(p) for p in named if not (ROOT / p).exists())
+    assert not missing, f"the README's layout table names what is not there: {missing}"
+    modules = {p.relative_to(ROOT) for p in (ROOT / "drake_push").rglob("*.py")}
+    unnamed = sorted(str(m) for m in modules if m.name != "__init__.py" and m not in named)
+    assert not unnamed, f"the README's layout table does not name {unnamed}"
+    assert Path("drake_push/sim/episode_monitor.py") in named  # the test reads the table
