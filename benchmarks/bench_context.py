@@ -54,6 +54,7 @@ from common import load, load_variant, log, scenario_path, variant_file
 from common import median as _median
 
 from drake_push.registry import CONTROLLER_NAMES
+from drake_push.scenario import REPLAN_MODES
 
 TASKS = ("wall_slide", "gap_turn", "peg_in_hole", "peg_in_hole_seated", "corner_trap")
 CONTROLLERS = CONTROLLER_NAMES
@@ -186,7 +187,7 @@ def bench_replan(seeds: int, workers: int) -> dict:
     log(f"replan: {len(TASKS)} tasks x tube/continual x {seeds} seeds; {load()}")
     with tempfile.TemporaryDirectory() as folder:
         jobs, labels = [], []
-        for mode in ("tube", "continual"):
+        for mode in REPLAN_MODES:
             for task in TASKS:
                 path = variant_file(task, Path(folder), {"planner.replan": mode})
                 for seed in range(seeds):

@@ -135,6 +135,11 @@ class Tolerance:
     angle: float = 0.1
 
 
+#: When the planner system re-plans: when the estimate leaves the tube
+#: about the path, or at every update.
+REPLAN_MODES = ("tube", "continual")
+
+
 @dataclass(frozen=True)
 class PlannerSettings:
     """Grid resolution schedule and the path metric's rotation weight.
@@ -502,8 +507,10 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
 
     t = r.mapping("tolerance", data.get("tolerance") or {}, {"position": False, "angle": False})
     tolerance = Tolerance(
-        position=r.number("tolerance.position", t.get("position", 0.01), positive=True),
-        angle=r.number("tolerance.angle", t.get("angle", 0.1), positive=True),
+        position=r.number(
+            "tolerance.position", t.get("position", Tolerance.position), positive=True
+        ),
+        angle=r.number("tolerance.angle", t.get("angle", Tolerance.angle), positive=True),
     )
 
     planner = _planner_settings(r, data.get("planner") or {})
@@ -544,9 +551,9 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         {"cell_size": False, "theta_slices": False, "levels": False, "rotation_weight": False,
          "replan": False},
     )  # fmt: skip
-    replan = p.get("replan", "tube")
-    if replan not in ("tube", "continual"):
-        r.fail("planner.replan", f"must be tube or continual, got {replan!r}")
+    replan = p.get("replan", PlannerSettings.replan)
+    if replan not in REPLAN_MODES:
+        r.fail("planner.replan", f"must be {' or '.join(REPLAN_MODES)}, got {replan!r}")
     if "levels" in p and ("cell_size" in p or "theta_slices" in p):
         r.fail("planner", "give either 'levels' or 'cell_size' and 'theta_slices', not both")
     levels = DEFAULT_LEVELS

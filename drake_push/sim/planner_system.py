@@ -14,6 +14,7 @@ from drake_push.control.controllers import advance_segment, segment_progress
 from drake_push.control.records import PlanState
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
+from drake_push.scenario import REPLAN_MODES, PlannerSettings, Tolerance
 
 
 def distance_to_segment(pose: np.ndarray, segment: Segment, rotation_weight: float) -> float:
@@ -21,11 +22,6 @@ def distance_to_segment(pose: np.ndarray, segment: Segment, rotation_weight: flo
     w = np.array([1.0, 1.0, rotation_weight])
     s = segment_progress(pose, segment, rotation_weight)
     return float(np.linalg.norm((np.asarray(pose) - segment.point(s)) * w))
-
-
-#: When the planner system re-plans: when the estimate leaves the tube
-#: about the path, or at every update.
-REPLAN_MODES = ("tube", "continual")
 
 
 class PlannerSystem(LeafSystem):
@@ -71,8 +67,8 @@ class PlannerSystem(LeafSystem):
         first_segments: tuple[Segment, ...],
         period: float = 0.05,
         tube: float = 0.03,
-        tolerance: float = 0.01,
-        replan: str = "tube",
+        tolerance: float = Tolerance.position,
+        replan: str = PlannerSettings.replan,
     ):
         super().__init__()
         if replan not in REPLAN_MODES:
