@@ -6,7 +6,9 @@ pushing mechanics and controllers, and (on Drake) the simulated world.
 
 Entry points for notebooks and scripts:
 
-- :func:`load_scenario` reads a scenario file (``../shared/scenario-format.md``).
+- :func:`load_scenario` reads a scenario file (``../shared/scenario-format.md``),
+  with dotted-key overrides (``overrides=["noise.position=0.005"]``);
+  :func:`with_overrides` changes settings of a loaded one the same way.
 - :func:`plan` plans a collision-free path for it.
 - :func:`make_diagram` builds the Drake system (world, planner, context
   sensor, switching controller, push executor) for it.
@@ -16,7 +18,13 @@ The planning and mechanics layers are pure numpy; importing this package does
 not import pydrake.
 """
 
-from drake_push.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from drake_push.scenario import (
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    scenario_from_dict,
+    with_overrides,
+)
 
 __all__ = [
     "Scenario",
@@ -26,6 +34,7 @@ __all__ = [
     "plan",
     "run_episode",
     "scenario_from_dict",
+    "with_overrides",
 ]
 
 
