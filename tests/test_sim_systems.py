@@ -16,7 +16,7 @@ from shapely.geometry import Polygon as ShapelyPolygon
 from drake_push.angles import align_angle, wrap_angle
 from drake_push.control.actions import Action, generate_actions
 from drake_push.control.factory import make_controller
-from drake_push.control.pusher_path import APPROACH, MAX_APPROACH, interpolate
+from drake_push.control.pusher_path import APPROACH, MAX_APPROACH, PusherPathSettings, interpolate
 from drake_push.control.records import PlanState, PushCommand
 from drake_push.planning.cspace import Grid
 from drake_push.planning.planner import Planner
@@ -461,19 +461,18 @@ SOME_ACTIONS = [ACTIONS[i] for i in range(0, len(ACTIONS), 17)]
 
 
 def make_executor(obstacles=(), bounds=BOUNDS, noise=NOISE, seed=3) -> PushExecutor:
-    return PushExecutor(
-        L_PART,
-        [Polygon(o) for o in obstacles],
-        bounds,
-        RADIUS,
-        seed,
-        np.array([ESTIMATE[0], ESTIMATE[1], LIFT_HEIGHT]),
-        PUSH_HEIGHT,
-        LIFT_HEIGHT,
+    settings = PusherPathSettings(
+        part=L_PART,
+        obstacles=[Polygon(o) for o in obstacles],
+        bounds=bounds,
+        pusher_radius=RADIUS,
+        push_height=PUSH_HEIGHT,
+        lift_height=LIFT_HEIGHT,
         push_speed=0.05,
         travel_speed=0.3,
         direction_noise=noise,
     )
+    return PushExecutor(settings, seed, np.array([ESTIMATE[0], ESTIMATE[1], LIFT_HEIGHT]))
 
 
 def command(action: Action, estimate=ESTIMATE) -> PushCommand:

@@ -28,6 +28,7 @@ from drake_push.control.context import context_cspace as build_context_cspace
 from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, make_controller
 from drake_push.control.monitor import EpisodeSettings
+from drake_push.control.pusher_path import PusherPathSettings
 from drake_push.mechanics import supports
 from drake_push.planning.cspace import CSpace
 from drake_push.planning.planner import Planner, PlanResult
@@ -275,22 +276,24 @@ def make_diagram(
     executor = builder.AddNamedSystem(
         "push_executor",
         PushExecutor(
-            polygon=scenario.part,
-            obstacles=[o.polygon for o in scenario.obstacles],
-            bounds=scenario.bounds,
-            pusher_radius=scenario.pusher.radius,
+            settings=PusherPathSettings(
+                part=scenario.part,
+                obstacles=[o.polygon for o in scenario.obstacles],
+                bounds=scenario.bounds,
+                pusher_radius=scenario.pusher.radius,
+                push_height=PUSH_HEIGHT,
+                lift_height=lift,
+                push_speed=scenario.pusher.push_speed,
+                travel_speed=scenario.pusher.travel_speed,
+                direction_noise=scenario.noise.direction,
+                sensing_margin=scenario.noise.position + SENSING_MARGIN_EXTRA,
+                # Skipped, a lifted move costs no simulated time; a low one
+                # passes within the sensing margin of the part and is simulated.
+                low_transit=not scenario.run.skip_transit,
+            ),
             seed=seed,
             initial_position=np.array([start[0], start[1], lift]),
-            push_height=PUSH_HEIGHT,
-            lift_height=lift,
-            push_speed=scenario.pusher.push_speed,
-            travel_speed=scenario.pusher.travel_speed,
-            direction_noise=scenario.noise.direction,
             period=EXECUTOR_PERIOD,
-            sensing_margin=scenario.noise.position + SENSING_MARGIN_EXTRA,
-            # Skipped, a lifted move costs no simulated time; a low one
-            # passes within the sensing margin of the part and is simulated.
-            low_transit=not scenario.run.skip_transit,
         ),
     )
     context_controller = learner = None

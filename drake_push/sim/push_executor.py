@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -11,7 +10,6 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_push.control.pusher_path import PusherPathSettings, interpolate, plan_pusher_path
 from drake_push.control.records import ExecutorState, PushCommand, PushRecord, Waypoint
-from drake_push.polygon import Polygon
 
 
 class PushExecutor(LeafSystem):
@@ -27,7 +25,7 @@ class PushExecutor(LeafSystem):
     for push ``k``); and backing off. A push that cannot be made there is
     blocked: the pusher waits 0.1 s.
 
-    With ``low_transit=False`` the pusher always lifts to travel: where the
+    With ``settings.low_transit`` false the pusher always lifts to travel: where the
     runner skips the moves clear of everything (:mod:`drake_push.sim.transit`),
     the lifted way costs almost no simulated time, while a low way round
     the part passes within the sensing margin of it and must be simulated.
@@ -45,37 +43,20 @@ class PushExecutor(LeafSystem):
 
     def __init__(
         self,
-        polygon: Polygon,
-        obstacles: Sequence[Polygon],
-        bounds: tuple[float, float, float, float],
-        pusher_radius: float,
+        settings: PusherPathSettings,
         seed: int,
         initial_position: np.ndarray,
-        push_height: float,
-        lift_height: float,
-        push_speed: float = 0.05,
-        travel_speed: float = 0.3,
-        direction_noise: float = np.radians(10.0),
-        clearance: float = 0.003,
         period: float = 0.01,
-        sensing_margin: float = 0.012,
-        low_transit: bool = True,
     ):
+        """
+        Args:
+            settings: the scene, pusher and noise the paths depend on.
+            seed: the episode's seed (the push-direction errors).
+            initial_position: the pusher's ``(x, y, z)`` at the start.
+            period: how often a finished push is followed by the next (s).
+        """
         super().__init__()
-        self._settings = PusherPathSettings(
-            part=polygon,
-            obstacles=tuple(obstacles),
-            bounds=bounds,
-            pusher_radius=pusher_radius,
-            push_height=push_height,
-            lift_height=lift_height,
-            push_speed=push_speed,
-            travel_speed=travel_speed,
-            direction_noise=direction_noise,
-            clearance=clearance,
-            sensing_margin=sensing_margin,
-            low_transit=low_transit,
-        )
+        self._settings = settings
         self._seed = int(seed)
         p_WPusher = np.asarray(initial_position, dtype=np.float64)
         corner = (0.0, float(p_WPusher[0]), float(p_WPusher[1]), float(p_WPusher[2]))
