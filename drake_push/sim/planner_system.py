@@ -124,15 +124,15 @@ class PlannerSystem(LeafSystem):
 
     def _calc_plan_state(self, context, output) -> None:
         plan: PlanState = context.get_abstract_state(self._state).get_value()
-        requests = self.avoid_cells_input.Eval(context) if self._avoid_connected(context) else ()
+        try:
+            requests = self.avoid_cells_input.Eval(context)
+        except RuntimeError:  # not connected: a planner system on its own
+            requests = ()
         if len(requests) > plan.recoveries:
             estimate = self.estimated_pose_input.Eval(context)
             for cells in requests[plan.recoveries :]:
                 plan = self.avoiding(plan, estimate, cells)
         output.set_value(plan)
-
-    def _avoid_connected(self, context) -> bool:
-        return self.avoid_cells_input.HasValue(context)
 
     def _recover(self, context, state) -> None:
         plan = self.plan_state_output.Eval(context)
