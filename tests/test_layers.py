@@ -38,7 +38,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("planning and mechanics", ("drake_push.planning", "drake_push.mechanics")),
     ("control", ("drake_push.control",)),
     ("sim", ("drake_push.sim",)),
-    ("faces", ("drake_push.cli", "drake_push.__main__", "drake_push")),
+    ("faces", ("drake_push.cli", "drake_push.__main__", "drake_push.evaluation", "drake_push")),
 )  # fmt: skip
 PURE_LAYERS = ("geometry", "planning and mechanics", "control")
 
