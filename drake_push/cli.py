@@ -9,6 +9,7 @@
                    [--max-pushes K] [--max-sim-time S] [--set KEY=VALUE ...]
     drake-push rules RULES.npz
     drake-push rules --cache [--cache-dir DIR] [--clear-cache]
+    drake-push report RESULTS.jsonl [--out DIR]
 
 With ``--controller context`` the context rules carry over between runs of
 the same part and physics through the user's rule cache
@@ -20,6 +21,9 @@ it learnt stored after. ``--no-cache`` neither reads nor writes it.
 learnt by earlier runs from the file, if it exists, and writes it back with
 the rules this run learnt, and the cache is not used. ``rules`` lists a
 library, or (``--cache``) the cache; ``--clear-cache`` empties the cache.
+``report`` writes ``report.md``, its PNG figures and CSV tables from a
+results file of ``drake-push bench`` (:mod:`drake_push.evaluation.report`)
+into DIR (default: the results file's folder).
 
 SCENARIO is a scenario file, or the name of one in ``scenarios/``.
 ``--set KEY=VALUE`` (repeatable) changes one of its settings, a dotted key
@@ -471,7 +475,50 @@ def build_parser() -> argparse.ArgumentParser:
         "--clear-cache", action="store_true", help="remove every rule of the rule cache"
     )
     lib.set_defaults(handler=command_rules)
+    _add_report_parser(commands)
     return parser
+
+
+def _add_report_parser(commands) -> None:
+    report = commands.add_parser(
+        "report",
+        help="write the evaluation report (report.md, figures, CSV) of a results file",
+        description="Write report.md, its PNG figures and the same data as CSV from a results "
+        "file of drake-push bench. Exit 0: written; 2: bad input.",
+    )
+    report.add_argument("results", help="a results.jsonl file written by drake-push bench")
+    report.add_argument(
+        "--out", metavar="DIR", help="the report's folder (default: the results file's folder)"
+    )
+    report.add_argument("--quiet", action="store_true", help="no progress lines")
+    report.set_defaults(handler=_report)
+
+
+def _report(args) -> int:
+    import warnings
+
+    from drake_push.evaluation.report import ResultsError, load_results, write_report
+
+    results_path = Path(args.results)
+    out = Path(args.out) if args.out else results_path.parent
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: not a folder")
+    if not out.exists() and not out.resolve().parent.is_dir():
+        raise UsageError(f"--out {out}: the folder {out.resolve().parent} does not exist")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            results = load_results(results_path)
+        except ResultsError as error:
+            raise UsageError(str(error)) from None
+    for warning in caught:
+        print(f"drake-push report: warning: {warning.message}", file=sys.stderr)
+    if not results:
+        raise UsageError(f"{results_path}: no records")
+    report = write_report(results, out, source=results_path)
+    if not args.quiet:
+        print(f"wrote {report} ({len(results)} episodes)", file=sys.stderr)
+    return EXIT_OK
 
 
 def _add_set_argument(parser: argparse.ArgumentParser) -> None:

@@ -1,0 +1,961 @@
+"""The evaluation report: ``report.md``, PNG figures and the same data as CSV,
+made from a results file (``drake-push bench``'s ``results.jsonl``).
+
+    drake-push report RESULTS.jsonl [--out DIR]
+
+* :func:`load_results` reads a results file: one JSON record a line; a
+  truncated last line (a sweep killed mid-write) is skipped with a warning;
+  a later line for the same key replaces an earlier one (a re-run).
+* The tables, each a list of rows (dicts), the same rows the CSV files
+  hold: :func:`controller_rows` (per controller), :func:`breakdown_rows`
+  (per task class, shape or scenario, and controller), :func:`rules_rows`
+  and :func:`learning_curve_rows` (the context controller's rules per part),
+  :func:`gallery_choices` (the episodes drawn) and :func:`claims` (the
+  paper's three claims, each with its verdict computed from the tables).
+* The figures, each a new :class:`matplotlib.figure.Figure` (never pyplot's
+  global state): :func:`success_figure`, :func:`heatmap_figure`,
+  :func:`rules_figure`, :func:`learning_curve_figure`, :func:`trail_figure`.
+* :func:`write_report` writes them all into a folder; :func:`markdown_table`
+  and :func:`rows_to_csv` are how it writes a table.
+
+Success, limit-cycle and chatter rates are over the ``done`` episodes of
+feasible tasks (crashed and failed episodes are counted and shown, never
+silently dropped), each with a 95 % Wilson score interval
+(:func:`wilson_interval`), which stays inside [0, 1] and is honest at the
+few episodes per cell a sweep gives. The report runs no Drake: it draws the
+records, and names the ``drake-push run ... --html`` command that makes an
+episode's Meshcat playback.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import warnings
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from drake_push.files import write_atomically, write_text_atomically
+from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES
+
+#: 95 % two-sided normal quantile, for the Wilson score interval.
+Z_95 = 1.959963984540054
+#: The paper's n for the orthogonal neighbourhood (x, y, theta): about 2^n
+#: rules are claimed to suffice, against 2^(2n) possible contexts.
+CONTEXT_DIMENSIONS = 3
+RULES_CLAIMED = 2**CONTEXT_DIMENSIONS
+RULES_POSSIBLE = 2 ** (2 * CONTEXT_DIMENSIONS)
+#: A limit-cycle or chatter rate is significant when its 95 % interval lies
+#: wholly above this.
+SIGNIFICANT_RATE = 0.05
+#: Task classes that are not "complicated" for claim 1: the free table, and
+#: scenarios outside a suite (their class is unknown).
+SIMPLE_TASK_CLASSES = ("free", "other")
+HOLDING, NOT_HOLDING, QUALIFIED, NOT_MEASURED = (
+    "holding",
+    "not holding",
+    "holding with qualifications",
+    "not measured",
+)
+
+
+class ResultsError(ValueError):
+    """A results file that cannot be read: the message names the file and line."""
+
+
+# ---------------------------------------------------------------- reading
+
+
+def _key_id(key: dict) -> str:
+    return json.dumps(key, sort_keys=True)
+
+
+def load_results(path: str | os.PathLike) -> list[dict]:
+    """The records of a results file, one per key.
+
+    Args:
+        path: a JSON-lines results file (``drake-push bench``'s).
+
+    Returns:
+        The records in the order their keys first appear; a later line for
+        the same key replaces the earlier one.
+
+    Raises:
+        ResultsError: the file does not exist, or a line other than the last
+            is not a JSON object with a ``key`` (naming the line).
+
+    A last line that does not parse (the sweep was killed while writing it)
+    is skipped with a :class:`UserWarning`.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ResultsError(f"{path}: no such results file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ResultsError(f"{path}: cannot read it: {error}") from None
+    lines = text.splitlines()
+    records: dict[str, dict] = {}
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as error:
+            if number == len(lines):
+                warnings.warn(
+                    f"{path}:{number}: skipped a truncated last line ({error.msg})", stacklevel=2
+                )
+                continue
+            raise ResultsError(f"{path}:{number}: not a JSON record: {error.msg}") from None
+        if not isinstance(record, dict) or not isinstance(record.get("key"), dict):
+            raise ResultsError(f"{path}:{number}: a record must be a JSON object with a 'key'")
+        for field in ("scenario", "controller", "seed"):
+            if field not in record["key"]:
+                raise ResultsError(f"{path}:{number}: the record's key has no {field!r}")
+        records[_key_id(record["key"])] = record
+    return list(records.values())
+
+
+# ---------------------------------------------------------------- numbers
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (default 95 %).
+
+    >>> [round(v, 3) for v in wilson_interval(5, 10)]
+    [0.237, 0.763]
+    >>> wilson_interval(0, 0)
+    (nan, nan)
+
+    Args:
+        successes: events counted.
+        trials: out of this many (0 gives NaNs: nothing measured).
+        z: the normal quantile of the confidence level.
+    """
+    if trials <= 0:
+        return (math.nan, math.nan)
+    p = successes / trials
+    denominator = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def controller_order(results: Iterable[dict]) -> list[str]:
+    """The controllers in the results: the registry's order, then others."""
+    names = {r["key"]["controller"] for r in results}
+    return [c for c in CONTROLLER_NAMES if c in names] + sorted(names - set(CONTROLLER_NAMES))
+
+
+def _done(record: dict) -> bool:
+    return record.get("status", "done") == "done"
+
+
+def _feasible(record: dict) -> bool:
+    return (record.get("suite") or {}).get("feasible") is not False
+
+
+def _limit_cycled(record: dict) -> bool:
+    return bool(record.get("limit_cycle")) or record.get("limit_cycles", 0) > 0
+
+
+def _rate(prefix: str, events: int, trials: int) -> dict:
+    low, high = wilson_interval(events, trials)
+    return {
+        f"{prefix}_rate": events / trials if trials else math.nan,
+        f"{prefix}_ci_low": low,
+        f"{prefix}_ci_high": high,
+    }
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else math.nan
+
+
+def _counts(records: list[dict]) -> dict:
+    """Episode counts and the success rate of a group of records."""
+    done = [r for r in records if _done(r)]
+    measured = [r for r in done if _feasible(r)]
+    successes = sum(bool(r.get("success")) for r in measured)
+    return {
+        "episodes": len(records),
+        "done": len(done),
+        "crashed": sum(r.get("status") == "crashed" for r in records),
+        "failed": sum(r.get("status") == "failed" for r in records),
+        "infeasible": len(done) - len(measured),
+        "measured": len(measured),
+        "successes": successes,
+        **_rate("success", successes, len(measured)),
+    }
+
+
+def controller_rows(results: Sequence[dict]) -> list[dict]:
+    """One row per controller: episodes (done, crashed, failed, on
+    infeasible tasks), success rate with its 95 % Wilson interval, mean
+    pushes, wall and simulated time, limit-cycle and chatter rates with
+    their intervals, and traps met and escaped. Rates and means are over the
+    done episodes of feasible tasks (``measured``)."""
+    rows = []
+    for controller in controller_order(results):
+        records = [r for r in results if r["key"]["controller"] == controller]
+        row = {"controller": controller, **_counts(records)}
+        measured = [r for r in records if _done(r) and _feasible(r)]
+        cycles = sum(_limit_cycled(r) for r in measured)
+        chatter = sum(bool(r.get("chatter")) for r in measured)
+        row.update(
+            pushes_mean=_mean([r.get("pushes", 0) for r in measured]),
+            wall_time_mean_s=_mean([r.get("wall_time_s", 0.0) for r in measured]),
+            wall_time_total_s=float(sum(r.get("wall_time_s", 0.0) for r in measured)),
+            sim_time_mean_s=_mean([r.get("sim_time_s", 0.0) for r in measured]),
+            limit_cycle_episodes=cycles,
+            **_rate("limit_cycle", cycles, len(measured)),
+            chatter_episodes=chatter,
+            **_rate("chatter", chatter, len(measured)),
+            chatter_pushes=int(sum(r.get("chatter_pushes", 0) for r in measured)),
+            traps_met=int(sum(r.get("traps_met", 0) for r in measured)),
+            traps_escaped=int(sum(r.get("traps_escaped", 0) for r in measured)),
+        )
+        rows.append(row)
+    return rows
+
+
+def _group_of(record: dict, by: str) -> str:
+    if by == "scenario":
+        return record["key"]["scenario"]
+    return str((record.get("suite") or {}).get(by, "unknown"))
+
+
+def breakdown_rows(results: Sequence[dict], by: str) -> list[dict]:
+    """One row per (group, controller) met: counts and success rate with its
+    95 % Wilson interval.
+
+    Args:
+        results: records from :func:`load_results`.
+        by: ``task_class``, ``shape`` or ``task`` (the record's ``suite``
+            entry), or ``scenario`` (the key's).
+    """
+    if by not in ("task_class", "shape", "task", "scenario"):
+        raise ValueError(f"breakdown by {by!r}: choose task_class, shape, task or scenario")
+    rows = []
+    for group in sorted({_group_of(r, by) for r in results}):
+        for controller in controller_order(results):
+            records = [
+                r
+                for r in results
+                if _group_of(r, by) == group and r["key"]["controller"] == controller
+            ]
+            if records:
+                rows.append({by: group, "controller": controller, **_counts(records)})
+    return rows
+
+
+def _context_records(results: Sequence[dict]) -> list[dict]:
+    return [
+        r
+        for r in results
+        if r["key"]["controller"] == CONTEXT_CONTROLLER
+        and _done(r)
+        and isinstance(r.get("rule_library"), dict)
+        and r.get("context_rules")
+    ]
+
+
+def _chain(records: list[dict]) -> list[dict]:
+    """A part's context episodes in their chain's order (then by seed and
+    scenario, for chains run once per seed)."""
+    return sorted(
+        records,
+        key=lambda r: (r["rule_library"].get("order", 0), r["key"]["seed"], r["key"]["scenario"]),
+    )
+
+
+def _parts(results: Sequence[dict]) -> dict[str, list[dict]]:
+    parts: dict[str, list[dict]] = {}
+    for record in _context_records(results):
+        parts.setdefault(str(record["rule_library"]["part"]), []).append(record)
+    return {part: _chain(records) for part, records in sorted(parts.items())}
+
+
+def rules_rows(results: Sequence[dict]) -> list[dict]:
+    """Per part (the context controller's episodes): the distinct contexts
+    met and rules learnt over all its tasks, beside 2^n and 2^(2n).
+
+    ``rules`` is the library the part needed in the end: the rules known at
+    the start of its chain plus the distinct contexts a rule was learnt for
+    (a context learnt again in another seed's chain counts once).
+    """
+    rows = []
+    for part, chain in _parts(results).items():
+        met: set[str] = set()
+        learnt: set[str] = set()
+        for record in chain:
+            met.update(record.get("contexts_met", {}))
+            learnt.update(record["context_rules"].get("learnt_rules", []))
+        known = min(r["context_rules"].get("known_at_start", 0) for r in chain)
+        shapes = sorted({str((r.get("suite") or {}).get("shape", "unknown")) for r in chain})
+        rows.append(
+            {
+                "part": part,
+                "shapes": " ".join(shapes),
+                "episodes": len(chain),
+                "tasks": len({r["key"]["scenario"] for r in chain}),
+                "contexts_met": len(met),
+                "known_at_start": known,
+                "rules_learnt": len(learnt),
+                "rules": known + len(learnt),
+                "trials": int(sum(r["context_rules"].get("trials", 0) for r in chain)),
+                "learning_time_s": float(
+                    sum(r["context_rules"].get("learning_time_s", 0.0) for r in chain)
+                ),
+                "learnt_in_last_episode": len(
+                    set(chain[-1]["context_rules"].get("learnt_rules", []))
+                    - {k for r in chain[:-1] for k in r["context_rules"].get("learnt_rules", [])}
+                ),
+                "two_to_n": RULES_CLAIMED,
+                "two_to_2n": RULES_POSSIBLE,
+            }
+        )
+    return rows
+
+
+def learning_curve_rows(results: Sequence[dict]) -> list[dict]:
+    """Per part, one row per context episode in chain order: the tasks done
+    so far and the distinct rules learnt so far (the learning curve)."""
+    rows = []
+    for part, chain in _parts(results).items():
+        learnt: set[str] = set()
+        known = chain[0]["context_rules"].get("known_at_start", 0)
+        for done, record in enumerate(chain, start=1):
+            learnt.update(record["context_rules"].get("learnt_rules", []))
+            rows.append(
+                {
+                    "part": part,
+                    "tasks_done": done,
+                    "scenario": record["key"]["scenario"],
+                    "seed": record["key"]["seed"],
+                    "order": record["rule_library"].get("order", 0),
+                    "rules_learnt": len(learnt),
+                    "rules": known + len(learnt),
+                }
+            )
+    return rows
+
+
+# ------------------------------------------------------------ the gallery
+
+
+_INDEX_CACHE: dict[Path, dict] = {}
+
+
+def find_scenario_file(record: dict, roots: Sequence[Path] = ()) -> Path | None:
+    """The record's scenario file, if it exists: ``key.scenario_file`` as
+    given, or under one of ``roots`` (the results' folder, say)."""
+    given = record["key"].get("scenario_file")
+    if not given:
+        return None
+    path = Path(given)
+    for candidate in [path, *(Path(root) / path for root in roots)]:
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _difficulty(record: dict, roots: Sequence[Path]) -> float:
+    """The task's difficulty: the record's suite entry, else the suite index
+    beside the scenario file, else 0."""
+    suite = record.get("suite") or {}
+    if isinstance(suite.get("difficulty"), (int, float)):
+        return float(suite["difficulty"])
+    path = find_scenario_file(record, roots)
+    if path is None:
+        return 0.0
+    index_path = path.parent / "index.json"
+    if index_path not in _INDEX_CACHE:
+        try:
+            _INDEX_CACHE[index_path] = json.loads(index_path.read_text())
+        except (OSError, ValueError):
+            _INDEX_CACHE[index_path] = {}
+    for task in _INDEX_CACHE[index_path].get("tasks", []) or []:
+        if isinstance(task, dict) and task.get("task") == suite.get("task"):
+            return float(task.get("difficulty", 0) or 0)
+    return 0.0
+
+
+def episode_name(record: dict) -> str:
+    """A file-name-safe name of an episode: ``scenario__controller__seedN``."""
+    key = record["key"]
+    return f"{key['scenario']}__{key['controller']}__seed{key['seed']}"
+
+
+def gallery_choices(results: Sequence[dict], roots: Sequence[Path] = ()) -> list[dict]:
+    """The episodes the gallery draws: per controller, its hardest solved
+    episode (highest task difficulty, then most pushes) and its failure on
+    the hardest task (the same order), among done episodes of feasible tasks.
+
+    Returns:
+        Rows ``{"episode", "controller", "why", "scenario", "seed",
+        "success", "pushes", "difficulty", "record"}``.
+    """
+    rows = []
+    for controller in controller_order(results):
+        measured = [
+            r for r in results if r["key"]["controller"] == controller and _done(r) and _feasible(r)
+        ]
+
+        def hardness(record: dict) -> tuple:
+            # Ties broken by name, so the choice does not depend on line order.
+            return (_difficulty(record, roots), record.get("pushes", 0), episode_name(record))
+
+        for why, pool in (
+            ("hardest solved", [r for r in measured if r.get("success")]),
+            ("a failure", [r for r in measured if not r.get("success")]),
+        ):
+            if pool:
+                record = max(pool, key=hardness)
+                rows.append(
+                    {
+                        "episode": episode_name(record),
+                        "controller": controller,
+                        "why": why,
+                        "scenario": record["key"]["scenario"],
+                        "seed": record["key"]["seed"],
+                        "success": bool(record.get("success")),
+                        "pushes": record.get("pushes", 0),
+                        "difficulty": _difficulty(record, roots),
+                        "stop_reason": record.get("stop_reason", ""),
+                        "record": record,
+                    }
+                )
+    return rows
+
+
+def playback_command(record: dict, out_dir: str | os.PathLike = "playback") -> str:
+    """The ``drake-push run`` command that makes the episode's Meshcat
+    playback (with the scenario file's own settings: overrides a sweep
+    applied are not in the record)."""
+    key = record["key"]
+    scenario = key.get("scenario_file") or key["scenario"]
+    html = Path(out_dir) / f"{episode_name(record)}.html"
+    return (
+        f"drake-push run {scenario} --controller {key['controller']} --seed {key['seed']} "
+        f"--html {html}"
+    )
+
+
+# ------------------------------------------------------------ the claims
+
+
+def _pooled(records: list[dict], event) -> tuple[int, int]:
+    return sum(bool(event(r)) for r in records), len(records)
+
+
+def _fmt_rate(events: int, trials: int) -> str:
+    if trials == 0:
+        return "not measured"
+    low, high = wilson_interval(events, trials)
+    return f"{events}/{trials} = {events / trials:.0%} [{low:.0%}, {high:.0%}]"
+
+
+def _claim_context_only(results: Sequence[dict]) -> dict:
+    claim = "Only the context controller solves some of the complicated tasks."
+    measured = [
+        r
+        for r in results
+        if _done(r)
+        and _feasible(r)
+        and (r.get("suite") or {}).get("task_class") not in SIMPLE_TASK_CLASSES
+    ]
+    free_names = [c for c in controller_order(measured) if c != CONTEXT_CONTROLLER]
+    by_scenario: dict[str, dict[str, list[dict]]] = {}
+    for record in measured:
+        by_scenario.setdefault(record["key"]["scenario"], {}).setdefault(
+            record["key"]["controller"], []
+        ).append(record)
+    compared = {
+        s: c
+        for s, c in by_scenario.items()
+        if CONTEXT_CONTROLLER in c and any(name in c for name in free_names)
+    }
+    if not compared:
+        return {
+            "claim": claim,
+            "verdict": NOT_MEASURED,
+            "evidence": "no complicated task (a task class other than "
+            f"{' or '.join(SIMPLE_TASK_CLASSES)}) was run by the context controller and a "
+            "free-space controller",
+        }
+    only = sorted(
+        s
+        for s, c in compared.items()
+        if any(r.get("success") for r in c[CONTEXT_CONTROLLER])
+        and not any(r.get("success") for name in free_names for r in c.get(name, []))
+    )
+    solved_by_context = _pooled(
+        [r for c in compared.values() for r in c[CONTEXT_CONTROLLER]], lambda r: r.get("success")
+    )
+    evidence = [
+        f"{len(compared)} complicated tasks run by context and a free-space controller; "
+        f"context solves {_fmt_rate(*solved_by_context)} of its episodes on them"
+    ]
+    if not only:
+        evidence.append("no task is solved by context and by no free-space controller")
+        return {"claim": claim, "verdict": NOT_HOLDING, "evidence": "; ".join(evidence)}
+    context = _pooled(
+        [r for s in only for r in compared[s][CONTEXT_CONTROLLER]], lambda r: r.get("success")
+    )
+    context_low = wilson_interval(*context)[0]
+    separated, missing = True, []
+    parts = [f"context {_fmt_rate(*context)}"]
+    for name in free_names:
+        records = [r for s in only for r in compared[s].get(name, [])]
+        if not records:
+            missing.append(name)
+            continue
+        free = _pooled(records, lambda r: r.get("success"))
+        parts.append(f"{name} {_fmt_rate(*free)}")
+        separated &= wilson_interval(*free)[1] < context_low
+    evidence.append(
+        f"solved by context and no free-space controller: {', '.join(only)} "
+        f"(success on them, 95 % Wilson intervals: {'; '.join(parts)})"
+    )
+    if missing:
+        evidence.append(f"not run on them: {', '.join(missing)}")
+    if separated and not missing:
+        verdict = HOLDING
+    else:
+        verdict = QUALIFIED
+        if not separated:
+            evidence.append("the intervals overlap: too few episodes to call it significant")
+    return {"claim": claim, "verdict": verdict, "evidence": "; ".join(evidence)}
+
+
+def _claim_no_cycling(results: Sequence[dict]) -> dict:
+    claim = "The context controller shows no significant limit cycling or chatter (the others do)."
+    rows = {row["controller"]: row for row in controller_rows(results)}
+    context = rows.get(CONTEXT_CONTROLLER)
+    if context is None or context["measured"] == 0:
+        return {"claim": claim, "verdict": NOT_MEASURED, "evidence": "no context episodes done"}
+
+    def describe(row: dict) -> str:
+        return (
+            f"{row['controller']}: limit cycles "
+            f"{_fmt_rate(row['limit_cycle_episodes'], row['measured'])}, chatter "
+            f"{_fmt_rate(row['chatter_episodes'], row['measured'])}"
+        )
+
+    def significant(row: dict) -> bool:
+        return max(row["limit_cycle_ci_low"], row["chatter_ci_low"]) > SIGNIFICANT_RATE
+
+    others = [row for name, row in rows.items() if name != CONTEXT_CONTROLLER and row["measured"]]
+    evidence = [describe(context), *map(describe, others)]
+    evidence.append(f"significant: the 95 % interval lies wholly above {SIGNIFICANT_RATE:.0%}")
+    if significant(context):
+        verdict = NOT_HOLDING
+    else:
+        qualifications = []
+        if max(context["limit_cycle_ci_high"], context["chatter_ci_high"]) > SIGNIFICANT_RATE:
+            qualifications.append(
+                f"context's intervals reach above {SIGNIFICANT_RATE:.0%}: too few episodes to "
+                "rule it out"
+            )
+        calm = [row["controller"] for row in others if not significant(row)]
+        if not others:
+            qualifications.append("no other controller was measured")
+        elif calm:
+            qualifications.append(f"nor do {', '.join(calm)}")
+        verdict = QUALIFIED if qualifications else HOLDING
+        evidence.extend(qualifications)
+    return {"claim": claim, "verdict": verdict, "evidence": "; ".join(evidence)}
+
+
+def _claim_rule_count(results: Sequence[dict]) -> dict:
+    claim = (
+        f"About 2^n = {RULES_CLAIMED} rules are needed per part, not 2^(2n) = {RULES_POSSIBLE} "
+        f"(n = {CONTEXT_DIMENSIONS}, the orthogonal neighbourhood)."
+    )
+    rows = rules_rows(results)
+    if not rows:
+        return {"claim": claim, "verdict": NOT_MEASURED, "evidence": "no context episodes done"}
+    # "About 2^n rather than 2^(2n)": nearer 2^n than 2^(2n) on a log scale.
+    threshold = 2 ** (1.5 * CONTEXT_DIMENSIONS)
+    evidence = [
+        "rules per part: "
+        + ", ".join(
+            f"{r['shapes']} ({r['part']}): {r['rules']} for {r['contexts_met']} contexts "
+            f"met in {r['tasks']} tasks"
+            for r in rows
+        )  # fmt: skip
+    ]
+    evidence.append(f"'about 2^n': at most 2^(1.5n) = {threshold:.1f}, nearer 2^n on a log scale")
+    worst = max(r["rules"] for r in rows)
+    if worst > threshold:
+        verdict = NOT_HOLDING
+    else:
+        qualifications = []
+        rising = [r["shapes"] for r in rows if r["learnt_in_last_episode"] > 0]
+        if rising:
+            qualifications.append(
+                f"the learning curve still rises at the last task for {', '.join(rising)}"
+            )
+        if all(r["tasks"] < 3 for r in rows):
+            qualifications.append("fewer than 3 tasks per part")
+        verdict = QUALIFIED if qualifications else HOLDING
+        evidence.extend(qualifications)
+    return {"claim": claim, "verdict": verdict, "evidence": "; ".join(evidence)}
+
+
+def claims(results: Sequence[dict]) -> list[dict]:
+    """The paper's three claims, each ``{"claim", "verdict", "evidence"}``,
+    the verdict computed from the results: ``holding``, ``not holding``,
+    ``holding with qualifications``, or ``not measured``."""
+    return [
+        {"number": number, **claim(results)}
+        for number, claim in enumerate(
+            (_claim_context_only, _claim_no_cycling, _claim_rule_count), start=1
+        )
+    ]
+
+
+# ------------------------------------------------------------ the figures
+
+
+def success_figure(rows: Sequence[dict]) -> Figure:
+    """Success rate per controller with its 95 % Wilson interval
+    (``rows`` from :func:`controller_rows`)."""
+    figure = Figure(figsize=(6, 3.5), layout="constrained")
+    ax = figure.add_subplot()
+    names = [r["controller"] for r in rows]
+    rates = np.array([r["success_rate"] for r in rows], dtype=float)
+    low = np.array([r["success_ci_low"] for r in rows], dtype=float)
+    high = np.array([r["success_ci_high"] for r in rows], dtype=float)
+    x = np.arange(len(rows))
+    ax.bar(x, np.nan_to_num(rates), color="#4c72b0")
+    ax.errorbar(x, np.nan_to_num(rates), yerr=[np.nan_to_num(rates - low), np.nan_to_num(high - rates)],
+                fmt="none", ecolor="black", capsize=4)  # fmt: skip
+    for i, r in enumerate(rows):
+        ax.annotate(f"{r['successes']}/{r['measured']}", (i, 0.02), ha="center", color="white")
+    ax.set_xticks(x, names)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate")
+    ax.set_title("Success per controller (95 % Wilson intervals)")
+    return figure
+
+
+def heatmap_figure(rows: Sequence[dict], by: str) -> Figure:
+    """Success rate by ``by`` (rows) and controller (columns), each cell
+    labelled ``successes/episodes``; grey where nothing was measured
+    (``rows`` from :func:`breakdown_rows`)."""
+    groups = sorted({r[by] for r in rows})
+    controllers = [c for c in CONTROLLER_NAMES if any(r["controller"] == c for r in rows)]
+    controllers += sorted({r["controller"] for r in rows} - set(controllers))
+    rates = np.full((len(groups), len(controllers)), np.nan)
+    labels = [["" for _ in controllers] for _ in groups]
+    for r in rows:
+        i, j = groups.index(r[by]), controllers.index(r["controller"])
+        rates[i, j] = r["success_rate"]
+        labels[i][j] = f"{r['successes']}/{r['measured']}"
+    figure = Figure(figsize=(1.6 + 1.3 * len(controllers), 1.2 + 0.45 * len(groups)),
+                    layout="constrained")  # fmt: skip
+    ax = figure.add_subplot()
+    ax.set_facecolor("#d9d9d9")
+    image = ax.imshow(np.ma.masked_invalid(rates), cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+    for i in range(len(groups)):
+        for j in range(len(controllers)):
+            ax.text(j, i, labels[i][j] or "n/a", ha="center", va="center", fontsize=8)
+    ax.set_xticks(range(len(controllers)), controllers)
+    ax.set_yticks(range(len(groups)), groups)
+    ax.set_title(f"Success by {by.replace('_', ' ')} and controller")
+    figure.colorbar(image, ax=ax, label="success rate")
+    return figure
+
+
+def rules_figure(rows: Sequence[dict]) -> Figure:
+    """Per part: contexts met and rules learnt, against 2^n and 2^(2n)
+    (``rows`` from :func:`rules_rows`)."""
+    figure = Figure(figsize=(max(5, 1 + 0.9 * len(rows)), 3.5), layout="constrained")
+    ax = figure.add_subplot()
+    x = np.arange(len(rows))
+    ax.bar(x - 0.2, [r["contexts_met"] for r in rows], 0.4, label="contexts met", color="#8da0cb")
+    ax.bar(x + 0.2, [r["rules"] for r in rows], 0.4, label="rules (library size)", color="#fc8d62")
+    ax.axhline(RULES_CLAIMED, color="green", linestyle="--", label=f"2^n = {RULES_CLAIMED}")
+    ax.axhline(RULES_POSSIBLE, color="red", linestyle=":", label=f"2^(2n) = {RULES_POSSIBLE}")
+    ax.set_xticks(x, [r["shapes"] or r["part"] for r in rows], rotation=30, ha="right")
+    ax.set_yscale("symlog", linthresh=1)
+    ax.set_ylim(0, RULES_POSSIBLE * 1.5)
+    ticks = [0, 1, 2, 4, 8, 16, 32, 64]
+    ax.set_yticks(ticks, [str(t) for t in ticks])
+    ax.set_ylabel("count")
+    ax.set_title("Context rules per part")
+    ax.legend(fontsize=8)
+    return figure
+
+
+def learning_curve_figure(rows: Sequence[dict]) -> Figure:
+    """Rules learnt against tasks done, one line per part
+    (``rows`` from :func:`learning_curve_rows`)."""
+    figure = Figure(figsize=(6, 3.5), layout="constrained")
+    ax = figure.add_subplot()
+    for part in sorted({r["part"] for r in rows}):
+        mine = [r for r in rows if r["part"] == part]
+        ax.plot([r["tasks_done"] for r in mine], [r["rules"] for r in mine], marker="o",
+                label=part)  # fmt: skip
+    ax.axhline(RULES_CLAIMED, color="green", linestyle="--", label=f"2^n = {RULES_CLAIMED}")
+    ax.set_xlabel("tasks done (chain order)")
+    ax.set_ylabel("rules (library size)")
+    ax.set_title("Learning curve: rules as tasks accumulate")
+    if rows:
+        ax.legend(fontsize=8)
+    return figure
+
+
+def trail_figure(record: dict, roots: Sequence[Path] = ()) -> Figure:
+    """An episode's execution trail: the first plan and the last path
+    followed against the part's true path, on the table and obstacles of
+    its scenario file when that file can be found (else on bare axes)."""
+    figure = Figure(figsize=(5, 5), layout="constrained")
+    ax = figure.add_subplot()
+    path = find_scenario_file(record, roots)
+    if path is not None:
+        from drake_push.planning.plots import plot_scene
+        from drake_push.scenario import ScenarioError, load_scenario
+
+        try:
+            scenario = load_scenario(path)
+        except ScenarioError:
+            scenario = None
+        if scenario is not None:
+            plot_scene(ax, scenario)
+            final = record.get("final_pose")
+            if final:
+                from matplotlib.patches import Polygon as PolygonPatch
+
+                ax.add_patch(PolygonPatch(scenario.part.placed(final), closed=True,
+                                          facecolor="none", edgecolor="black", linestyle="--",
+                                          linewidth=1.2, zorder=6, label="final pose"))  # fmt: skip
+    ax.set_aspect("equal")
+    plan = np.asarray((record.get("plan") or {}).get("path") or [], dtype=float)
+    if plan.size:
+        ax.plot(plan[:, 0], plan[:, 1], color="#d6336c", linestyle="--", linewidth=1.5,
+                label="first plan", zorder=7)  # fmt: skip
+    final_plan = np.asarray(record.get("final_plan") or [], dtype=float)
+    if final_plan.size and not np.array_equal(final_plan, plan):
+        ax.plot(final_plan[:, 0], final_plan[:, 1], color="#7b3294", linestyle=":", linewidth=1.5,
+                label="last path followed", zorder=7)  # fmt: skip
+    trajectory = np.asarray(record.get("trajectory") or [], dtype=float)
+    if trajectory.size:
+        ax.plot(trajectory[:, 1], trajectory[:, 2], color="black", linewidth=1.2,
+                label="true path", zorder=8)  # fmt: skip
+    key = record["key"]
+    ax.set_title(
+        f"{key['scenario']}, {key['controller']}, seed {key['seed']}: "
+        f"{'solved' if record.get('success') else record.get('stop_reason', 'not solved')}, "
+        f"{record.get('pushes', 0)} pushes",
+        fontsize=9,
+    )
+    ax.legend(fontsize=7, loc="best")
+    return figure
+
+
+# ------------------------------------------------------------ writing
+
+
+def _cell(value) -> str:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.4g}"
+    return str(value)
+
+
+def rows_to_csv(rows: Sequence[dict]) -> str:
+    """The rows as CSV text (columns in the first row's order)."""
+    buffer = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _cell(v) for k, v in row.items()})
+    return buffer.getvalue()
+
+
+def markdown_table(rows: Sequence[dict], columns: Sequence[tuple[str, str]] | None = None) -> str:
+    """A Markdown table of ``rows``: ``columns`` are (header, field) pairs
+    (default every field but ``*_ci_low``/``*_ci_high``); a field ``x_rate``
+    is shown as a percentage with its interval."""
+    if not rows:
+        return "_none_\n"
+    if columns is None:
+        columns = [(f, f) for f in rows[0] if not f.endswith(("_ci_low", "_ci_high"))]
+    lines = ["| " + " | ".join(h for h, _ in columns) + " |",
+             "|" + "|".join("---" for _ in columns) + "|"]  # fmt: skip
+    for row in rows:
+        cells = []
+        for _, field in columns:
+            if field.endswith("_rate"):
+                prefix = field[: -len("_rate")]
+                rate = row[field]
+                cells.append(
+                    "n/a"
+                    if math.isnan(rate)
+                    else f"{rate:.0%} [{row[prefix + '_ci_low']:.0%}, {row[prefix + '_ci_high']:.0%}]"
+                )
+            else:
+                value = row[field]
+                cells.append(f"{value:.3g}" if isinstance(value, float) and not math.isnan(value)
+                             else ("n/a" if isinstance(value, float) else str(value)))  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _save_figure(figure: Figure, path: Path) -> None:
+    write_atomically(path, lambda target: figure.savefig(target, dpi=110, format="png"))
+
+
+CONTROLLER_COLUMNS = (
+    ("controller", "controller"), ("episodes", "episodes"), ("done", "done"),
+    ("crashed", "crashed"), ("failed", "failed"), ("infeasible", "infeasible"),
+    ("success (95 % CI)", "success_rate"), ("mean pushes", "pushes_mean"),
+    ("mean wall s", "wall_time_mean_s"), ("mean sim s", "sim_time_mean_s"),
+    ("limit cycles (95 % CI)", "limit_cycle_rate"), ("chatter (95 % CI)", "chatter_rate"),
+    ("traps met", "traps_met"), ("traps escaped", "traps_escaped"),
+)  # fmt: skip
+
+
+def _breakdown_columns(by: str) -> tuple:
+    return ((by.replace("_", " "), by), ("controller", "controller"), ("done", "done"),
+            ("crashed", "crashed"), ("failed", "failed"), ("success (95 % CI)", "success_rate"))  # fmt: skip
+
+
+def write_report(
+    results: Sequence[dict],
+    out_dir: str | os.PathLike,
+    *,
+    source: str | os.PathLike | None = None,
+    roots: Sequence[str | os.PathLike] = (),
+) -> Path:
+    """Writes ``report.md``, its PNG figures and CSV tables into ``out_dir``.
+
+    Args:
+        results: records from :func:`load_results`.
+        out_dir: the folder (made if missing).
+        source: the results file, named in the report; its folder is also
+            searched for scenario files given by relative path.
+        roots: more folders to look for the records' scenario files in.
+
+    Returns:
+        The path of ``report.md``. Every file is written whole or not at all.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    search = [Path(r) for r in roots] + ([Path(source).resolve().parent] if source else [])
+    search.append(Path(__file__).resolve().parents[2])  # the project's own scenarios/
+    tables = {
+        "controllers": controller_rows(results),
+        "by_task_class": breakdown_rows(results, "task_class"),
+        "by_shape": breakdown_rows(results, "shape"),
+        "by_scenario": breakdown_rows(results, "scenario"),
+        "rules": rules_rows(results),
+        "learning_curve": learning_curve_rows(results),
+    }
+    gallery = gallery_choices(results, search)
+    verdicts = claims(results)
+    tables["gallery"] = [
+        {k: v for k, v in g.items() if k != "record"}
+        | {"figure": f"trail_{g['episode']}.png", "playback": playback_command(g["record"])}
+        for g in gallery
+    ]
+    tables["claims"] = verdicts
+    for name, rows in tables.items():
+        write_text_atomically(out / f"{name}.csv", rows_to_csv(rows))
+
+    figures = {
+        "success.png": success_figure(tables["controllers"]),
+        "heatmap_task_class.png": heatmap_figure(tables["by_task_class"], "task_class"),
+        "heatmap_shape.png": heatmap_figure(tables["by_shape"], "shape"),
+    }
+    if tables["rules"]:
+        figures["rules.png"] = rules_figure(tables["rules"])
+        figures["learning_curve.png"] = learning_curve_figure(tables["learning_curve"])
+    for g in gallery:
+        figures[f"trail_{g['episode']}.png"] = trail_figure(g["record"], search)
+    for name, figure in figures.items():
+        _save_figure(figure, out / name)
+
+    md = ["# Evaluation report", ""]
+    versions = sorted({str(r["key"].get("code_version", "?")) for r in results})
+    md.append(
+        f"{len(results)} episodes"
+        + (f" from `{source}`" if source else "")
+        + f": {len({r['key']['scenario'] for r in results})} scenarios, "
+        f"controllers {', '.join(controller_order(results)) or 'none'}, "
+        f"seeds {', '.join(str(s) for s in sorted({r['key']['seed'] for r in results}))}; "
+        f"code version {', '.join(versions) or 'unknown'}."
+    )
+    md += ["", "Rates are over the `done` episodes of feasible tasks; crashed and failed "
+           "episodes are counted in their own columns. Intervals are 95 % Wilson score "
+           "intervals. Every file here has its CSV twin (`*.csv`).", ""]  # fmt: skip
+    md += ["## The paper's claims", ""]
+    for c in verdicts:
+        md.append(f"{c['number']}. {c['claim']} **{c['verdict']}**: {c['evidence']}.")
+    md += ["", "## Per controller", "", markdown_table(tables["controllers"], CONTROLLER_COLUMNS),
+           "![Success per controller](success.png)", ""]  # fmt: skip
+    for by, title in (("task_class", "task class"), ("shape", "shape")):
+        md += [f"## By {title}", "", markdown_table(tables[f"by_{by}"], _breakdown_columns(by)),
+               f"![Success by {title} and controller](heatmap_{by}.png)", ""]  # fmt: skip
+    md += ["## Context rules per part", ""]
+    if tables["rules"]:
+        md += [
+            f"Contexts met and rules learnt by the context controller per part, beside "
+            f"2^n = {RULES_CLAIMED} and 2^(2n) = {RULES_POSSIBLE} (n = {CONTEXT_DIMENSIONS}, the "
+            "orthogonal neighbourhood). Rules = known at the chain's start + distinct contexts "
+            "learnt.",
+            "",
+            markdown_table(
+                tables["rules"],
+                (
+                    ("part", "part"),
+                    ("shapes", "shapes"),
+                    ("tasks", "tasks"),
+                    ("episodes", "episodes"),
+                    ("contexts met", "contexts_met"),
+                    ("rules", "rules"),
+                    ("trials", "trials"),
+                    ("2^n", "two_to_n"),
+                    ("2^(2n)", "two_to_2n"),
+                ),
+            ),  # fmt: skip
+            "![Rules per part](rules.png)",
+            "",
+            "### Learning curve",
+            "",
+            "![Rules as tasks accumulate](learning_curve.png)",
+            "",
+        ]
+    else:
+        md += ["Not measured: no context-controller episodes with a rule library.", ""]
+    md += ["## Gallery of execution trails", "",
+           "The first plan (dashed), the last path followed (dotted) and the part's true path "
+           "(solid). Each episode's Meshcat playback is made by the command beside it (with the "
+           "scenario file's own settings).", ""]  # fmt: skip
+    if not gallery:
+        md += ["_no done episodes_", ""]
+    for g in tables["gallery"]:
+        md += [f"### {g['episode']}: {g['why']} by {g['controller']}", "",
+               f"{'solved' if g['success'] else g['stop_reason']}, {g['pushes']} pushes, "
+               f"task difficulty {g['difficulty']:g}.", "",
+               f"![{g['episode']}]({g['figure']})", "", f"    {g['playback']}", ""]  # fmt: skip
+    broken = [r for r in results if not _done(r)]
+    md += ["## Episodes that did not finish", ""]
+    if broken:
+        md += [f"- {episode_name(r)}: **{r.get('status')}**: {r.get('error', '')}" for r in broken]
+    else:
+        md.append("None: every episode finished.")
+    md.append("")
+    report = out / "report.md"
+    write_text_atomically(report, "\n".join(md))
+    return report
