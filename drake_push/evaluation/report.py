@@ -337,6 +337,7 @@ def learning_curve_rows(results: Sequence[dict]) -> list[dict]:
             rows.append(
                 {
                     "part": part,
+                    "shape": str((record.get("suite") or {}).get("shape", "unknown")),
                     "tasks_done": done,
                     "scenario": record["key"]["scenario"],
                     "seed": record["key"]["seed"],
@@ -349,9 +350,6 @@ def learning_curve_rows(results: Sequence[dict]) -> list[dict]:
 
 
 # ------------------------------------------------------------ the gallery
-
-
-_INDEX_CACHE: dict[Path, dict] = {}
 
 
 def find_scenario_file(record: dict, roots: Sequence[Path] = ()) -> Path | None:
@@ -367,9 +365,9 @@ def find_scenario_file(record: dict, roots: Sequence[Path] = ()) -> Path | None:
     return None
 
 
-def _difficulty(record: dict, roots: Sequence[Path]) -> float:
+def _difficulty(record: dict, roots: Sequence[Path], indexes: dict[Path, dict]) -> float:
     """The task's difficulty: the record's suite entry, else the suite index
-    beside the scenario file, else 0."""
+    beside the scenario file (read once into ``indexes``), else 0."""
     suite = record.get("suite") or {}
     if isinstance(suite.get("difficulty"), (int, float)):
         return float(suite["difficulty"])
@@ -377,12 +375,12 @@ def _difficulty(record: dict, roots: Sequence[Path]) -> float:
     if path is None:
         return 0.0
     index_path = path.parent / "index.json"
-    if index_path not in _INDEX_CACHE:
+    if index_path not in indexes:
         try:
-            _INDEX_CACHE[index_path] = json.loads(index_path.read_text())
+            indexes[index_path] = json.loads(index_path.read_text())
         except (OSError, ValueError):
-            _INDEX_CACHE[index_path] = {}
-    for task in _INDEX_CACHE[index_path].get("tasks", []) or []:
+            indexes[index_path] = {}
+    for task in indexes[index_path].get("tasks", []) or []:
         if isinstance(task, dict) and task.get("task") == suite.get("task"):
             return float(task.get("difficulty", 0) or 0)
     return 0.0
@@ -404,6 +402,7 @@ def gallery_choices(results: Sequence[dict], roots: Sequence[Path] = ()) -> list
         "success", "pushes", "difficulty", "record"}``.
     """
     rows = []
+    indexes: dict[Path, dict] = {}
     for controller in controller_order(results):
         measured = [
             r for r in results if r["key"]["controller"] == controller and _done(r) and _feasible(r)
@@ -411,7 +410,11 @@ def gallery_choices(results: Sequence[dict], roots: Sequence[Path] = ()) -> list
 
         def hardness(record: dict) -> tuple:
             # Ties broken by name, so the choice does not depend on line order.
-            return (_difficulty(record, roots), record.get("pushes", 0), episode_name(record))
+            return (
+                _difficulty(record, roots, indexes),
+                record.get("pushes", 0),
+                episode_name(record),
+            )
 
         for why, pool in (
             ("hardest solved", [r for r in measured if r.get("success")]),
@@ -428,7 +431,7 @@ def gallery_choices(results: Sequence[dict], roots: Sequence[Path] = ()) -> list
                         "seed": record["key"]["seed"],
                         "success": bool(record.get("success")),
                         "pushes": record.get("pushes", 0),
-                        "difficulty": _difficulty(record, roots),
+                        "difficulty": _difficulty(record, roots, indexes),
                         "stop_reason": record.get("stop_reason", ""),
                         "record": record,
                     }
@@ -698,15 +701,20 @@ def rules_figure(rows: Sequence[dict]) -> Figure:
 
 
 def learning_curve_figure(rows: Sequence[dict]) -> Figure:
-    """Rules learnt against tasks done, one line per part
-    (``rows`` from :func:`learning_curve_rows`)."""
+    """Rules against tasks done, one line per part, from the rules known at
+    the start of its chain (``rows`` from :func:`learning_curve_rows`)."""
+    from matplotlib.ticker import MaxNLocator
+
     figure = Figure(figsize=(6, 3.5), layout="constrained")
     ax = figure.add_subplot()
     for part in sorted({r["part"] for r in rows}):
         mine = [r for r in rows if r["part"] == part]
-        ax.plot([r["tasks_done"] for r in mine], [r["rules"] for r in mine], marker="o",
-                label=part)  # fmt: skip
+        start = mine[0]["rules"] - mine[0]["rules_learnt"]
+        ax.plot([0] + [r["tasks_done"] for r in mine], [start] + [r["rules"] for r in mine],
+                marker="o", label=f"{mine[0]['shape']} ({part})")  # fmt: skip
     ax.axhline(RULES_CLAIMED, color="green", linestyle="--", label=f"2^n = {RULES_CLAIMED}")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("tasks done (chain order)")
     ax.set_ylabel("rules (library size)")
     ax.set_title("Learning curve: rules as tasks accumulate")
