@@ -9,7 +9,6 @@
                    [--max-pushes K] [--max-sim-time S] [--set KEY=VALUE ...]
     drake-push rules RULES.npz
     drake-push rules --cache [--cache-dir DIR] [--clear-cache]
-    drake-push report RESULTS.jsonl [--out DIR]
 
 With ``--controller context`` the context rules carry over between runs of
 the same part and physics through the user's rule cache
@@ -21,9 +20,6 @@ it learnt stored after. ``--no-cache`` neither reads nor writes it.
 learnt by earlier runs from the file, if it exists, and writes it back with
 the rules this run learnt, and the cache is not used. ``rules`` lists a
 library, or (``--cache``) the cache; ``--clear-cache`` empties the cache.
-``report`` writes ``report.md``, its PNG figures and CSV tables from a
-results file of ``drake-push bench`` (:mod:`drake_push.evaluation.report`)
-into DIR (default: the results file's folder).
 
 SCENARIO is a scenario file, or the name of one in ``scenarios/``.
 ``--set KEY=VALUE`` (repeatable) changes one of its settings, a dotted key
@@ -484,7 +480,10 @@ def _add_report_parser(commands) -> None:
         "report",
         help="write the evaluation report (report.md, figures, CSV) of a results file",
         description="Write report.md, its PNG figures and the same data as CSV from a results "
-        "file of drake-push bench. Exit 0: written; 2: bad input.",
+        "file of drake-push bench (drake_push.evaluation.report). A truncated last line (a sweep "
+        "killed mid-write) is skipped with a warning; a later line for the same key replaces an "
+        "earlier one. Exit 0: written; 2: bad input (a missing or broken results file, a bad "
+        "--out).",
     )
     report.add_argument("results", help="a results.jsonl file written by drake-push bench")
     report.add_argument(

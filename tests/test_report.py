@@ -70,11 +70,12 @@ def test_load_results_reads_every_line(raw, results):
     assert [r["key"] for r in results] == [r["key"] for r in raw]
 
 
-def test_a_truncated_last_line_is_skipped_with_a_warning(tmp_path, raw):
+@pytest.mark.parametrize("tail", ["", "\n\n"], ids=["no newline", "blank lines after"])
+def test_a_truncated_last_line_is_skipped_with_a_warning(tmp_path, raw, tail):
     text = SMALL.read_text()
     last = text.rstrip("\n").rsplit("\n", 1)[1]
     cut = tmp_path / "results.jsonl"
-    cut.write_text(text.rstrip("\n")[: -len(last) // 2])  # half the last line, no newline
+    cut.write_text(text.rstrip("\n")[: -len(last) // 2] + tail)  # half the last line
     with pytest.warns(UserWarning, match=f"results.jsonl:{len(raw)}: skipped a truncated"):
         loaded = load_results(cut)
     assert [r["key"] for r in loaded] == [r["key"] for r in raw[:-1]]
@@ -278,6 +279,8 @@ def test_the_cli_writes_the_report(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing.jsonl")]) == 2
     error = capsys.readouterr().err
     assert "missing.jsonl: no such results file" in error and len(error.splitlines()) == 1
+    assert main(["report", str(few), "--out", str(few)]) == 2
+    assert "not a folder" in capsys.readouterr().err
 
 
 def test_the_hardest_solved_is_the_hardest_task_of_the_suite_index(tmp_path):

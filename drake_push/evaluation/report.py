@@ -101,6 +101,7 @@ def load_results(path: str | os.PathLike) -> list[dict]:
     except (OSError, UnicodeDecodeError) as error:
         raise ResultsError(f"{path}: cannot read it: {error}") from None
     lines = text.splitlines()
+    last = max((i for i, line in enumerate(lines, start=1) if line.strip()), default=0)
     records: dict[str, dict] = {}
     for number, line in enumerate(lines, start=1):
         if not line.strip():
@@ -108,7 +109,7 @@ def load_results(path: str | os.PathLike) -> list[dict]:
         try:
             record = json.loads(line)
         except json.JSONDecodeError as error:
-            if number == len(lines):
+            if number == last:
                 warnings.warn(
                     f"{path}:{number}: skipped a truncated last line ({error.msg})", stacklevel=2
                 )
