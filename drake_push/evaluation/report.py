@@ -491,8 +491,8 @@ def _claim_context_only(results: Sequence[dict]) -> dict:
         return {
             "claim": claim,
             "verdict": NOT_MEASURED,
-            "evidence": "no complicated task (a task class other than "
-            f"{' or '.join(SIMPLE_TASK_CLASSES)}) was run by the context controller and a "
+            "evidence": "no complicated task (task class other than 'free'; scenarios outside "
+            "a suite, class 'other', do not count) was run by the context controller and a "
             "free-space controller",
         }
     only = sorted(
@@ -615,10 +615,30 @@ def _claim_rule_count(results: Sequence[dict]) -> dict:
     return {"claim": claim, "verdict": verdict, "evidence": "; ".join(evidence)}
 
 
+#: How each verdict is reached, as the report states it.
+CLAIM_RULES = (
+    "1: over the complicated tasks (task class not free; class 'other', outside a suite, not "
+    "counted) run by context and a free-space controller: not holding when no task is solved "
+    "by context and by no free-space controller; holding when some are and, pooled over them, "
+    "context's 95 % interval lies wholly above every free-space controller's; else with "
+    "qualifications.",
+    "2: not holding when context's limit-cycle or chatter rate is significant (its 95 % "
+    f"interval wholly above {SIGNIFICANT_RATE:.0%}); holding when neither is, both intervals "
+    f"stay below {SIGNIFICANT_RATE:.0%} and every other controller's rate is significant; "
+    "else with qualifications.",
+    "3: per part, rules = known at the chain's start + distinct contexts learnt; not holding "
+    f"when a part needs more than 2^(1.5n) = {2 ** (1.5 * CONTEXT_DIMENSIONS):.1f} (nearer "
+    "2^(2n) than 2^n on a log scale); with qualifications when a part's learning curve still "
+    "rises at its last task, or no part has 3 tasks; else holding.",
+)
+
+
 def claims(results: Sequence[dict]) -> list[dict]:
-    """The paper's three claims, each ``{"claim", "verdict", "evidence"}``,
-    the verdict computed from the results: ``holding``, ``not holding``,
-    ``holding with qualifications``, or ``not measured``."""
+    """The paper's three claims, each ``{"number", "claim", "verdict",
+    "evidence"}``, the verdict computed from the results (the rules are
+    :data:`CLAIM_RULES`): ``holding``, ``not holding``, ``holding with
+    qualifications``, or ``not measured`` when there are no episodes to
+    judge it by."""
     return [
         {"number": number, **claim(results)}
         for number, claim in enumerate(
@@ -911,6 +931,8 @@ def write_report(
     md += ["## The paper's claims", ""]
     for c in verdicts:
         md.append(f"{c['number']}. {c['claim']} **{c['verdict']}**: {c['evidence']}.")
+    md += ["", "How the verdicts are reached (computed, not written by hand):", ""]
+    md += [f"- {rule}" for rule in CLAIM_RULES]
     md += ["", "## Per controller", "", markdown_table(tables["controllers"], CONTROLLER_COLUMNS),
            "![Success per controller](success.png)", ""]  # fmt: skip
     for by, title in (("task_class", "task class"), ("shape", "shape")):
