@@ -38,6 +38,9 @@ __all__ = [
     "CONTEXT_CONTROLLER",
     "CONTROLLER_NAMES",
     "FREE_SPACE_CONTROLLERS",
+    "PAPER_DIRECTIONS",
+    "PAPER_POINTS_PER_EDGE",
+    "PAPER_PUSH_LENGTH",
     "TABLE_DISTRIBUTIONS",
     "check_controller",
     "learned_table",
@@ -48,6 +51,12 @@ __all__ = [
 #: Pressure distributions the learned controller's forward table averages
 #: over (the paper's model of the part's unknown support).
 TABLE_DISTRIBUTIONS = 100
+
+#: The paper's action parameters, the learned controller's defaults: points
+#: per edge ``k``, push directions ``l`` and push length ``d`` (m).
+PAPER_POINTS_PER_EDGE = 4
+PAPER_DIRECTIONS = 5
+PAPER_PUSH_LENGTH = 0.02
 
 
 #: The modules whose code computes a forward table: a table cached on disk
@@ -61,14 +70,24 @@ _TABLE_MODEL_SOURCES = (
 )
 
 
-def table_key(polygon: Polygon, mu_contact: float, pusher_radius: float, table_seed: int) -> str:
+def table_key(
+    polygon: Polygon,
+    mu_contact: float,
+    pusher_radius: float,
+    table_seed: int,
+    points_per_edge: int = PAPER_POINTS_PER_EDGE,
+    directions: int = PAPER_DIRECTIONS,
+    push_length: float = PAPER_PUSH_LENGTH,
+) -> str:
     """What a learned table is a pure function of, hashed: the polygon, the
-    contact settings, the seed, the number of distributions and the text of
-    the code that computes it."""
+    contact settings, the seed, the action parameters, the number of
+    distributions and the text of the code that computes it."""
     digest = hashlib.sha256()
     digest.update(np.asarray(polygon.vertices, dtype=np.float64).tobytes())
     digest.update(np.array([mu_contact, pusher_radius], dtype=np.float64).tobytes())
     digest.update(f"{int(table_seed)}/{TABLE_DISTRIBUTIONS}/{np.__version__}".encode())
+    digest.update(f"/actions {int(points_per_edge)}/{int(directions)}".encode())
+    digest.update(np.array([push_length], dtype=np.float64).tobytes())
     package = Path(__file__).resolve().parent.parent
     for name in _TABLE_MODEL_SOURCES:
         digest.update((package / name).read_bytes())
@@ -88,12 +107,21 @@ def _table_file(key: str) -> Path | None:
 
 @functools.lru_cache(maxsize=16)
 def learned_table(
-    polygon: Polygon, mu_contact: float, pusher_radius: float, table_seed: int
+    polygon: Polygon,
+    mu_contact: float,
+    pusher_radius: float,
+    table_seed: int,
+    points_per_edge: int = PAPER_POINTS_PER_EDGE,
+    directions: int = PAPER_DIRECTIONS,
+    push_length: float = PAPER_PUSH_LENGTH,
 ) -> ForwardTable:
-    """The learned controller's forward table (the paper's k = 4, l = 5,
-    d = 2 cm actions over :data:`TABLE_DISTRIBUTIONS` pressure
-    distributions), built once per process for each set of arguments: a
-    sweep's episodes share it (tables and controllers are immutable).
+    """The learned controller's forward table (by default the paper's
+    k = 4, l = 5, d = 2 cm actions of :func:`generate_actions`, over
+    :data:`TABLE_DISTRIBUTIONS` pressure distributions), built once per
+    process for each set of arguments: a sweep's episodes share it (tables
+    and controllers are immutable). ``points_per_edge``, ``directions`` and
+    ``push_length`` are the action set's ``k``, ``l`` and ``d`` (``drake-push
+    tune`` measures others).
 
     It is also kept in the user cache (``<cache>/tables/``, keyed by
     :func:`table_key`), so a new process reads it (milliseconds) rather than
@@ -101,8 +129,17 @@ def learned_table(
     a second more). A cached file that cannot be read, or does not match the
     action set, is built again and replaced; a cache that cannot be written
     is left alone (``DRAKE_PUSH_TABLE_CACHE=0`` turns it off)."""
-    actions = generate_actions(polygon, pusher_radius=pusher_radius)
-    path = _table_file(table_key(polygon, mu_contact, pusher_radius, table_seed))
+    actions = generate_actions(
+        polygon,
+        points_per_edge=points_per_edge,
+        directions=directions,
+        push_length=push_length,
+        pusher_radius=pusher_radius,
+    )
+    key = table_key(
+        polygon, mu_contact, pusher_radius, table_seed, points_per_edge, directions, push_length
+    )
+    path = _table_file(key)
     table = _read_table(path, actions) if path is not None else None
     if table is None:
         supports = sample_three_point_supports(
@@ -148,6 +185,9 @@ def make_controller(
     mu_contact: float = 0.3,
     pusher_radius: float = PUSHER_RADIUS,
     table_seed: int = 0,
+    points_per_edge: int = PAPER_POINTS_PER_EDGE,
+    directions: int = PAPER_DIRECTIONS,
+    push_length: float = PAPER_PUSH_LENGTH,
 ) -> Controller:
     """A free-space controller for ``polygon``.
 
@@ -159,6 +199,9 @@ def make_controller(
         table_seed: seeds the pressure distributions of the learned
             controller's forward table (the controller is learnt once, not
             per episode, so it does not depend on the episode's seed).
+        points_per_edge, directions, push_length: the learned controller's
+            action set (``k``, ``l``, ``d``; default the paper's 4, 5 and
+            2 cm); the other controllers ignore them.
 
     Raises:
         ValueError: for an unknown name (naming the known ones).
@@ -167,7 +210,15 @@ def make_controller(
     if name == "learned":
         return LearnedController.from_table(
             polygon,
-            learned_table(polygon, float(mu_contact), float(pusher_radius), int(table_seed)),
+            learned_table(
+                polygon,
+                float(mu_contact),
+                float(pusher_radius),
+                int(table_seed),
+                int(points_per_edge),
+                int(directions),
+                float(push_length),
+            ),
         )
     kind = {"handcoded": HandCodedController, "geometric": GeometricController}[name]
     return kind(polygon, mu_contact=mu_contact, pusher_radius=pusher_radius)
