@@ -9,6 +9,8 @@
                    [--max-pushes K] [--max-sim-time S] [--set KEY=VALUE ...]
     drake-push rules RULES.npz
     drake-push rules --cache [--cache-dir DIR] [--clear-cache]
+    drake-push tune [SCENARIO ...] [--k 2,3,4,6] [--l 3,5,7] [--d 0.01,0.02,0.03]
+                    [--seeds N] [--budget S] [--confirm N] [--out DIR] [--rollout | --sim]
 
 With ``--controller context`` the context rules carry over between runs of
 the same part and physics through the user's rule cache
@@ -471,7 +473,127 @@ def build_parser() -> argparse.ArgumentParser:
         "--clear-cache", action="store_true", help="remove every rule of the rule cache"
     )
     lib.set_defaults(handler=command_rules)
+    _add_tune_parser(commands)
     return parser
+
+
+def _add_tune_parser(commands) -> None:
+    """``drake-push tune``: the learned controller's action grid, measured."""
+    from drake_push.evaluation import tune as defaults  # pure numpy: no pydrake loaded
+
+    t = commands.add_parser(
+        "tune",
+        help="measure the learned controller over a grid of action parameters and choose one",
+        description="Measure the learned controller's action sets (k points per edge, l push "
+        "directions within +/- 60 deg of the edge normal, push length d) on sample tasks: "
+        "success, pushes to the goal, distance per push and the ratio of pushes that reduced "
+        "the planner's distance to the goal, within a budget of simulated time. The choice: "
+        "highest success, then fewest pushes to the goal, then most distance per push, then "
+        "most successful pushes. The tables go to stdout (Markdown), and with --out to "
+        "DIR/tune.md, DIR/tune.csv and DIR/tune_episodes.csv. Exit 0 when done; 2: bad input.",
+    )
+    t.add_argument(
+        "scenarios",
+        nargs="*",
+        metavar="SCENARIO",
+        help="sample tasks: scenario files or built-in names (default: "
+        f"{' '.join(defaults.DEFAULT_SCENARIOS)})",
+    )
+    t.add_argument("--k", default=_commas(defaults.DEFAULT_POINTS_PER_EDGE),
+                   help="points per edge, comma-separated (default %(default)s)")  # fmt: skip
+    t.add_argument("--l", default=_commas(defaults.DEFAULT_DIRECTIONS),
+                   help="push directions, comma-separated (default %(default)s)")  # fmt: skip
+    t.add_argument("--d", default=_commas(defaults.DEFAULT_PUSH_LENGTHS),
+                   help="push lengths in m, comma-separated (default %(default)s)")  # fmt: skip
+    t.add_argument("--seeds", type=int, default=defaults.DEFAULT_SEEDS,
+                   help="seeds 0..N-1 per candidate and task (default %(default)s)")  # fmt: skip
+    t.add_argument("--budget", type=float, default=defaults.DEFAULT_BUDGET, metavar="SECONDS",
+                   help="simulated time per episode, s (default %(default)s)")  # fmt: skip
+    t.add_argument("--confirm", type=int, default=defaults.DEFAULT_CONFIRM, metavar="N",
+                   help="with --sim: how many of the rollout's best to run in the Drake world, "
+                   "besides the paper's (default %(default)s)")  # fmt: skip
+    t.add_argument(
+        "--out", metavar="DIR", help="write tune.md, tune.csv and tune_episodes.csv here"
+    )
+    which = t.add_mutually_exclusive_group()
+    which.add_argument("--rollout", dest="sim", action="store_false",
+                       help="measure with the quasi-static rollout only (the default; fast)")  # fmt: skip
+    which.add_argument("--sim", dest="sim", action="store_true",
+                       help="then confirm the best and the paper's in the Drake world, and "
+                       "choose on that table (slow)")  # fmt: skip
+    t.add_argument("--quiet", action="store_true", help="no progress lines")
+    t.set_defaults(handler=_tune, sim=False)
+
+
+def _commas(values) -> str:
+    return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in values)
+
+
+def _number_list(text: str, option: str, kind: type) -> list:
+    """``"2,3,4"`` as numbers of ``kind``, or a :class:`UsageError` naming the bad item."""
+    items = [item.strip() for item in text.split(",")]
+    if not text.strip() or any(not item for item in items):
+        raise UsageError(f"{option} {text!r}: give comma-separated numbers, e.g. {option} 2,4")
+    values = []
+    for item in items:
+        try:
+            values.append(kind(item))
+        except ValueError:
+            noun = "an integer" if kind is int else "a number"
+            raise UsageError(f"{option}: {item!r} is not {noun}") from None
+    return values
+
+
+def _tune(args) -> int:
+    from drake_push.evaluation import tune
+
+    points = _number_list(args.k, "--k", int)
+    directions = _number_list(args.l, "--l", int)
+    lengths = _number_list(args.d, "--d", float)
+    for option, values, check in (
+        ("--k", points, lambda v: tune.check_candidate(v, 1, 0.02)),
+        ("--l", directions, lambda v: tune.check_candidate(1, v, 0.02)),
+        ("--d", lengths, lambda v: tune.check_candidate(1, 1, v)),
+    ):
+        for value in values:
+            try:
+                check(value)
+            except tune.TuneError as error:
+                raise UsageError(f"{option}: {error}") from None
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be at least 1, got {args.seeds}")
+    if not (args.budget > 0 and args.budget < float("inf")):
+        raise UsageError(f"--budget must be a positive number of seconds, got {args.budget}")
+    if args.confirm < 1:
+        raise UsageError(f"--confirm must be at least 1, got {args.confirm}")
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: not a folder")
+    if out is not None and not out.exists():
+        check_writable(out, "--out")
+    names = args.scenarios or list(tune.DEFAULT_SCENARIOS)
+    scenarios = [load_scenario(resolve_scenario(name)) for name in names]
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            tune.stderr_progress(line)
+
+    candidates = tune.grid(points, directions, lengths)
+    progress(
+        f"{len(candidates)} candidates on {len(scenarios)} tasks, {args.seeds} seeds, "
+        f"{args.budget:g} s budget" + (", then the Drake world" if args.sim else "")
+    )
+    try:
+        result = tune.tune(scenarios, candidates, args.seeds, args.budget, args.sim,
+                           args.confirm, progress)  # fmt: skip
+    except tune.TuneError as error:
+        raise UsageError(str(error)) from None
+    command = "drake-push " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["tune"] else None
+    print(tune.to_markdown(result, command), end="")
+    if out is not None:
+        for path in tune.write_reports(result, out, command):
+            progress(f"wrote {path}")
+    return EXIT_OK
 
 
 def _add_set_argument(parser: argparse.ArgumentParser) -> None:
