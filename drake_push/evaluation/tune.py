@@ -49,6 +49,8 @@ the Drake world from the episode seed; the forward tables use table seed 0.
 from __future__ import annotations
 
 import csv
+import dataclasses
+import functools
 import io
 import math
 import sys
@@ -399,7 +401,7 @@ def measure_sim(task: _Task, candidate: Candidate, seed: int, budget: float) -> 
 
     scenario = task.scenario
     controller = _controller(task, candidate)
-    handles = _ContextKeeper.build(scenario, controller, int(seed))
+    handles = _keeping_diagram(scenario, controller, int(seed))
     result = run_episode(scenario, handles=handles, max_sim_time=budget)
     monitor = handles.episode_monitor
     log = monitor.episode_log(monitor.GetMyContextFromRoot(handles.contexts[-1]))
@@ -428,27 +430,32 @@ def measure_sim(task: _Task, candidate: Candidate, seed: int, budget: float) -> 
     )
 
 
-class _ContextKeeper:
-    """Builds a diagram whose ``create_context`` keeps what it makes."""
+def _keeping_diagram(scenario: Scenario, controller, seed: int):
+    """The diagram of ``scenario`` driven by ``controller``, as a
+    :class:`~drake_push.sim.diagram.PushingDiagram` whose ``create_context``
+    keeps (in ``contexts``) every context it makes."""
+    from drake_push.sim.diagram import make_diagram
 
-    @staticmethod
-    def build(scenario: Scenario, controller, seed: int):
-        import dataclasses
+    built = make_diagram(scenario, controller="learned", seed=seed,
+                         controllers={"learned": controller})  # fmt: skip
+    keeping = _keeping_class()
+    return keeping(**{f.name: getattr(built, f.name) for f in dataclasses.fields(built)})
 
-        from drake_push.sim.diagram import PushingDiagram, make_diagram
 
-        @dataclasses.dataclass(frozen=True)
-        class Keeping(PushingDiagram):
-            contexts: list = dataclasses.field(default_factory=list)
+@functools.cache
+def _keeping_class() -> type:
+    from drake_push.sim.diagram import PushingDiagram
 
-            def create_context(self):
-                context = super().create_context()
-                self.contexts.append(context)
-                return context
+    @dataclasses.dataclass(frozen=True)
+    class KeepingDiagram(PushingDiagram):
+        contexts: list = dataclasses.field(default_factory=list)
 
-        built = make_diagram(scenario, controller="learned", seed=seed,
-                             controllers={"learned": controller})  # fmt: skip
-        return Keeping(**{f.name: getattr(built, f.name) for f in dataclasses.fields(built)})
+        def create_context(self):
+            context = super().create_context()
+            self.contexts.append(context)
+            return context
+
+    return KeepingDiagram
 
 
 MEASURES: dict[str, Callable[[_Task, Candidate, int, float], EpisodeMeasure]] = {
