@@ -75,7 +75,8 @@ def test_the_table_has_one_row_per_candidate(tiny):
         assert 0.0 <= row.successful_push_ratio <= 1.0
         assert row.distance_per_push > 0
         # k points on each of the L's 6 edges, l directions, less the unreachable.
-        assert 0 < row.actions <= 6 * row.candidate.points_per_edge * row.candidate.directions
+        (size,) = row.actions
+        assert 0 < size <= 6 * row.candidate.points_per_edge * row.candidate.directions
     assert len(tiny.measures) == len(TINY_GRID) * SEEDS
     for m in tiny.measures:
         assert 0 <= m.successful_pushes <= m.pushes
@@ -120,7 +121,7 @@ def test_the_choice_follows_the_stated_rule_on_the_table(tiny):
 
 
 def _row(candidate: Candidate, success: float, pushes: float, per_push: float, ratio: float):
-    return CandidateRow(candidate, "rollout", 4, 100.0, success, pushes, per_push, ratio, 30.0)
+    return CandidateRow(candidate, "rollout", 4, (100,), success, pushes, per_push, ratio, 30.0)
 
 
 def test_the_rule_orders_success_then_pushes_then_distance_then_ratio():

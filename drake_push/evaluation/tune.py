@@ -17,7 +17,10 @@ measured as the paper measured its controllers:
 * **successful pushes**: the fraction of the pushes that reduced the
   planner's distance to the goal (the navigation function of the first
   plan's grid, :meth:`~drake_push.planning.planner.GridPlanner.distance_to_goal`);
-  the push that reaches the goal counts as one.
+  the push that reaches the goal counts as one. The distance is the grid's
+  (2 cm cells on the free tasks' first level), so a push shorter than a cell
+  often leaves it unchanged: short pushes score lower here than their
+  progress deserves.
 
 Two evaluators:
 
@@ -38,7 +41,9 @@ Two evaluators:
 mean pushes to the goal, then the most distance per push, then the higher
 successful-push ratio; the candidate's ``(k, l, d)`` breaks any tie left
 (smaller first, so the choice is unique). With ``sim`` the choice is made on
-the Drake world's table.
+the Drake world's table. When every candidate succeeds, the rule prefers
+longer pushes (fewer of them reach the goal): success within the budget is
+what holds them back, so the budget and the tasks' tolerances matter.
 
 Every episode is a pure function of (scenario, candidate, seed): the rollout
 draws from ``np.random.default_rng([seed, crc32(scenario name)])`` (the same
@@ -203,7 +208,8 @@ class CandidateRow:
         candidate: the action set.
         evaluator: which evaluator measured it.
         episodes: how many episodes.
-        actions: mean size of its action set over the tasks' parts.
+        actions: the size of its action set on each task's part (the
+            tasks' order; points a pusher cannot reach are left out).
         success_rate: fraction of the episodes that reached the goal.
         pushes_to_goal: mean pushes of the successful episodes (``nan``: none).
         distance_per_push: total move over total pushes (m).
@@ -214,7 +220,7 @@ class CandidateRow:
     candidate: Candidate
     evaluator: str
     episodes: int
-    actions: float
+    actions: tuple[int, ...]
     success_rate: float
     pushes_to_goal: float
     distance_per_push: float
@@ -247,7 +253,7 @@ def summarise(measures: Sequence[EpisodeMeasure]) -> list[CandidateRow]:
                 candidate=candidate,
                 evaluator=evaluator,
                 episodes=len(group),
-                actions=float(np.mean([m.actions for m in group])),
+                actions=tuple({m.scenario: m.actions for m in group}.values()),
                 success_rate=sum(m.success for m in group) / len(group),
                 pushes_to_goal=float(np.mean(solved)) if solved else math.nan,
                 distance_per_push=sum(m.distance for m in group) / pushes if pushes else 0.0,
@@ -643,7 +649,7 @@ def to_csv(result: TuneResult) -> str:
             c = row.candidate
             writer.writerow([
                 evaluator, place, c.points_per_edge, c.directions, f"{c.push_length:g}",
-                f"{row.actions:g}", row.episodes, f"{row.success_rate:.6g}",
+                _sizes(row), row.episodes, f"{row.success_rate:.6g}",
                 "" if math.isnan(row.pushes_to_goal) else f"{row.pushes_to_goal:.6g}",
                 f"{row.distance_per_push:.6g}", f"{row.successful_push_ratio:.6g}",
                 f"{row.sim_time_s:.6g}",
@@ -652,9 +658,14 @@ def to_csv(result: TuneResult) -> str:
     return stream.getvalue()
 
 
+def _sizes(row: CandidateRow) -> str:
+    """The action-set sizes per task, ``120/120/80``."""
+    return "/".join(str(n) for n in row.actions)
+
+
 def _table(rows: Sequence[CandidateRow], choice: CandidateRow | None) -> list[str]:
     lines = [
-        "| rank | k | l | d (cm) | actions | episodes | success | pushes to goal "
+        "| rank | k | l | d (cm) | actions per task | episodes | success | pushes to goal "
         "| cm per push | successful pushes | sim time (s) |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
@@ -664,7 +675,7 @@ def _table(rows: Sequence[CandidateRow], choice: CandidateRow | None) -> list[st
         pushes = f"{row.pushes_to_goal:.1f}" if math.isfinite(row.pushes_to_goal) else "-"
         lines.append(
             f"| {place}{marks} | {c.points_per_edge} | {c.directions} | {c.push_length * 100:g} "
-            f"| {row.actions:g} | {row.episodes} | {row.success_rate:.0%} | {pushes} "
+            f"| {_sizes(row)} | {row.episodes} | {row.success_rate:.0%} | {pushes} "
             f"| {row.distance_per_push * 100:.2f} | {row.successful_push_ratio:.0%} "
             f"| {row.sim_time_s:.1f} |"
         )
