@@ -30,9 +30,8 @@ Two evaluators:
   measures how well the candidate follows the plan, not the contact. Its
   clock: a push takes its travel (the 1.5 cm approach plus the push) at the
   pusher's push speed, and the lifted moves between pushes take no time (as
-  the Drake world's ``run.skip_transit`` makes them); in the Drake world the
-  learned controller spends about 0.9 s a push on the free L task, against
-  0.7 s here for a 2 cm push.
+  the Drake world's ``run.skip_transit`` makes them); on the default tasks
+  the paper's action set takes about 0.7 s a push in either.
 * ``sim``: the Drake world (:func:`drake_push.sim.episode.run_episode`) with
   the budget as ``max_sim_time``; slower, so used to confirm the rollout's
   best few candidates and the paper's.
@@ -83,8 +82,9 @@ DEFAULT_PUSH_LENGTHS = (0.01, 0.02, 0.03)
 DEFAULT_SCENARIOS = ("l_shape_free_a", "l_shape_free_b", "wall_slide")
 #: Seeds per (candidate, task) by default.
 DEFAULT_SEEDS = 3
-#: Simulated time per episode by default (s): the learned controller needs
-#: about 40 s on the free L tasks, so this leaves room to be slow.
+#: Simulated time per episode by default (s): the paper's action set needs
+#: about 30 s on the default tasks (rollout and Drake world alike), so this
+#: leaves room for a candidate four times as slow.
 DEFAULT_BUDGET = 120.0
 #: Candidates confirmed in the Drake world with ``sim`` (the paper's besides).
 DEFAULT_CONFIRM = 3
