@@ -471,7 +471,107 @@ def build_parser() -> argparse.ArgumentParser:
         "--clear-cache", action="store_true", help="remove every rule of the rule cache"
     )
     lib.set_defaults(handler=command_rules)
+    _add_bench_parser(commands)
     return parser
+
+
+def _add_bench_parser(commands) -> None:
+    b = commands.add_parser(
+        "bench",
+        help="run every (scenario, controller, seed) episode of a suite, on Dask",
+        description="Run every (scenario, controller, seed) episode of the scenario files and "
+        "folders given, on a Dask LocalCluster or a running scheduler, appending each "
+        "episode's record to DIR/results.jsonl; run again with the same DIR to resume. "
+        "Exit 0: the sweep completed (whatever the success rates); 2: bad input.",
+    )
+    b.add_argument("suite", nargs="+", help="scenario files or folders (a folder: its *.yaml)")
+    b.add_argument(
+        "--controllers",
+        default=",".join(CONTROLLER_NAMES),
+        help=f"comma-separated controllers (default {','.join(CONTROLLER_NAMES)})",
+    )
+    b.add_argument("--seeds", type=int, default=1, help="seeds 0 .. N-1 per episode (default 1)")
+    engine = b.add_mutually_exclusive_group()
+    engine.add_argument(
+        "--workers",
+        type=int,
+        help="worker processes of the LocalCluster (default: one per core); 0: serially "
+        "in this process, without Dask",
+    )
+    engine.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="a running Dask scheduler, e.g. tcp://host:8786 (default $DASK_SCHEDULER_ADDRESS)",
+    )
+    b.add_argument(
+        "--out",
+        default="bench-results",
+        metavar="DIR",
+        help="output folder (default bench-results)",
+    )
+    b.add_argument("--max-pushes", type=int, help="push budget (short for --set run.max_pushes=K)")
+    b.add_argument(
+        "--max-sim-time",
+        type=float,
+        help="simulated-time budget, s (short for --set run.max_sim_time=S)",
+    )
+    _add_set_argument(b)
+    b.add_argument("--quiet", action="store_true", help="no progress lines")
+    b.set_defaults(handler=_bench)
+
+
+def _bench(args) -> int:
+    from drake_push.evaluation.sweep import SweepError, run_sweep
+
+    if args.max_pushes is not None and args.max_pushes < 1:
+        raise UsageError(f"--max-pushes must be at least 1, got {args.max_pushes}")
+    if args.max_sim_time is not None and not args.max_sim_time > 0:
+        raise UsageError(f"--max-sim-time must be positive, got {args.max_sim_time}")
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be at least 1, got {args.seeds}")
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers must be >= 0, got {args.workers}")
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not controllers:
+        raise UsageError("--controllers names no controller")
+    unknown = [c for c in controllers if c not in CONTROLLER_NAMES]
+    if unknown:
+        raise UsageError(
+            f"--controllers: unknown controller {unknown[0]!r}; known: {', '.join(CONTROLLER_NAMES)}"
+        )
+    paths = [a if Path(a).is_dir() else resolve_scenario(a) for a in args.suite]
+    # The short flags first, so an explicit --set has the last word (as in `run`).
+    overrides = [f"run.max_pushes={args.max_pushes}"] if args.max_pushes is not None else []
+    if args.max_sim_time is not None:
+        overrides.append(f"run.max_sim_time={args.max_sim_time}")
+    overrides += args.set
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            print(f"[bench] {line}", file=sys.stderr, flush=True)
+
+    try:
+        summary = run_sweep(
+            paths,
+            controllers,
+            args.seeds,
+            args.out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            overrides=overrides,
+            progress=progress,
+        )
+    except SweepError as error:
+        raise UsageError(str(error)) from None
+    print(
+        f"bench: {summary.total} episodes in {summary.results}: {summary.ran} run now, "
+        f"{summary.skipped} from before; {summary.successes} of those run now reached the goal"
+        + (f", {summary.crashed} crashed" if summary.crashed else "")
+        + (f", {summary.failed} failed" if summary.failed else "")
+        + (f"; {len(summary.broken)} scenario files did not load" if summary.broken else "")
+        + f" ({summary.elapsed_s:.1f} s)"
+    )
+    return EXIT_OK
 
 
 def _add_set_argument(parser: argparse.ArgumentParser) -> None:

@@ -1,0 +1,910 @@
+"""``drake-push bench``: every (scenario, controller, seed) episode of a
+suite, on Dask, into one results file that a killed sweep resumes.
+
+    drake-push bench SUITE... [--controllers handcoded,geometric,learned,context]
+                     [--seeds N] [--workers K | --scheduler ADDRESS] [--out DIR]
+                     [--max-pushes K] [--max-sim-time S] [--set KEY=VALUE ...]
+
+**Tasks.** SUITE is scenario files or folders (a folder stands for its
+``*.yaml``, sorted). Every (scenario, controller, seed) is one episode, run by
+:func:`drake_push.sim.episode.run_episode`; seeds are ``0 .. N-1``. A scenario
+in a folder with an ``index.json`` (``scenarios/suite/``) gets its index
+entry as the record's ``suite`` field.
+
+**Engine.** Dask (``dask.distributed``): a ``LocalCluster`` of ``workers``
+single-threaded worker processes (default: one per core), or the running
+scheduler at ``scheduler`` (or ``$DASK_SCHEDULER_ADDRESS``) when one machine
+is not enough. ``workers=0`` runs every episode in this process, without
+Dask (for tests and debugging). Diagrams do not pickle: a task carries the
+scenario's path, and the worker loads it.
+
+**Results.** Each finished episode is one line of ``DIR/results.jsonl``,
+appended at once (flushed and fsync'ed) by this process only: the record of
+``drake-push run --json`` (trajectory included) plus ``key``, ``status``,
+``suite`` and, for the context controller, ``rule_library`` (the contract in
+issue 12's design note). ``status`` is ``done``, ``failed`` (the episode
+raised: ``error`` holds the message) or ``crashed`` (its process died: a C++
+abort). A scenario file in a folder that does not load is reported on the
+progress stream and gets a ``failed`` line per (controller, seed), so the
+results file says what the table lacks; the rest runs.
+
+**Resume.** The key is the scenario's name, path and sha256, the
+controller, the seed, the code version (``git describe --always --dirty``)
+and the ``--set`` overrides. Run the same command again with the same
+``DIR`` and every key already in the file is skipped, whatever its status;
+a last line cut short by a kill is dropped and its episode run again. A
+changed scenario file or code is a new key.
+
+**Crashes.** On Dask, each worker thread runs its episodes in a child
+process of its own (started once and reused, so pydrake and the compiled
+kernels load once). When an episode aborts, only that child dies: the
+episode is ``crashed``, the Dask worker lives on and starts a fresh child
+for the next one. Relying on Dask to notice dead workers instead would
+retry the task on other workers (``allowed-failures``, a setting of a remote
+scheduler we do not own) and could blame the innocent tasks queued on the
+same worker.
+
+**Rule libraries.** The context controller learns a rule the first time it
+meets a context and keeps it for later tasks of the same part, as in the
+paper. The sweep makes this deterministic with a *chain* per (part and
+physics, seed): the physics key of :mod:`drake_push.control.rule_cache`
+(which contains the part signature), so rules never cross physics. A
+chain's episodes run one after the other in the order of their scenario
+file names, each starting with the library the previous one ended with;
+chains run in parallel with each other and with the free-space episodes. A
+parallel sweep therefore learns exactly what a serial one does. The library
+after each context episode is kept in ``DIR/libraries/`` (written before
+its line), so a resumed chain continues from where it stopped. The user's
+rule cache is never read or written: the sweep passes each episode its
+library explicitly, as ``drake-push run --rules`` does.
+
+**Progress.** A plain-text line on the progress stream, at most every few
+seconds: episodes done of the total, successes, crashes and failures so far,
+elapsed and estimated time left.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES, check_controller
+from drake_push.scenario import Scenario, ScenarioError, load_scenario
+
+#: The results file in the output folder.
+RESULTS_FILE = "results.jsonl"
+#: Where the rule library after each context episode is kept (for resuming).
+LIBRARIES_FOLDER = "libraries"
+#: The environment variable naming a running Dask scheduler.
+SCHEDULER_VARIABLE = "DASK_SCHEDULER_ADDRESS"
+#: How long to try to reach a scheduler before giving up (s).
+SCHEDULER_TIMEOUT_S = 5.0
+#: At most one progress line per this many seconds (and one at the end).
+PROGRESS_PERIOD_S = 5.0
+#: The record fields that measure time on the wall clock: they differ
+#: between two runs of the same episode (nested ones as dotted paths).
+TIMING_FIELDS = (
+    "wall_time_s",
+    "build_time_s",
+    "real_time_factor",
+    "context_rules.learning_time_s",
+)
+
+
+class SweepError(ValueError):
+    """Bad input to a sweep (an unknown controller, no scenarios, an
+    unreachable scheduler...): one message, exit status 2 from the CLI."""
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode as a worker needs it: a path, not a diagram (diagrams do
+    not pickle), and the overrides to load the scenario with."""
+
+    path: str
+    controller: str
+    seed: int
+    overrides: tuple[str, ...] = ()
+
+
+#: What runs an episode: ``(task, library) -> (record, library after)``,
+#: where the record is :meth:`EpisodeResult.to_dict`. It must pickle (a
+#: module-level function).
+EpisodeFunction = Callable[[EpisodeTask, Any], tuple[dict, Any]]
+
+
+def run_one(task: EpisodeTask, library=None) -> tuple[dict, Any]:
+    """Loads the task's scenario and runs its episode with ``library``
+    (context rules known at the start, for the context controller).
+
+    Returns:
+        The ``drake-push run --json`` record and the rule library at the
+        end (``None`` for a free-space controller).
+    """
+    from drake_push.sim.episode import run_episode
+
+    scenario = load_scenario(task.path, list(task.overrides))
+    result = run_episode(scenario, task.controller, task.seed, library=library)
+    return result.to_dict(), result.rule_library
+
+
+@dataclass(frozen=True)
+class SuiteScenario:
+    """A scenario of the sweep, read once in the client."""
+
+    path: str
+    name: str
+    sha256: str
+    #: The record's ``suite`` field (``feasible`` may be filled in later).
+    suite: dict
+    #: The rule chain it belongs to: the rule cache's physics key.
+    chain: str
+    #: The part signature (what the context rules are keyed by).
+    part: str
+
+
+@dataclass(frozen=True)
+class BrokenScenario:
+    """A scenario file in a folder that did not load."""
+
+    path: str
+    error: str
+    sha256: str = ""
+
+
+@dataclass
+class SweepSummary:
+    """What a sweep did (the results are in ``results``)."""
+
+    results: Path
+    total: int
+    #: Episodes found in the results file from an earlier run.
+    skipped: int
+    ran: int = 0
+    successes: int = 0
+    crashed: int = 0
+    failed: int = 0
+    broken: list[BrokenScenario] = field(default_factory=list)
+    elapsed_s: float = 0.0
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def code_version() -> str:
+    """``git describe --always --dirty`` of the package's checkout, or the
+    package's version when it is not a git checkout."""
+    package = Path(__file__).resolve().parent.parent
+    try:
+        described = subprocess.run(
+            ["git", "describe", "--always", "--dirty"],
+            cwd=package,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        if described.returncode == 0 and described.stdout.strip():
+            return described.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    from importlib import metadata
+
+    try:
+        return metadata.version("drake_push")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def scenario_files(paths: Iterable[str | os.PathLike]) -> list[tuple[Path, bool]]:
+    """The scenario files named by ``paths``, each with whether it came from
+    a folder (a folder stands for its ``*.yaml``, sorted); repeats dropped.
+
+    Raises:
+        SweepError: a path that does not exist.
+    """
+    found: list[tuple[Path, bool]] = []
+    seen: set[Path] = set()
+    for given in paths:
+        path = Path(given)
+        if path.is_dir():
+            files = [(f, True) for f in sorted(path.glob("*.yaml"))]
+        elif path.is_file():
+            files = [(path, False)]
+        else:
+            raise SweepError(f"{path}: no such scenario file or folder")
+        for file, in_folder in files:
+            if file.resolve() not in seen:
+                seen.add(file.resolve())
+                found.append((file, in_folder))
+    return found
+
+
+def _suite_index(folder: Path) -> dict[str, dict] | None:
+    """The ``index.json`` entries of ``folder`` by file name, or ``None``."""
+    index = folder / "index.json"
+    if not index.is_file():
+        return None
+    try:
+        data = json.loads(index.read_text())
+        return {entry["file"]: entry for entry in data["scenarios"]}
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise SweepError(f"{index}: not a suite index: {error}") from None
+
+
+def _suite_field(scenario: Scenario | None, name: str, entry: dict | None) -> dict:
+    """The record's ``suite`` field (the design note's contract)."""
+    if entry is not None:
+        fields = ("task", "task_class", "shape", "feasible", "changes")
+        return {k: entry[k] for k in fields if k in entry}
+    shape = scenario.object.shape if scenario is not None else None
+    return {"task": name, "task_class": "other", "shape": shape or "custom", "feasible": None}
+
+
+def collect_scenarios(
+    paths: Iterable[str | os.PathLike], overrides: Sequence[str] = ()
+) -> tuple[list[SuiteScenario], list[BrokenScenario]]:
+    """Reads the sweep's scenarios (with ``overrides``) in the client.
+
+    Returns:
+        The scenarios that load, and the files in folders that do not.
+
+    Raises:
+        SweepError: a path that does not exist, a bad suite index, or a file
+            named on its own (not through a folder) that does not load.
+    """
+    from drake_push.control.context import part_signature
+    from drake_push.control.rule_cache import physics_key
+
+    scenarios, broken = [], []
+    indexes: dict[Path, dict | None] = {}
+    for path, in_folder in scenario_files(paths):
+        try:
+            scenario = load_scenario(path, list(overrides))
+        except ScenarioError as error:
+            if not in_folder:
+                raise SweepError(str(error)) from None
+            sha = file_sha256(path) if path.is_file() else ""
+            broken.append(BrokenScenario(str(path), str(error), sha))
+            continue
+        folder = path.resolve().parent
+        if folder not in indexes:
+            indexes[folder] = _suite_index(folder)
+        index = indexes[folder]
+        entry = index.get(path.name) if index is not None else None
+        mu, radius = scenario.physics.friction.pusher_part, scenario.pusher.radius
+        scenarios.append(
+            SuiteScenario(
+                path=str(path),
+                name=scenario.name,
+                sha256=file_sha256(path),
+                suite=_suite_field(scenario, scenario.name, entry),
+                chain=physics_key(scenario),
+                part=part_signature(scenario.part, mu, radius),
+            )
+        )
+    return scenarios, broken
+
+
+def episode_key(
+    name: str,
+    path: str,
+    sha256: str,
+    controller: str,
+    seed: int,
+    version: str,
+    overrides: Sequence[str] = (),
+) -> dict:
+    """An episode's ``key`` field. ``overrides`` (``--set``) is part of it:
+    the same file under other settings is another episode."""
+    return {
+        "scenario": name,
+        "scenario_file": path,
+        "scenario_sha256": sha256,
+        "controller": controller,
+        "seed": int(seed),
+        "code_version": version,
+        "overrides": list(overrides),
+    }
+
+
+def key_text(key: dict) -> str:
+    """``key`` as one canonical string (to compare keys)."""
+    return json.dumps(key, sort_keys=True, separators=(",", ":"))
+
+
+def key_digest(key: dict) -> str:
+    return hashlib.sha256(key_text(key).encode()).hexdigest()[:24]
+
+
+def read_results(path: str | os.PathLike, *, repair: bool = False) -> list[dict]:
+    """The records of a results file. Each record is written with its
+    newline in one call, so what follows the last newline is a line cut
+    short by a kill: it is left out, and with ``repair`` cut off the file,
+    so that the next line appended starts a line of its own.
+
+    Raises:
+        SweepError: a complete line that is not a results record.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    records = []
+    for number, line in enumerate(data[:end].split(b"\n")[:-1], start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except ValueError:
+            record = None
+        if not isinstance(record, dict) or not isinstance(record.get("key"), dict):
+            raise SweepError(
+                f"{path}: line {number} is not a results record; move the file away or "
+                "remove the line"
+            )
+        records.append(record)
+    if repair and end < len(data):
+        with open(path, "r+b") as stream:
+            stream.truncate(end)
+    return records
+
+
+class ResultsWriter:
+    """Appends records to the results file, one line each, flushed and
+    fsync'ed at once (a kill loses at most the line being written)."""
+
+    def __init__(self, path: Path):
+        self._stream = open(path, "a", encoding="utf-8")
+
+    def append(self, record: dict) -> None:
+        self._stream.write(json.dumps(record, separators=(",", ":")) + "\n")
+        self._stream.flush()
+        os.fsync(self._stream.fileno())
+
+    def close(self) -> None:
+        self._stream.close()
+
+
+# -- running episodes, in this process or isolated in a child ---------------
+
+
+def _outcome_done(record: dict, library) -> dict:
+    return {"status": "done", "record": record, "library": library}
+
+
+def _outcome_error(status: str, error: str) -> dict:
+    return {"status": status, "error": error, "library": None}
+
+
+def run_inline(episode: EpisodeFunction, task: EpisodeTask, library) -> dict:
+    """Runs ``episode`` in this process (no isolation: an abort ends it)."""
+    try:
+        return _outcome_done(*episode(task, library))
+    except Exception as error:
+        return _outcome_error("failed", f"{type(error).__name__}: {error}")
+
+
+def _write_frame(stream, payload: bytes) -> None:
+    stream.write(struct.pack("<Q", len(payload)) + payload)
+    stream.flush()
+
+
+def _read_frame(stream) -> bytes | None:
+    header = stream.read(8)
+    if len(header) < 8:
+        return None
+    (length,) = struct.unpack("<Q", header)
+    payload = stream.read(length)
+    return payload if len(payload) == length else None
+
+
+def child_main() -> None:
+    """The loop of an episode process (:class:`EpisodeProcess`): reads a
+    pickled ``(episode, task, library)`` from stdin, writes the outcome to
+    stdout, until stdin closes. Stray prints go to stderr, so they cannot
+    corrupt the channel."""
+    import cloudpickle
+
+    channel = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    requests = sys.stdin.buffer
+    while (request := _read_frame(requests)) is not None:
+        episode, task, library = cloudpickle.loads(request)
+        _write_frame(channel, cloudpickle.dumps(run_inline(episode, task, library)))
+
+
+def _death(code: int) -> str:
+    import signal
+
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+class EpisodeProcess:
+    """A child process that runs episodes one at a time, so that an episode
+    that aborts (a C++ abort in Drake) kills it and nothing else. Started
+    when first needed and again after a death."""
+
+    def __init__(self) -> None:
+        self._process: subprocess.Popen | None = None
+
+    def run(self, episode: EpisodeFunction, task: EpisodeTask, library) -> dict:
+        import cloudpickle
+
+        if self._process is None or self._process.poll() is not None:
+            self._process = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-c",
+                    "from drake_push.evaluation.sweep import child_main; child_main()",
+                ],  # fmt: skip
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+            )
+        process = self._process
+        reply = None
+        try:
+            _write_frame(process.stdin, cloudpickle.dumps((episode, task, library)))
+            reply = _read_frame(process.stdout)
+        except (BrokenPipeError, OSError):
+            pass
+        if reply is None:
+            code = process.wait()
+            self._process = None
+            return _outcome_error("crashed", f"the episode's process died ({_death(code)})")
+        return cloudpickle.loads(reply)
+
+    def close(self) -> None:
+        if self._process is not None and self._process.poll() is None:
+            self._process.stdin.close()
+            self._process.wait()
+        self._process = None
+
+
+_thread_processes = threading.local()
+
+
+def run_isolated(episode: EpisodeFunction, task: EpisodeTask, library) -> dict:
+    """The Dask task: runs ``episode`` in this worker thread's own
+    :class:`EpisodeProcess`."""
+    process = getattr(_thread_processes, "process", None)
+    if process is None:
+        process = _thread_processes.process = EpisodeProcess()
+    return process.run(episode, task, library)
+
+
+# -- engines -----------------------------------------------------------------
+
+
+class _SerialEngine:
+    """Runs the submitted episodes one by one, in this process."""
+
+    def __init__(self, episode: EpisodeFunction):
+        self._episode = episode
+        self._queue: list[tuple[Any, EpisodeTask, Any]] = []
+
+    def submit(self, token, task: EpisodeTask, library, priority: int = 0) -> None:
+        self._queue.append((token, task, library))
+
+    def pending(self) -> bool:
+        return bool(self._queue)
+
+    def next_finished(self) -> tuple[Any, dict]:
+        token, task, library = self._queue.pop(0)
+        return token, run_inline(self._episode, task, library)
+
+    def close(self) -> None:
+        pass
+
+
+class _DaskEngine:
+    """Runs the submitted episodes on a Dask cluster, each in an
+    :class:`EpisodeProcess` of the worker thread it lands on."""
+
+    def __init__(self, client, episode: EpisodeFunction, cluster=None):
+        from distributed import as_completed
+
+        self.client, self._cluster, self._episode = client, cluster, episode
+        self._finished = as_completed()
+        self._tokens: dict[str, Any] = {}
+
+    def submit(self, token, task: EpisodeTask, library, priority: int = 0) -> None:
+        future = self.client.submit(
+            run_isolated, self._episode, task, library, pure=False, retries=0, priority=priority
+        )
+        self._tokens[future.key] = token
+        self._finished.add(future)
+
+    def pending(self) -> bool:
+        return bool(self._tokens)
+
+    def next_finished(self) -> tuple[Any, dict]:
+        from distributed import KilledWorker
+
+        future = next(self._finished)
+        token = self._tokens.pop(future.key)
+        try:
+            return token, future.result()
+        except KilledWorker as error:  # the Dask worker itself died
+            return token, _outcome_error("crashed", f"the Dask worker died: {error}")
+        except Exception as error:
+            return token, _outcome_error("failed", f"{type(error).__name__}: {error}")
+
+    def close(self) -> None:
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def connect(
+    workers: int | None, scheduler: str | None, episode: EpisodeFunction
+) -> _SerialEngine | _DaskEngine:
+    """The engine: serial (``workers=0``), the scheduler at ``scheduler``,
+    else a ``LocalCluster`` of ``workers`` processes (default: the cores).
+
+    Raises:
+        SweepError: the scheduler cannot be reached within
+            :data:`SCHEDULER_TIMEOUT_S`, or a bad worker count.
+    """
+    if workers == 0:
+        return _SerialEngine(episode)
+    if workers is not None and workers < 0:
+        raise SweepError(f"workers must be >= 0, got {workers}")
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as error:
+            raise SweepError(
+                f"cannot reach the Dask scheduler at {scheduler} within "
+                f"{SCHEDULER_TIMEOUT_S:g} s: {error}"
+            ) from None
+        return _DaskEngine(client, episode)
+    cluster = LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    return _DaskEngine(Client(cluster), episode, cluster)
+
+
+# -- the sweep ------------------------------------------------------------------
+
+
+@dataclass
+class _Chain:
+    """The context episodes of one part and seed, in order, and the
+    library the next one starts with."""
+
+    part: str
+    positions: list[tuple[dict, SuiteScenario, EpisodeTask]]
+    next: int = 0
+    library: Any = None
+
+
+class _Progress:
+    def __init__(self, report: Callable[[str], None] | None, total: int, skipped: int):
+        self._report, self.total, self.skipped = report, total, skipped
+        self.started = self._last = time.monotonic()
+        self.done = skipped
+        self.successes = self.crashed = self.failed = 0
+
+    def count(self, record: dict) -> None:
+        self.done += 1
+        status = record["status"]
+        self.successes += status == "done" and bool(record.get("success"))
+        self.crashed += status == "crashed"
+        self.failed += status == "failed"
+        self.line()
+
+    def line(self, final: bool = False) -> None:
+        now = time.monotonic()
+        if self._report is None or (not final and now - self._last < PROGRESS_PERIOD_S):
+            return
+        self._last = now
+        elapsed = now - self.started
+        ran = self.done - self.skipped
+        left = self.total - self.done
+        eta = f", about {_duration(elapsed / ran * left)} left" if ran and left else ""
+        self._report(
+            f"{self.done}/{self.total} episodes"
+            + (f" ({self.skipped} from before)" if self.skipped else "")
+            + f", {self.successes} successes"
+            + (f", {self.crashed} crashed" if self.crashed else "")
+            + (f", {self.failed} failed" if self.failed else "")
+            + f", {_duration(elapsed)} elapsed{eta}"
+        )
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    if seconds < 60:
+        return f"{seconds} s"
+    minutes, seconds = divmod(seconds, 60)
+    if minutes < 60:
+        return f"{minutes} min {seconds:02d} s"
+    return f"{minutes // 60} h {minutes % 60:02d} min"
+
+
+def _seed_list(seeds: int | Sequence[int]) -> list[int]:
+    if isinstance(seeds, int):
+        if seeds < 1:
+            raise SweepError(f"seeds must be at least 1, got {seeds}")
+        return list(range(seeds))
+    listed = [int(s) for s in seeds]
+    if not listed or min(listed) < 0:
+        raise SweepError(f"seeds must be a non-empty list of seeds >= 0, got {listed}")
+    return listed
+
+
+def run_sweep(
+    paths: Iterable[str | os.PathLike],
+    controllers: Sequence[str] = CONTROLLER_NAMES,
+    seeds: int | Sequence[int] = 1,
+    out: str | os.PathLike = "bench-results",
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    overrides: Sequence[str] = (),
+    progress: Callable[[str], None] | None = None,
+    episode: EpisodeFunction = run_one,
+) -> SweepSummary:
+    """Runs every (scenario, controller, seed) episode not yet in
+    ``out/results.jsonl`` and appends its record there (see the module's
+    docstring).
+
+    Args:
+        paths: scenario files and folders.
+        controllers: controller names.
+        seeds: how many seeds (``0 .. seeds-1``), or the seeds.
+        out: the output folder (made if missing).
+        workers: a ``LocalCluster`` of this many processes (default: one per
+            core); 0: serially in this process, without Dask.
+        scheduler: the address of a running Dask scheduler (default
+            ``$DASK_SCHEDULER_ADDRESS`` when ``workers`` is not given).
+        overrides: ``KEY=VALUE`` settings applied to every scenario.
+        progress: called with a line of text now and then (and for each
+            scenario file that does not load).
+        episode: what runs one episode (tests swap it).
+
+    Raises:
+        SweepError: bad input (nothing is run).
+    """
+    started = time.monotonic()
+    controllers = [c.strip() for c in controllers]
+    if not controllers:
+        raise SweepError("no controllers given")
+    for name in controllers:
+        try:
+            check_controller(name)
+        except ValueError as error:
+            raise SweepError(str(error)) from None
+    controllers = list(dict.fromkeys(controllers))
+    seed_list = _seed_list(seeds)
+    if scheduler is not None and workers is not None:
+        raise SweepError("give workers or a scheduler address, not both")
+    if scheduler is None and workers is None:
+        scheduler = os.environ.get(SCHEDULER_VARIABLE) or None
+    overrides = tuple(overrides)
+    scenarios, broken = collect_scenarios(paths, overrides)
+    if not scenarios:
+        raise SweepError(
+            "no scenario to run"
+            + (f": none of the {len(broken)} files loaded" if broken else "")
+            + "".join(f"\n  {b.path}: {b.error}" for b in broken)
+        )
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out}: not a folder (the output folder)")
+    results_path = out / RESULTS_FILE
+    recorded = {key_text(r["key"]): r for r in read_results(results_path)}
+    version = code_version()
+
+    # Every episode, the independent ones and the chains.
+    independent: list[tuple[dict, SuiteScenario, EpisodeTask]] = []
+    chains: dict[tuple[str, int], _Chain] = {}
+    for scenario in sorted(scenarios, key=lambda s: (Path(s.path).name, s.path)):
+        for controller in controllers:
+            for seed in seed_list:
+                key = episode_key(scenario.name, scenario.path, scenario.sha256, controller,
+                                  seed, version, overrides)  # fmt: skip
+                position = (key, scenario, EpisodeTask(scenario.path, controller, seed, overrides))
+                if controller == CONTEXT_CONTROLLER:
+                    chain = chains.setdefault((scenario.chain, seed), _Chain(scenario.part, []))
+                    chain.positions.append(position)
+                elif key_text(key) not in recorded:
+                    independent.append(position)
+    broken_records = [
+        _broken_record(b, controller, seed, version, overrides)
+        for b in broken
+        for controller in controllers
+        for seed in seed_list
+    ]
+    for b in broken:
+        if progress is not None:
+            progress(f"skipped {b.path}: {b.error}")
+    total = len(scenarios) * len(controllers) * len(seed_list) + len(broken_records)
+    skipped = sum(key_text(k) in recorded for k in _all_keys(scenarios, controllers, seed_list,
+                                                             version, overrides))  # fmt: skip
+    skipped += sum(key_text(r["key"]) in recorded for r in broken_records)
+    summary = SweepSummary(results_path, total, skipped, broken=broken)
+    pending_chains = [c for c in chains.values() if _advance(c, recorded, out)]
+    new_broken = [r for r in broken_records if key_text(r["key"]) not in recorded]
+    meter = _Progress(progress, total, skipped)
+    if not independent and not pending_chains and not new_broken:
+        return _finish(summary, meter, started)
+    # Reached (or refused) before anything is written: bad input leaves no trace.
+    engine = connect(workers, scheduler, episode) if independent or pending_chains else None
+    writer = None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / LIBRARIES_FOLDER).mkdir(exist_ok=True)
+        read_results(results_path, repair=True)  # cut off a line a kill cut short
+        writer = ResultsWriter(results_path)
+        for record in new_broken:
+            _append(writer, summary, meter, record)
+        if engine is None:
+            return _finish(summary, meter, started)
+        # Chains first and ahead of the rest: each is a sequence, the
+        # sweep's critical path.
+        for chain in pending_chains:
+            engine.submit(("chain", chain), chain.positions[chain.next][2], chain.library, 10)
+        for position in independent:
+            engine.submit(("one", position), position[2], None)
+        while engine.pending():
+            (kind, item), outcome = engine.next_finished()
+            if kind == "one":
+                key, scenario, _ = item
+                _append(writer, summary, meter, _record(key, scenario, outcome, None))
+                continue
+            chain = item
+            key, scenario, _ = chain.positions[chain.next]
+            record = _record(key, scenario, outcome, chain)
+            if outcome["status"] == "done" and outcome["library"] is not None:
+                # Saved before its line: a recorded episode's library is on disk.
+                outcome["library"].save(out / LIBRARIES_FOLDER / f"{key_digest(key)}.npz")
+                chain.library = outcome["library"]
+            if key_text(key) not in recorded:  # else: re-run only to rebuild its library
+                _append(writer, summary, meter, record)
+            chain.next += 1
+            if _advance(chain, recorded, out):
+                engine.submit(("chain", chain), chain.positions[chain.next][2], chain.library, 10)
+    finally:
+        if writer is not None:
+            writer.close()
+        if engine is not None:
+            engine.close()
+    return _finish(summary, meter, started)
+
+
+def _all_keys(scenarios, controllers, seeds, version, overrides) -> Iterable[dict]:
+    for s in scenarios:
+        for controller in controllers:
+            for seed in seeds:
+                yield episode_key(s.name, s.path, s.sha256, controller, seed, version, overrides)
+
+
+def _advance(chain: _Chain, recorded: dict[str, dict], out: Path) -> bool:
+    """Moves ``chain`` past its recorded episodes (taking up the library
+    each left, from ``out/libraries``); whether an episode is left to run."""
+    from drake_push.control.context import RuleLibrary
+
+    while chain.next < len(chain.positions):
+        key = chain.positions[chain.next][0]
+        record = recorded.get(key_text(key))
+        if record is None:
+            return True
+        if record["status"] == "done":
+            saved = out / LIBRARIES_FOLDER / f"{key_digest(key)}.npz"
+            if not saved.is_file():
+                return True  # its library is lost: run it again to rebuild it
+            chain.library = RuleLibrary.load(saved)
+        chain.next += 1
+    return False
+
+
+def _record(key: dict, scenario: SuiteScenario, outcome: dict, chain: _Chain | None) -> dict:
+    """The results line of a finished episode (the design note's format)."""
+    suite = dict(scenario.suite)
+    if outcome["status"] == "done":
+        result = outcome["record"]
+        if suite.get("task_class") == "other" and suite.get("feasible") is None:
+            suite["feasible"] = bool(result["plan"]["feasible"])
+        record = {**result, "key": key, "status": "done", "suite": suite}
+    else:
+        record = {
+            "key": key,
+            "status": outcome["status"],
+            "error": outcome["error"],
+            "suite": suite,
+            "scenario": key["scenario"],
+            "controller": key["controller"],
+            "seed": key["seed"],
+        }
+    if chain is not None:
+        known = 0 if chain.library is None else len(chain.library.for_part(chain.part))
+        record["rule_library"] = {"part": chain.part, "known_at_start": known,
+                                  "order": chain.next}  # fmt: skip
+    return record
+
+
+def _broken_record(
+    broken: BrokenScenario, controller: str, seed: int, version: str, overrides: Sequence[str]
+) -> dict:
+    name = Path(broken.path).stem
+    key = episode_key(name, broken.path, broken.sha256, controller, seed, version, overrides)
+    return {
+        "key": key,
+        "status": "failed",
+        "error": broken.error,
+        "suite": _suite_field(None, name, None),
+        "scenario": name,
+        "controller": controller,
+        "seed": seed,
+    }
+
+
+def _append(writer: ResultsWriter, summary: SweepSummary, meter: _Progress, record: dict) -> None:
+    writer.append(record)
+    _count(summary, meter, record)
+
+
+def _count(summary: SweepSummary, meter: _Progress, record: dict) -> None:
+    summary.ran += 1
+    summary.successes += record["status"] == "done" and bool(record.get("success"))
+    summary.crashed += record["status"] == "crashed"
+    summary.failed += record["status"] == "failed"
+    meter.count(record)
+
+
+def _finish(summary: SweepSummary, meter: _Progress, started: float) -> SweepSummary:
+    summary.elapsed_s = time.monotonic() - started
+    meter.line(final=True)
+    return summary
+
+
+def without_timing(record: dict) -> dict:
+    """``record`` without the fields that measure wall-clock time
+    (:data:`TIMING_FIELDS`), to compare two runs of the same episode."""
+    record = json.loads(json.dumps(record))
+    for name in TIMING_FIELDS:
+        *parents, leaf = name.split(".")
+        holder = record
+        for parent in parents:
+            holder = holder.get(parent) if isinstance(holder, dict) else None
+        if isinstance(holder, dict):
+            holder.pop(leaf, None)
+    return record
+
+
+__all__ = [
+    "EpisodeTask",
+    "SweepError",
+    "SweepSummary",
+    "code_version",
+    "read_results",
+    "run_one",
+    "run_sweep",
+    "without_timing",
+]
