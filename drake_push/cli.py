@@ -487,14 +487,18 @@ def _add_bench_parser(commands) -> None:
     b.add_argument("suite", nargs="+", help="scenario files or folders (a folder: its *.yaml)")
     b.add_argument(
         "--controllers",
+        metavar="LIST",
         default=",".join(CONTROLLER_NAMES),
         help=f"comma-separated controllers (default {','.join(CONTROLLER_NAMES)})",
     )
-    b.add_argument("--seeds", type=int, default=1, help="seeds 0 .. N-1 per episode (default 1)")
+    b.add_argument(
+        "--seeds", type=int, default=1, metavar="N", help="seeds 0 .. N-1 per episode (default 1)"
+    )
     engine = b.add_mutually_exclusive_group()
     engine.add_argument(
         "--workers",
         type=int,
+        metavar="K",
         help="worker processes of the LocalCluster (default: one per core); 0: serially "
         "in this process, without Dask",
     )
@@ -509,10 +513,13 @@ def _add_bench_parser(commands) -> None:
         metavar="DIR",
         help="output folder (default bench-results)",
     )
-    b.add_argument("--max-pushes", type=int, help="push budget (short for --set run.max_pushes=K)")
+    b.add_argument(
+        "--max-pushes", type=int, metavar="K", help="push budget (short for --set run.max_pushes=K)"
+    )
     b.add_argument(
         "--max-sim-time",
         type=float,
+        metavar="S",
         help="simulated-time budget, s (short for --set run.max_sim_time=S)",
     )
     _add_set_argument(b)

@@ -22,6 +22,7 @@ import cloudpickle
 import pytest
 
 from drake_push.cli import main
+from drake_push.evaluation import sweep
 from drake_push.evaluation.sweep import (
     RESULTS_FILE,
     EpisodeTask,
@@ -230,15 +231,26 @@ def test_the_suite_index_gives_the_suite_field(tmp_path):
         (["--seeds", "0"], "--seeds must be at least 1"),
         (["--workers", "-1"], "--workers must be >= 0"),
         (["--scheduler", "tcp://127.0.0.1:1"], "cannot reach the Dask scheduler"),
+        (["--scheduler", "not an address"], "cannot reach the Dask scheduler"),
     ],
 )
-def test_bad_arguments_are_one_error_with_exit_2(arguments, message, suite, tmp_path, capsys):
+def test_bad_arguments_are_one_error_with_exit_2(
+    arguments, message, suite, tmp_path, capsys, monkeypatch
+):
+    monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT_S", 1.0)
     out = tmp_path / "out"
     assert main(["bench", str(suite), "--out", str(out), *arguments]) == 2
     error = capsys.readouterr().err.strip()
     assert error.startswith("drake-push bench: error:") and message in error
     assert len(error.splitlines()) == 1
     assert not out.exists()  # nothing written
+
+
+def test_the_scheduler_address_may_come_from_the_environment(suite, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT_S", 1.0)
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://127.0.0.1:1")
+    assert main(["bench", str(suite), "--out", str(tmp_path / "out")]) == 2
+    assert "at tcp://127.0.0.1:1" in capsys.readouterr().err
 
 
 def test_no_scenarios_and_a_broken_named_file_are_bad_input(tmp_path, capsys):
@@ -266,8 +278,11 @@ CHAIN_SETTINGS = (
 )
 
 
-def test_rules_carry_along_the_chain_the_same_serially_and_on_dask(cluster, tmp_path):
+def test_rules_carry_along_the_chain_the_same_serially_and_on_dask(cluster, tmp_path, monkeypatch):
     from drake_push.control.context import RuleLibrary
+
+    user_cache = tmp_path / "user_cache"
+    monkeypatch.setenv("DRAKE_PUSH_CACHE_DIR", str(user_cache))
 
     folder = tmp_path / "suite"
     folder.mkdir()
@@ -286,6 +301,7 @@ def test_rules_carry_along_the_chain_the_same_serially_and_on_dask(cluster, tmp_
     assert second["rule_library"]["known_at_start"] == learnt
     assert second["context_rules"]["known_at_start"] == learnt
     assert second["context_rules"]["learnt"] == 0  # the same context: found, not learnt
+    assert not (user_cache / "rules").exists()  # the user's rule cache is left alone
 
     run_sweep([folder], ["context"], 1, dask_out, scheduler=cluster.scheduler_address,
               overrides=CHAIN_SETTINGS)  # fmt: skip

@@ -608,6 +608,7 @@ class _Progress:
         self._report, self.total, self.skipped = report, total, skipped
         self.started = self._last = time.monotonic()
         self.done = skipped
+        self._said = -1
         self.successes = self.crashed = self.failed = 0
 
     def count(self, record: dict) -> None:
@@ -622,7 +623,9 @@ class _Progress:
         now = time.monotonic()
         if self._report is None or (not final and now - self._last < PROGRESS_PERIOD_S):
             return
-        self._last = now
+        if final and self._said == self.done:
+            return  # the last count was said already
+        self._last, self._said = now, self.done
         elapsed = now - self.started
         ran = self.done - self.skipped
         left = self.total - self.done
