@@ -321,3 +321,17 @@ def test_rules_carry_along_the_chain_the_same_serially_and_on_dask(cluster, tmp_
     summary = run_sweep([folder], ["context"], 1, serial_out, workers=0, overrides=CHAIN_SETTINGS)
     assert (summary.skipped, summary.ran) == (1, 1)
     assert by_key(results(serial_out)) == by_key(results(dask_out))
+
+
+def test_the_code_version_names_the_commit_and_any_changes():
+    import subprocess
+
+    version = sweep.code_version()
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                          text=True)  # fmt: skip
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert version.startswith(head.stdout.strip())
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                           capture_output=True, text=True).stdout.strip()  # fmt: skip
+    assert ("-dirty-" in version) == bool(dirty)

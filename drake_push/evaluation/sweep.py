@@ -29,8 +29,8 @@ progress stream and gets a ``failed`` line per (controller, seed), so the
 results file says what the table lacks; the rest runs.
 
 **Resume.** The key is the scenario's name, path and sha256, the
-controller, the seed, the code version (``git describe --always --dirty``)
-and the ``--set`` overrides. Run the same command again with the same
+controller, the seed, the code version (:func:`code_version`: ``git
+describe --always --dirty``) and the ``--set`` overrides. Run the same command again with the same
 ``DIR`` and every key already in the file is skipped, whatever its status;
 a last line cut short by a kill is dropped and its episode run again. A
 changed scenario file or code is a new key.
@@ -182,22 +182,28 @@ def file_sha256(path: str | os.PathLike) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _git(package: Path, *arguments: str) -> bytes | None:
+    try:
+        done = subprocess.run(["git", *arguments], cwd=package, capture_output=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout if done.returncode == 0 else None
+
+
 def code_version() -> str:
     """``git describe --always --dirty`` of the package's checkout, or the
-    package's version when it is not a git checkout."""
+    package's version when it is not one (installed, or inside some other
+    repository). A dirty checkout gets a hash of its changes as well, so two
+    different uncommitted edits are two code versions."""
     package = Path(__file__).resolve().parent.parent
-    try:
-        described = subprocess.run(
-            ["git", "describe", "--always", "--dirty"],
-            cwd=package,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-        if described.returncode == 0 and described.stdout.strip():
-            return described.stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
+    top = _git(package, "rev-parse", "--show-toplevel")
+    described = _git(package, "describe", "--always", "--dirty")
+    if top is not None and described and Path(top.decode().strip()).resolve() == package.parent:
+        version = described.decode().strip()
+        if version.endswith("-dirty"):
+            changes = _git(package, "diff", "HEAD", "--binary") or b""
+            version += "-" + hashlib.sha256(changes).hexdigest()[:8]
+        return version
     from importlib import metadata
 
     try:
