@@ -331,7 +331,7 @@ def test_the_code_version_names_the_commit_and_any_changes():
                           text=True)  # fmt: skip
     if head.returncode != 0:
         pytest.skip("not a git checkout")
-    assert version.startswith(head.stdout.strip())
+    assert head.stdout.strip() in version  # "<tag>-<n>-g<hash>" on a tagged checkout
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
                            capture_output=True, text=True).stdout.strip()  # fmt: skip
     assert ("-dirty-" in version) == bool(dirty)
