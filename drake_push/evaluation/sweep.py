@@ -589,7 +589,7 @@ def connect(
         n_workers=workers or os.cpu_count() or 1,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: two sweeps at once do not clash
         silence_logs=logging.ERROR,
     )
     return _DaskEngine(Client(cluster), episode, cluster)
