@@ -335,3 +335,13 @@ def test_the_code_version_names_the_commit_and_any_changes():
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
                            capture_output=True, text=True).stdout.strip()  # fmt: skip
     assert ("-dirty-" in version) == bool(dirty)
+
+
+def test_two_sweeps_cannot_write_one_results_file(tmp_path):
+    holder = sweep.ResultsWriter(tmp_path / RESULTS_FILE)
+    try:
+        with pytest.raises(SweepError, match="another sweep is writing it"):
+            sweep.ResultsWriter(tmp_path / RESULTS_FILE)
+    finally:
+        holder.close()
+    sweep.ResultsWriter(tmp_path / RESULTS_FILE).close()  # free again

@@ -369,10 +369,26 @@ def read_results(path: str | os.PathLike, *, repair: bool = False) -> list[dict]
 
 class ResultsWriter:
     """Appends records to the results file, one line each, flushed and
-    fsync'ed at once (a kill loses at most the line being written)."""
+    fsync'ed at once (a kill loses at most the line being written). It holds
+    an exclusive lock on the file, so two sweeps cannot share a folder.
+
+    Raises:
+        SweepError: another sweep holds the file.
+    """
 
     def __init__(self, path: Path):
         self._stream = open(path, "a", encoding="utf-8")
+        try:
+            import fcntl
+
+            fcntl.flock(self._stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # not POSIX: no lock
+            pass
+        except OSError:
+            self._stream.close()
+            raise SweepError(
+                f"{path}: another sweep is writing it; wait for it or use another --out"
+            ) from None
 
     def append(self, record: dict) -> None:
         self._stream.write(json.dumps(record, separators=(",", ":")) + "\n")
