@@ -785,8 +785,8 @@ def run_sweep(
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / LIBRARIES_FOLDER).mkdir(exist_ok=True)
+        writer = ResultsWriter(results_path)  # locked first: the repair is ours alone
         read_results(results_path, repair=True)  # cut off a line a kill cut short
-        writer = ResultsWriter(results_path)
         for record in new_broken:
             _append(writer, summary, meter, record)
         if engine is None:
