@@ -471,7 +471,68 @@ def build_parser() -> argparse.ArgumentParser:
         "--clear-cache", action="store_true", help="remove every rule of the rule cache"
     )
     lib.set_defaults(handler=command_rules)
+    _add_suite_parser(commands)
     return parser
+
+
+def _add_suite_parser(commands) -> None:
+    s = commands.add_parser(
+        "suite",
+        help="write the evaluation suite (30 shapes x 20 tasks), or check it is in step",
+        description="Generate the evaluation suite's scenario files and index.json "
+        "(drake_push.evaluation.suite), each planned to prove a path exists. "
+        "Exit 0: written, or (--check) in step; 1: --check found differences; 2: bad input.",
+    )
+    s.add_argument(
+        "--out", metavar="DIR", help="the folder to write (default: the project's scenarios/suite)"
+    )
+    s.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing: regenerate into a temporary folder and compare with DIR",
+    )
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(handler=_suite)
+
+
+def _suite(args) -> int:
+    from drake_push.evaluation import suite
+
+    folder = Path(args.out) if args.out else suite.SUITE_DIR
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"--out {folder}: not a folder")
+    if args.check and not folder.is_dir():
+        raise UsageError(f"--check: {folder}: no such folder to check")
+    if not args.check and not folder.resolve().parent.is_dir():
+        raise UsageError(f"--out {folder}: the folder {folder.resolve().parent} does not exist")
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            print(f"[suite] {line}", file=sys.stderr, flush=True)
+
+    started = time.perf_counter()
+    if args.check:
+        found = suite.check_suite(folder, progress)
+        for line in found:
+            print(f"{folder}/{line}")
+        verdict = f"differs from the generator in {len(found)} files" if found else "in step"
+        print(f"{folder}: {verdict} ({time.perf_counter() - started:.0f} s)")
+        return EXIT_NO_PATH if found else EXIT_OK
+    files = suite.generate(progress=progress)
+    try:
+        removed = suite.write_suite(folder, files)
+    except OSError as error:
+        raise UsageError(f"--out {folder}: cannot write: {error.strerror or error}") from None
+    index = json.loads(files[suite.INDEX_NAME])
+    infeasible = [e["name"] for e in index["scenarios"] if not e["feasible"]]
+    changed = sum(bool(e["changes"]) for e in index["scenarios"])
+    print(
+        f"{folder}: wrote {len(files) - 1} scenarios and {suite.INDEX_NAME} "
+        f"({len(infeasible)} infeasible, {changed} changed to fit"
+        + (f", {len(removed)} stale files removed" if removed else "")
+        + f") in {time.perf_counter() - started:.0f} s"
+    )
+    return EXIT_OK
 
 
 def _add_set_argument(parser: argparse.ArgumentParser) -> None:
