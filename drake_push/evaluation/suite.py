@@ -192,7 +192,8 @@ class Task:
         build: ``build(part, step)`` lays the task out; ``step`` 0 is the task
             as designed, each further step relaxes it (a wider corridor, ...).
         relaxation: what a step does, for the index's ``changes``
-            (``{step}`` is the step's number).
+            (``{step}`` is the step's number, ``{twice}`` twice it and ``{cm}``
+            five times it).
         feasible: ``False`` for a task infeasible on purpose.
     """
 
@@ -373,11 +374,16 @@ def _gap_straight(part: Part, step: int) -> Layout:
 def _gap_rotation(part: Part, step: int) -> Layout:
     theta = part.widest()
     gap = part.height(part.narrowest()) + 0.015 + 0.01 * step
+    widest = part.width(theta)
     return Layout(
         *_gap_layout(part, theta, gap),
         f"Through a {_cm(gap)} gap in a wall, 1.5 cm wider than the part's narrowest width: "
-        f"the part starts and ends at its widest ({_cm(part.width(theta))}) across the gap, so "
-        "it has to turn on the way through and back after.",
+        f"the part starts and ends at its widest ({_cm(widest)}) across the gap, "
+        + (
+            "so it has to turn on the way through and back after."
+            if widest > gap
+            else "which is no wider than the gap: this part is round enough to pass unturned."
+        ),
     )
 
 
@@ -391,6 +397,7 @@ def _gap_turn(part: Part, step: int) -> Layout:
     goal_theta = round(theta + math.pi / 2, 4)
     goal = [_centred_x(part, goal_theta, 0.0), corridor + WALL + part.radius + 0.04, goal_theta]
     side = 0.15 + part.radius + MARGIN
+    turns_in_corridor = max(part.height(a) for a in np.radians(np.arange(180))) < corridor
     return Layout(
         [-side, -WALL - 0.04, side, goal[1] + part.radius + MARGIN],
         [
@@ -400,8 +407,10 @@ def _gap_turn(part: Part, step: int) -> Layout:
         ],
         start, goal,
         f"The part lies lengthwise in a {_cm(corridor)} corridor below a wall and must go up "
-        f"through a {_cm(gap)} gap in the wall, turned a quarter: it may be too long to turn in "
-        "the corridor and to pass the gap lengthwise, and then has to turn with one end in the gap.",
+        f"through a {_cm(gap)} gap in the wall, turned a quarter. "
+        + ("This part can turn in the corridor." if turns_in_corridor else
+           "It is too long to turn in the corridor and to pass the gap lengthwise: it has to "
+           "turn with one end in the gap."),
     )  # fmt: skip
 
 

@@ -2,8 +2,9 @@
 name: gap_rotation__pentagon
 description: >
   Through a 10.5 cm gap in a wall, 1.5 cm wider than the part's narrowest
-  width: the part starts and ends at its widest (9.5 cm) across the gap, so
-  it has to turn on the way through and back after.
+  width: the part starts and ends at its widest (9.5 cm) across the gap,
+  which is no wider than the gap: this part is round enough to pass
+  unturned.
 bounds: [0.0, 0.0, 0.4055, 0.44]
 object:
   shape: pentagon

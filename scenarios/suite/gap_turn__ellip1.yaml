@@ -2,9 +2,8 @@
 name: gap_turn__ellip1
 description: >
   The part lies lengthwise in a 14.4 cm corridor below a wall and must go up
-  through a 12.4 cm gap in the wall, turned a quarter: it may be too long to
-  turn in the corridor and to pass the gap lengthwise, and then has to turn
-  with one end in the gap.
+  through a 12.4 cm gap in the wall, turned a quarter. This part can turn in
+  the corridor.
 bounds: [0.0, 0.0, 0.505, 0.4192]
 object:
   shape: ellip1

@@ -2,9 +2,8 @@
 name: gap_turn__pentagon
 description: >
   The part lies lengthwise in a 13.0 cm corridor below a wall and must go up
-  through a 11.0 cm gap in the wall, turned a quarter: it may be too long to
-  turn in the corridor and to pass the gap lengthwise, and then has to turn
-  with one end in the gap.
+  through a 11.0 cm gap in the wall, turned a quarter. This part can turn in
+  the corridor.
 bounds: [0.0, 0.0, 0.5, 0.4005]
 object:
   shape: pentagon

@@ -2,9 +2,9 @@
 name: gap_turn__rect2
 description: >
   The part lies lengthwise in a 13.0 cm corridor below a wall and must go up
-  through a 11.0 cm gap in the wall, turned a quarter: it may be too long to
-  turn in the corridor and to pass the gap lengthwise, and then has to turn
-  with one end in the gap.
+  through a 11.0 cm gap in the wall, turned a quarter. It is too long to
+  turn in the corridor and to pass the gap lengthwise: it has to turn with
+  one end in the gap.
 bounds: [0.0, 0.0, 0.5445, 0.4445]
 object:
   shape: rect2
