@@ -4,17 +4,19 @@ sizes."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
 import numpy as np
 import pytest
+import yaml
 
 from drake_push.cli import main
 from drake_push.evaluation import suite
 from drake_push.planning.planner import Planner
 from drake_push.polygon import signed_area
-from drake_push.scenario import load_scenario
+from drake_push.scenario import load_scenario, scenario_from_dict
 from drake_push.shapes import MIT_SHAPES, shape
 
 SUITE = suite.SUITE_DIR
@@ -92,6 +94,41 @@ def test_generation_is_byte_for_byte_reproducible_and_equals_the_committed_files
         assert (tmp_path / "a" / file).read_bytes() == (SUITE / file).read_bytes()
         assert generated[file] == committed[file]
     assert committed["peg_slot__tri3.yaml"]["changes"]  # the misfit says what was done
+
+
+def _suite_shape(name: str) -> suite.SuiteShape:
+    return next(s for s in suite.SUITE_SHAPES if s.name == name)
+
+
+def test_a_layout_the_part_does_not_fit_is_relaxed_and_the_index_says_how():
+    def build(part: suite.Part, step: int) -> suite.Layout:
+        layout = suite.TASKS[4].build(part, 0)  # wall_slide
+        if step == 0:
+            layout.start[1] += 0.01  # into the wall: the loader refuses it
+        return layout
+
+    task = suite.Task("misfit", "wall", 2, build, "moved the start off the wall ({step})")
+    entry = suite.build_entry(task, _suite_shape("rect_small"))
+    assert entry.index["feasible"] and "reason" not in entry.index
+    assert entry.index["changes"] == ["moved the start off the wall (1) to fit the part"]
+    part = suite.Part(shape("rect_small"))
+    assert entry.text == suite.scenario_text("misfit__rect_small", "rect_small", build(part, 1))
+    assert scenario_from_dict(yaml.safe_load(entry.text)).name == "misfit__rect_small"
+
+
+def test_a_task_that_never_fits_is_still_written_and_marked_infeasible_with_the_reason():
+    pocket = next(t for t in suite.TASKS if t.name == "trap_pocket")
+    meant_feasible = dataclasses.replace(
+        pocket, name="pocket", feasible=True, relaxation="try {step}"
+    )
+    entry = suite.build_entry(meant_feasible, _suite_shape("rect_small"))
+    assert not entry.index["feasible"]
+    assert entry.index["changes"][: suite.MAX_STEPS] == [
+        f"try {step} to fit the part" for step in range(1, suite.MAX_STEPS + 1)
+    ]
+    assert "marked infeasible" in entry.index["changes"][-1]
+    assert entry.index["reason"].startswith("no path: no collision-free path exists")
+    assert scenario_from_dict(yaml.safe_load(entry.text)).name == "pocket__rect_small"
 
 
 def _extent(name: str) -> np.ndarray:

@@ -648,11 +648,10 @@ def _read(text: str, source: str) -> Scenario:
     return scenario_from_dict(yaml.safe_load(text), source)
 
 
-def _feasible(scenario: Scenario) -> tuple[bool, str]:
+def _plan(scenario: Scenario):
     from drake_push.planning.planner import plan
 
-    result, _ = plan(scenario)
-    return result.feasible, result.message
+    return plan(scenario)[0]
 
 
 def build_entry(task: Task, suite_shape: SuiteShape) -> SuiteEntry:
@@ -661,37 +660,41 @@ def build_entry(task: Task, suite_shape: SuiteShape) -> SuiteEntry:
 
     Raises:
         RuntimeError: when no step gives a valid scenario file, or the
-            infeasible-on-purpose task has a path: the generator is wrong.
+            infeasible-on-purpose task is not proven so: the generator is wrong.
     """
     name = f"{task.name}__{suite_shape.name}"
     part = Part(suite_shape.polygon)
-    changes: list[str] = []
     text = reason = None
-    feasible = False
+    feasible = proven = False
+    written = 0
     for step in range(MAX_STEPS + 1 if task.feasible else 1):
         candidate = scenario_text(name, suite_shape.library_name, task.build(part, step))
-        if step:
-            changes.append(
-                task.relaxation.format(step=step, twice=2 * step, cm=5 * step) + " to fit the part"
-            )
         try:
             scenario = _read(candidate, f"{name}.yaml")
         except ScenarioError as error:
             reason = f"the layout does not fit the part: {error}"
             continue
-        text = candidate
-        feasible, message = _feasible(scenario)
+        text, written = candidate, step
+        result = _plan(scenario)
+        feasible, proven = result.feasible, result.proven_infeasible
         if feasible:
             break
-        reason = f"no path: {message}"
+        reason = f"no path: {result.message}"
     if text is None:
         raise RuntimeError(f"{name}: no layout gives a valid scenario: {reason}")
-    if not task.feasible and feasible:
-        raise RuntimeError(f"{name}: infeasible on purpose, but the planner found a path")
+    if not task.feasible and not proven:
+        raise RuntimeError(f"{name}: infeasible on purpose, but the planner did not prove it")
+    changes = [
+        task.relaxation.format(step=step, twice=2 * step, cm=5 * step) + " to fit the part"
+        for step in range(1, written + 1)
+    ]
     if not task.feasible:
         reason = "infeasible on purpose: " + reason
     elif not feasible:
-        changes.append("nothing tried fits: written as the last layout tried, marked infeasible")
+        changes.append(
+            f"nothing of {MAX_STEPS} relaxations fits: written as relaxed {written} times, "
+            "marked infeasible"
+        )
     entry = {
         "file": f"{name}.yaml",
         "name": name,
