@@ -329,8 +329,10 @@ def _corridor_turns(part: Part, step: int) -> Layout:
 
 def _corridor_zigzag(part: Part, step: int) -> Layout:
     x0, x1, y0, y1 = part.extents(0.0)
-    lane = (x1 - x0) + 0.02 + 0.01 * step
-    gap = (y1 - y0) + 0.02 + 0.01 * step
+    # 4 cm more than the part: room for the pusher (1 cm across) beside it
+    # at the turns, with the 1 cm sensing error either side.
+    lane = (x1 - x0) + 0.04 + 0.01 * step
+    gap = (y1 - y0) + 0.04 + 0.01 * step
     height = 2 * gap + 0.06
     walls, x = [], lane
     for index in range(3):
@@ -343,7 +345,7 @@ def _corridor_zigzag(part: Part, step: int) -> Layout:
     return Layout(
         [0.0, 0.0, x, height], walls, start, goal,
         f"A zigzag corridor of three walls, in lanes {_cm(lane)} wide with {_cm(gap)} at the "
-        "turns, 2 cm more than the part: too tight to turn, it must keep its angle.",
+        "turns, 4 cm more than the part: it cannot always turn, and must mostly keep its angle.",
     )  # fmt: skip
 
 
