@@ -526,7 +526,7 @@ def _report(args) -> int:
     report = write_report(results, out, source=results_path)
     if not args.quiet:
         print(f"wrote {report} ({len(results)} episodes)", file=sys.stderr)
-    return 0
+    return EXIT_OK
 
 
 def _add_tune_parser(commands) -> None:
