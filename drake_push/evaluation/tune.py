@@ -53,8 +53,6 @@ the Drake world from the episode seed; the forward tables use table seed 0.
 from __future__ import annotations
 
 import csv
-import dataclasses
-import functools
 import io
 import math
 import sys
@@ -399,18 +397,17 @@ def measure_sim(task: _Task, candidate: Candidate, seed: int, budget: float) -> 
     ``task`` with ``budget`` s of simulated time.
 
     The per-push record (the planner's distance after each push, and each
-    push's move) is the episode monitor's log in the episode's context, read
-    after the run: the diagram's ``create_context`` is wrapped to keep the
-    context :func:`~drake_push.sim.episode.run_episode` makes.
+    push's move) is the episode monitor's log, ``result.episode_log``.
     """
+    from drake_push.sim.diagram import make_diagram
     from drake_push.sim.episode import run_episode
 
     scenario = task.scenario
     controller = _controller(task, candidate)
-    handles = _keeping_diagram(scenario, controller, int(seed))
+    handles = make_diagram(scenario, controller="learned", seed=int(seed),
+                           controllers={"learned": controller})  # fmt: skip
     result = run_episode(scenario, handles=handles, max_sim_time=budget)
-    monitor = handles.episode_monitor
-    log = monitor.episode_log(monitor.GetMyContextFromRoot(handles.contexts[-1]))
+    log = result.episode_log
     start = task.planner.active.distance_to_goal(scenario.start)
     distance = float(sum(log.moves))
     if result.success:
@@ -434,34 +431,6 @@ def measure_sim(task: _Task, candidate: Candidate, seed: int, budget: float) -> 
         stop_reason=result.stop_reason,
         final_error=(result.final_error["position"], result.final_error["angle"]),
     )
-
-
-def _keeping_diagram(scenario: Scenario, controller, seed: int):
-    """The diagram of ``scenario`` driven by ``controller``, as a
-    :class:`~drake_push.sim.diagram.PushingDiagram` whose ``create_context``
-    keeps (in ``contexts``) every context it makes."""
-    from drake_push.sim.diagram import make_diagram
-
-    built = make_diagram(scenario, controller="learned", seed=seed,
-                         controllers={"learned": controller})  # fmt: skip
-    keeping = _keeping_class()
-    return keeping(**{f.name: getattr(built, f.name) for f in dataclasses.fields(built)})
-
-
-@functools.cache
-def _keeping_class() -> type:
-    from drake_push.sim.diagram import PushingDiagram
-
-    @dataclasses.dataclass(frozen=True)
-    class KeepingDiagram(PushingDiagram):
-        contexts: list = dataclasses.field(default_factory=list)
-
-        def create_context(self):
-            context = super().create_context()
-            self.contexts.append(context)
-            return context
-
-    return KeepingDiagram
 
 
 MEASURES: dict[str, Callable[[_Task, Candidate, int, float], EpisodeMeasure]] = {

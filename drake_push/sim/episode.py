@@ -93,10 +93,14 @@ class EpisodeResult:
     sim_time_per_push_s: float = 0.0
     #: The rule library at the end (not in the JSON; ``--rules`` saves it).
     rule_library: RuleLibrary | None = field(default=None, repr=False)
+    #: The episode monitor's log at the end: per push, the cell, the
+    #: planner's distance to the goal and the move (not in the JSON).
+    episode_log: EpisodeLog | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict:
         data = dict(self.__dict__)
         data.pop("rule_library")
+        data.pop("episode_log")
         return _plain(data)
 
     @classmethod
@@ -137,6 +141,7 @@ class EpisodeResult:
             **_identity(handles, build_time_s),
             context_rules=context_rules,
             rule_library=final_library,
+            episode_log=log,
             predicted_traps=sum(r.predicted_trap for r in made),
             traps_met=log.traps,
             limit_cycles=sum(s.kind == "limit_cycle" for s in log.stuck),
