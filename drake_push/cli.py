@@ -70,13 +70,26 @@ def scenario_directories() -> list[Path]:
     return [Path.cwd() / "scenarios", Path(__file__).resolve().parent.parent / "scenarios"]
 
 
+def _exists(path: Path, argument: str) -> bool:
+    """``path.exists()``, with a name the system refuses (too long, say)
+    told in one line rather than as an ``OSError``."""
+    try:
+        return path.exists()
+    except (OSError, ValueError) as error:  # ValueError: a NUL byte in the name
+        reason = getattr(error, "strerror", None) or str(error)
+        shown = (
+            argument if len(argument) <= 80 else f"{argument[:40]}...({len(argument)} characters)"
+        )
+        raise UsageError(f"{shown}: cannot look up the scenario file: {reason}") from None
+
+
 def resolve_scenario(argument: str) -> Path:
     path = Path(argument)
-    if path.exists() or path.suffix in (".yaml", ".yml") or os.sep in argument:
+    if _exists(path, argument) or path.suffix in (".yaml", ".yml") or os.sep in argument:
         return path
     for directory in scenario_directories():
         candidate = directory / f"{argument}.yaml"
-        if candidate.exists():
+        if _exists(candidate, argument):
             return candidate
     known = sorted({p.stem for d in scenario_directories() if d.is_dir() for p in d.glob("*.yaml")})
     raise UsageError(

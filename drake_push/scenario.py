@@ -60,6 +60,12 @@ Optional keys added by this project (all with defaults):
     default 0.01: the trial world's plant step; trials at 10 ms differ from
     5 ms ones by a median 0.1 mm and 0.1 deg in contact, at half the cost).
 
+Every numeric setting is checked against :data:`RANGES`, one table of
+physically meaningful bounds for a table-top pushing task (with the unit
+and the reason of each); a value outside is refused with the key, the
+value and the range, e.g. ``physics.foot_radius: 1.0 is outside [0.0001,
+0.05] m``.
+
 Any key can also be set from outside the file, as a dotted-key override
 (``noise.position=0.005``, ``drake-push run --set``): :func:`load_scenario`'s
 ``overrides`` and :func:`with_overrides` apply them to the scenario's data
@@ -96,6 +102,107 @@ DEFAULT_LEVELS: tuple[tuple[float, int], ...] = (
     (0.005, 64),
     (0.0025, 128),
 )
+
+
+@dataclass(frozen=True)
+class Range:
+    """The physically meaningful values of one numeric setting.
+
+    Attributes:
+        low, high: the allowed interval, both ends included (m, s, kg, rad,
+            Pa, ... as ``unit`` says).
+        unit: the unit, for the message (``""`` for a count).
+        why: what the bounds stand for.
+    """
+
+    low: float
+    high: float
+    unit: str
+    why: str
+
+    def describe(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        return f"[{self.low:g}, {self.high:g}]{unit}"
+
+
+#: Allowed values of every numeric setting a scenario may give, for a
+#: table-top pushing task (a part of a few centimetres to a few decimetres,
+#: pushed by a rod over a table of at most a few metres). A value outside is
+#: refused with the key, the value and the range, before anything runs: a
+#: setting far outside a sensible range does not fail loudly later, it
+#: silently gives a run that means nothing (a 1e9 m tolerance "succeeds"
+#: after one push) or one that never ends (a 1e-12 s time step). Keys of
+#: ``planner.cell_size`` and ``planner.theta_slices`` also bound each level of
+#: ``planner.levels``; ``coordinate`` bounds every coordinate (bounds,
+#: polygons, poses).
+RANGES: dict[str, Range] = {
+    "coordinate": Range(-100.0, 100.0, "m", "a table top, in metres from its frame's origin"),
+    "bounds.size": Range(0.02, 20.0, "m", "a table side from 2 cm to 20 m"),
+    "object.height": Range(0.001, 0.5, "m", "a part a rod can push on a table: 1 mm to 50 cm tall"),
+    "object.mass": Range(0.001, 50.0, "kg", "1 g to 50 kg"),
+    "tolerance.position": Range(1e-4, 0.1, "m", "0.1 mm to 10 cm: small against the table"),
+    "tolerance.angle": Range(1e-4, math.pi, "rad", "up to half a turn"),
+    "planner.cell_size": Range(2.5e-4, 0.2, "m", "0.25 mm to 20 cm grid cells"),
+    "planner.theta_slices": Range(4, 4096, "", "4 to 4096 slices a turn"),
+    "planner.rotation_weight": Range(0.0, 10.0, "m/rad", "metres a radian of turning costs"),
+    "physics.plant.time_step": Range(
+        1e-4,
+        0.02,
+        "s",
+        "0.1 ms, already some 12x slower than real time, to 20 ms, where contact stays stable",
+    ),
+    "physics.plant.penetration_allowance": Range(1e-6, 0.05, "m", "1 um to 5 cm"),
+    "physics.plant.stiction_tolerance": Range(1e-6, 0.1, "m/s", "1 um/s to 10 cm/s"),
+    "physics.plant.sap_near_rigid_threshold": Range(0.0, 1.0, "", "Drake's SAP parameter"),
+    "physics.foot_radius": Range(1e-4, 0.05, "m", "support feet of 0.1 mm to 5 cm under the part"),
+    "physics.friction.pusher_part": Range(0.01, 2.0, "", "Coulomb coefficients of real materials"),
+    "physics.friction.part_table": Range(0.01, 2.0, "", "Coulomb coefficients of real materials"),
+    "physics.friction.part_obstacle": Range(
+        0.01, 2.0, "", "Coulomb coefficients of real materials"
+    ),
+    "physics.hydroelastic_modulus.table": Range(1e4, 1e11, "Pa", "foam (1e4) to steel (1e11)"),
+    "physics.hydroelastic_modulus.pusher": Range(1e4, 1e11, "Pa", "foam (1e4) to steel (1e11)"),
+    "physics.hydroelastic_modulus.obstacles": Range(1e4, 1e11, "Pa", "foam (1e4) to steel (1e11)"),
+    "physics.dissipation": Range(0.0, 100.0, "s/m", "Hunt-Crossley dissipation"),
+    "physics.obstacle_height": Range(0.002, 1.0, "m", "2 mm to 1 m tall obstacles"),
+    "physics.resample_supports_every": Range(0, 100_000, "", "pushes between support changes"),
+    "physics.support_sets": Range(2, 1000, "", "sets of feet drawn for the episode"),
+    "pusher.radius": Range(5e-4, 0.05, "m", "a rod 1 mm to 10 cm across"),
+    "pusher.push_speed": Range(1e-3, 1.0, "m/s", "1 mm/s to 1 m/s: quasi-static pushing"),
+    "pusher.travel_speed": Range(1e-3, 5.0, "m/s", "1 mm/s to 5 m/s"),
+    "noise.position": Range(0.0, 0.1, "m", "sensing errors up to 10 cm"),
+    "noise.direction": Range(0.0, math.pi / 2, "rad", "push direction errors up to 90 degrees"),
+    "noise.angle": Range(0.0, math.pi / 2, "rad", "orientation errors up to 90 degrees"),
+    "run.max_pushes": Range(1, 1_000_000, "", "pushes in one episode"),
+    "run.max_sim_time": Range(1e-3, 86_400.0, "s", "up to a simulated day"),
+    "run.max_traps": Range(1, 10_000, "", "stuck states re-planned around"),
+    "run.simulator.max_step_size": Range(1e-6, 1.0, "s", "the integrator's step"),
+    "run.simulator.accuracy": Range(1e-12, 1.0, "", "the integrator's relative accuracy"),
+    "run.simulator.start_time": Range(0.0, 86_400.0, "s", "up to a simulated day"),
+    "run.simulator.target_realtime_rate": Range(0.0, 1e6, "", "0: as fast as possible"),
+    "context.cell_size": Range(1e-3, 0.2, "m", "1 mm to 20 cm context cells"),
+    "context.theta_slices": Range(4, 1024, "", "4 to 1024 slices a turn"),
+    "context.orientation_sectors": Range(1, 64, "", "rules per context code"),
+    "context.trial_samples": Range(1, 100, "", "trials per action when a rule is learnt"),
+    "context.trial_time_step": Range(1e-4, 0.02, "s", "as physics.plant.time_step"),
+}
+
+
+#: A pose's ``[x, y, theta]``: theta may be unwrapped, but not without end.
+_POSE_RANGES = (
+    RANGES["coordinate"],
+    RANGES["coordinate"],
+    Range(-1000.0, 1000.0, "rad", "an angle, unwrapped by at most some 160 turns"),
+)
+
+
+def _range_key(key: str) -> str:
+    """The :data:`RANGES` key of a dotted key: ``planner.levels[1][0]`` is
+    a ``planner.cell_size``, ``obstacles[2].polygon[0][1]`` a coordinate."""
+    level = re.fullmatch(r"planner\.levels\[\d+\]\[([01])\]", key)
+    if level:
+        return ("planner.cell_size", "planner.theta_slices")[int(level.group(1))]
+    return key
 
 
 class ScenarioError(ValueError):
@@ -376,6 +483,17 @@ def _looks_numeric(text: str) -> bool:
         return False
 
 
+def _shown(value: Any) -> str:
+    """``repr(value)`` for a message, kept to one short line: an integer of
+    hundreds of digits is told by its length (its text may not even be
+    printable: Python refuses to write an int of over 4300 digits)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**20:
+        digits = int(abs(value).bit_length() * math.log10(2)) + 1
+        return f"{'-' if value < 0 else ''}an integer of about {digits} digits"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 class _Reader:
     """Checks values, raising ScenarioError with the file and key path."""
 
@@ -415,28 +533,51 @@ class _Reader:
                 f"number only with a decimal point and a signed exponent; write {mantissa}e{exponent}",
             )
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f"must be a number, got {value!r}")
+            self.fail(key, f"must be a number, got {_shown(value)}")
+        if isinstance(value, int):
+            try:
+                float(value)
+            except OverflowError:
+                self.fail(key, f"{_shown(value)} is too large to be a number")
         if not math.isfinite(value):
             self.fail(key, f"must be finite, got {value!r}")
         if positive and value <= 0:
             self.fail(key, f"must be positive, got {value!r}")
+        self.within(key, value, RANGES.get(_range_key(key)))
         return float(value)
 
     def integer(self, key: str, value: Any, minimum: int) -> int:
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            self.fail(key, f"must be an integer >= {minimum}, got {value!r}")
+            self.fail(key, f"must be an integer >= {minimum}, got {_shown(value)}")
+        self.within(key, value, RANGES.get(_range_key(key)))
         return int(value)
 
-    def vector(self, key: str, value: Any, length: int) -> np.ndarray:
+    def within(self, key: str, value: float, allowed: Range | None) -> None:
+        """Refuses ``value`` outside ``allowed`` (no check when ``None``)."""
+        if allowed is not None and allowed.low == 0 and value < 0:
+            self.fail(key, f"must be >= 0, got {_shown(value)}")
+        if allowed is not None and not allowed.low <= value <= allowed.high:
+            self.fail(key, f"{_shown(value)} is outside {allowed.describe()} ({allowed.why})")
+
+    def vector(
+        self, key: str, value: Any, length: int, allowed: tuple[Range, ...] = ()
+    ) -> np.ndarray:
+        """``length`` numbers; element ``i`` also within ``allowed[i]`` if given."""
         if not isinstance(value, (list, tuple)) or len(value) != length:
-            self.fail(key, f"must be a list of {length} numbers, got {value!r}")
-        return np.array([self.number(f"{key}[{i}]", v) for i, v in enumerate(value)])
+            self.fail(key, f"must be a list of {length} numbers, got {_shown(value)}")
+        numbers = []
+        for i, v in enumerate(value):
+            numbers.append(self.number(f"{key}[{i}]", v))
+            if allowed:
+                self.within(f"{key}[{i}]", v, allowed[i])
+        return np.array(numbers)
 
     def polygon(self, key: str, value: Any) -> Polygon:
         if not isinstance(value, (list, tuple)):
-            self.fail(key, f"must be a list of [x, y] vertices, got {value!r}")
+            self.fail(key, f"must be a list of [x, y] vertices, got {_shown(value)}")
+        coordinate = RANGES["coordinate"]
         for i, vertex in enumerate(value):
-            self.vector(f"{key}[{i}]", vertex, 2)
+            self.vector(f"{key}[{i}]", vertex, 2, (coordinate, coordinate))
         try:
             return Polygon(value)
         except PolygonError as error:
@@ -462,12 +603,20 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     if not isinstance(description, str):
         r.fail("description", "must be text")
 
-    b = r.vector("bounds", data["bounds"], 4)
+    coordinate = RANGES["coordinate"]
+    b = r.vector("bounds", data["bounds"], 4, (coordinate,) * 4)
     if not (b[0] < b[2] and b[1] < b[3]):
         r.fail(
             "bounds",
             f"must be [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, got {b.tolist()}",
         )
+    size = RANGES["bounds.size"]
+    for side, length in (("width", b[2] - b[0]), ("depth", b[3] - b[1])):
+        if not size.low <= length <= size.high:
+            r.fail(
+                "bounds",
+                f"the table's {side} {length:g} m is outside {size.describe()} ({size.why})",
+            )
     bounds = tuple(float(v) for v in b)
 
     o = r.mapping(
@@ -524,8 +673,8 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
         name=name,
         bounds=bounds,
         object=pushed,
-        start=r.vector("start", data["start"], 3),
-        goal=r.vector("goal", data["goal"], 3),
+        start=r.vector("start", data["start"], 3, _POSE_RANGES),
+        goal=r.vector("goal", data["goal"], 3, _POSE_RANGES),
         obstacles=tuple(obstacles),
         tolerance=tolerance,
         planner=planner,
@@ -757,14 +906,45 @@ def load_scenario(path: str | Path, overrides: Overrides = ()) -> Scenario:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as error:
-        raise ScenarioError(f"{path}: cannot read the file: {error.strerror}") from None
+        reason = error.strerror or type(error).__name__
+        raise ScenarioError(f"{_short(path)}: cannot read the file: {reason}") from None
+    return _with_data_overrides(read_yaml_text(raw, str(path)), overrides, str(path))
+
+
+def read_yaml_text(raw: bytes, source: str) -> Any:
+    """The YAML data of a scenario file's bytes (UTF-8, as YAML requires).
+
+    Raises:
+        ScenarioError: one line, for bytes that are not UTF-8 text (naming
+            the byte and its offset), YAML that does not parse, or YAML
+            nested or sized beyond what can be read.
+    """
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        byte = raw[error.start : error.start + 1].hex()
+        raise ScenarioError(
+            f"{source}: not UTF-8 text: byte 0x{byte} at offset {error.start} cannot be decoded "
+            "(a binary file, or text saved in another encoding such as Latin-1; save it as UTF-8)"
+        ) from None
+    try:
+        return yaml.safe_load(text)
     except yaml.YAMLError as error:
-        raise ScenarioError(f"{path}: not valid YAML: {error}") from None
-    return _with_data_overrides(data, overrides, str(path))
+        problem = " ".join(str(error).split())  # one line
+        raise ScenarioError(f"{source}: not valid YAML: {problem}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not readable YAML: nested too deeply") from None
+    except ValueError as error:  # an integer of over 4300 digits, say
+        problem = " ".join(str(error).split())
+        raise ScenarioError(f"{source}: not readable YAML: {problem}") from None
+
+
+def _short(path: Path) -> str:
+    """A path for a message: a name of hundreds of characters is cut."""
+    text = str(path)
+    return text if len(text) <= 120 else f"{text[:60]}...{text[-40:]} ({len(text)} characters)"
 
 
 def with_overrides(scenario: Scenario, overrides: Overrides = (), **settings: Any) -> Scenario:
