@@ -28,6 +28,7 @@ Only the C-space construction and the raster live here; the search is in
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_push.planning.compiled import Kernel
+from drake_push.planning.memory import check_memory, cspace_bytes
 from drake_push.polygon import Polygon, convex_hull, edge_normals, rotation, signed_area
 
 #: Extra half-plane directions per C-obstacle, beyond the facet normals.
@@ -63,7 +65,7 @@ class Grid:
 
     @property
     def size(self) -> int:
-        return int(np.prod(self.shape))
+        return math.prod(int(n) for n in self.shape)  # Python ints: no int64 wrap-around
 
     def xs(self) -> np.ndarray:
         return self.x0 + self.cell_size * np.arange(self.shape[0])
@@ -241,6 +243,7 @@ def build_cspace(
         grid: the tessellation, see :func:`make_grid`.
     """
     started = time.perf_counter()
+    _check_grid_memory(part, obstacles, grid)
     part_pieces = [np.asarray(p) for p in part.convex_pieces]
     sweeps = [_slice_sweeps(piece, grid) for piece in part_pieces]
     free = _wall_mask(sweeps, bounds, grid)
@@ -254,6 +257,21 @@ def build_cspace(
                 all_offsets.append(h)
     _raster_all(free, all_normals, all_offsets, grid)
     return CSpace(grid, free, time.perf_counter() - started)
+
+
+def describe_grid(grid: Grid) -> str:
+    """``'1 mm / 64-slice grid (801 x 801 x 64 cells)'``, for messages."""
+    nx, ny, nk = grid.shape
+    return f"{grid.cell_size * 1000:g} mm / {nk}-slice grid ({nx:,} x {ny:,} x {nk:,} cells)"
+
+
+def _check_grid_memory(part: Polygon, obstacles: Sequence[Polygon], grid: Grid) -> None:
+    """Refuses, before allocating, a C-space over the memory budget."""
+    check_memory(
+        cspace_bytes(part, obstacles, grid.shape),
+        f"the C-space of a {describe_grid(grid)}",
+        "use a coarser cell size or fewer theta slices",
+    )
 
 
 def _raster_all(free: np.ndarray, all_normals: list, all_offsets: list, grid: Grid) -> None:
@@ -315,6 +333,7 @@ def build_surely_blocked(
     start's and the goal's cells are not connected through such cells there
     is no collision-free path at all.
     """
+    _check_grid_memory(part, obstacles, grid)
     K = grid.shape[2]
     half = grid.cell_size / 2
     thetas = grid.thetas()

@@ -34,7 +34,15 @@ import numpy as np
 from drake_push.angles import wrap_angle
 from drake_push.planning import compiled, search
 from drake_push.planning.collision import CollisionChecker
-from drake_push.planning.cspace import CSpace, Grid, build_cspace, build_surely_blocked, make_grid
+from drake_push.planning.cspace import (
+    CSpace,
+    Grid,
+    build_cspace,
+    build_surely_blocked,
+    describe_grid,
+    make_grid,
+)
+from drake_push.planning.memory import GridTooLargeError, check_memory, cspace_bytes, search_bytes
 from drake_push.planning.types import Segment
 from drake_push.scenario import Scenario
 
@@ -56,8 +64,31 @@ START_PENETRATION = 0.01
 CONNECT_BATCH = 8
 
 
-class GridTooLargeError(ValueError):
-    """The requested resolution would need more cells than :data:`MAX_CELLS`."""
+def check_level(scenario: Scenario, cell_size: float, theta_slices: int) -> Grid:
+    """The grid of one planner level, refused before anything is allocated
+    when it has more than :data:`MAX_CELLS` cells or its C-space, inner
+    C-space and search together would exceed the memory budget
+    (:mod:`drake_push.planning.memory`).
+
+    Raises:
+        GridTooLargeError: one line naming the level, its size and the limit.
+    """
+    if not (cell_size > 0 and theta_slices >= 1):
+        raise GridTooLargeError(
+            f"a planner level needs a positive cell size and slices, got {cell_size!r}, {theta_slices!r}"
+        )
+    grid = make_grid(scenario.bounds, cell_size, theta_slices, scenario.goal)
+    advice = "use a coarser cell size or fewer slices"
+    if grid.size > MAX_CELLS:
+        raise GridTooLargeError(
+            f"the planner's {describe_grid(grid)} over this table has more than the "
+            f"{MAX_CELLS:,} cells this planner allows (about 40 bytes a cell); {advice}"
+        )
+    obstacles = [o.polygon for o in scenario.obstacles]
+    # The C-space and the inner one (a proof of no path) live with the search.
+    estimate = 2 * cspace_bytes(scenario.part, obstacles, grid.shape) + search_bytes(grid.size)
+    check_memory(estimate, f"the planner's {describe_grid(grid)}", advice)
+    return grid
 
 
 @dataclass(frozen=True)
@@ -193,13 +224,7 @@ class GridPlanner:
         self.rotation_weight = (
             scenario.rotation_weight() if rotation_weight is None else float(rotation_weight)
         )
-        grid = make_grid(scenario.bounds, cell_size, theta_slices, scenario.goal)
-        if grid.size > MAX_CELLS:
-            raise GridTooLargeError(
-                f"a {cell_size * 1000:g} mm / {theta_slices}-slice grid over this table has "
-                f"{grid.size:,} cells, more than the {MAX_CELLS:,} this planner allows "
-                "(about 40 bytes a cell); use a coarser cell size or fewer slices"
-            )
+        grid = check_level(scenario, cell_size, theta_slices)
         self.cspace: CSpace = build_cspace(
             scenario.part, [o.polygon for o in scenario.obstacles], scenario.bounds, grid
         )
@@ -739,6 +764,10 @@ class Planner:
         self.rotation_weight = (
             scenario.rotation_weight() if rotation_weight is None else float(rotation_weight)
         )
+        # Every level is checked now, before any is built: a re-plan may need
+        # a finer level in the middle of a run, and must not fail there.
+        for cell_size, slices in self.levels:
+            check_level(scenario, cell_size, slices)
         self._built: dict[int, GridPlanner] = {}
         self.active_index = len(self.levels) - 1
 

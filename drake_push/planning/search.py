@@ -20,9 +20,12 @@ Woo 1987) that visits every cell the segment passes through.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from drake_push.planning.compiled import Kernel
+from drake_push.planning.memory import check_memory, search_bytes
 
 #: Cell states in ``state`` (the values :mod:`drake_push.planning.kernels` writes).
 OPEN = 1
@@ -83,7 +86,12 @@ class GridSearch:
     """
 
     def __init__(self, free, shape, cell_size, dtheta, rotation_weight, source, source_cost=None):
-        n = int(np.prod(shape))
+        n = math.prod(int(v) for v in shape)
+        check_memory(
+            search_bytes(n),
+            f"the search over {n:,} cells",
+            "use a coarser cell size or fewer theta slices",
+        )
         self.free = free
         self.shape = np.asarray(shape, dtype=np.int64)
         self.cell_size = float(cell_size)

@@ -30,7 +30,8 @@ from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, mak
 from drake_push.control.monitor import EpisodeSettings
 from drake_push.control.pusher_path import PusherPathSettings
 from drake_push.mechanics import supports
-from drake_push.planning.cspace import CSpace
+from drake_push.planning.cspace import CSpace, describe_grid, make_grid
+from drake_push.planning.memory import check_memory, cspace_bytes
 from drake_push.planning.planner import Planner, PlanResult
 from drake_push.scenario import Scenario
 from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
@@ -94,6 +95,22 @@ def lift_height(scenario: Scenario, part_z: float) -> float:
     """Pusher bottom height that clears the part, the obstacles and the rims."""
     top = max(part_z + scenario.object.height, scenario.physics.obstacle_height, RIM_HEIGHT)
     return top + 0.01
+
+
+def check_context_grid(scenario: Scenario) -> None:
+    """Refuses, before anything is built, a context grid (``context.cell_size``
+    and ``theta_slices`` over the table) over the memory budget.
+
+    Raises:
+        GridTooLargeError: one line naming the grid and the budget.
+    """
+    c = scenario.context
+    grid = make_grid(scenario.bounds, c.cell_size, c.theta_slices, scenario.goal)
+    check_memory(
+        cspace_bytes(scenario.part, [o.polygon for o in scenario.obstacles], grid.shape),
+        f"the local context's {describe_grid(grid)}",
+        "use a coarser context.cell_size or fewer context.theta_slices",
+    )
 
 
 def episode_settings(scenario: Scenario, rotation_weight: float) -> EpisodeSettings:
@@ -229,6 +246,7 @@ def make_diagram(
                 options.table_seed,
             )
         }
+    check_context_grid(scenario)  # before planning: a refused run ends at once
     planner, first_plan = options.planner, options.first_plan
     if planner is None or first_plan is None:
         planner = Planner(scenario)
