@@ -263,6 +263,8 @@ def command_run(args) -> int:
             else ""
         )
     )
+    if result.stop_message:  # the part left the table or tipped, or Drake failed
+        print(f"{scenario.name}: {result.stop_message}")
     if result.context_rules:
         c = result.context_rules
         progress(

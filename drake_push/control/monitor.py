@@ -55,6 +55,11 @@ CHATTER_TURN = np.radians(120.0)
 CHATTER_RADIUS = 0.02
 #: The true pose is recorded this often (s of simulated time).
 TRAJECTORY_PERIOD = 0.05
+#: A part tilted further than this off the table plane has tipped over: it
+#: no longer slides on its supports, and no planar push model holds (rad).
+TIPPED_TILT = math.radians(30.0)
+#: A part whose frame sinks this far below the table top has fallen off it (m).
+FALLEN_DEPTH = 0.02
 
 
 def detect_limit_cycle(
@@ -226,6 +231,14 @@ class EpisodeSettings:
         rotation_weight: the planner's metric (m per rad), for how far a
             push moved the part: turning in place still makes headway.
         trajectory_period: how often the true pose is recorded (s).
+        bounds: the table ``(xmin, ymin, xmax, ymax)``; ``None``: not checked.
+        part_radius: the farthest the part reaches from its frame's origin
+            (m): with the origin further than this off the table, all of the
+            part is off it.
+        tipped_tilt: tilt off the table plane beyond which the part has
+            tipped over (rad).
+        fallen_depth: how far below the table top the part's frame may sink
+            before it has fallen off (m).
     """
 
     start: tuple[float, float, float]
@@ -236,6 +249,38 @@ class EpisodeSettings:
     max_traps: int
     rotation_weight: float
     trajectory_period: float = TRAJECTORY_PERIOD
+    bounds: tuple[float, float, float, float] | None = None
+    part_radius: float = math.inf
+    tipped_tilt: float = TIPPED_TILT
+    fallen_depth: float = FALLEN_DEPTH
+
+
+def physical_problem(pose: Sequence[float], tilt: float, settings: EpisodeSettings,
+                     height: float | None = None) -> str | None:  # fmt: skip
+    """``"left_table"``, ``"tipped"`` or ``None`` for the part at ``pose``
+    (``tilt`` off the table plane, its frame ``height`` above the table
+    top), by the rules of :meth:`EpisodeLog.sampled`.
+
+    >>> s = EpisodeSettings((0, 0, 0), (0, 0, 0), 0.01, 0.1, 10, 1, 0.05,
+    ...                     bounds=(0.0, 0.0, 0.8, 0.8), part_radius=0.05)
+    >>> physical_problem((0.4, 0.4, 0.0), 0.0, s), physical_problem((0.9, 0.4, 0.0), 0.0, s)
+    (None, 'left_table')
+    >>> physical_problem((0.4, 0.4, 0.0), math.radians(40), s), physical_problem((0.4, 0.4, 0), 0, s, -0.5)
+    ('tipped', 'left_table')
+    """
+    x, y = float(pose[0]), float(pose[1])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return "left_table"
+    if settings.bounds is not None:
+        xmin, ymin, xmax, ymax = settings.bounds
+        r = settings.part_radius
+        if x < xmin - r or x > xmax + r or y < ymin - r or y > ymax + r:
+            return "left_table"
+    if height is not None and not height >= -settings.fallen_depth:
+        return "left_table"
+    if not float(tilt) <= settings.tipped_tilt:
+        return "tipped"
+    return None
 
 
 @dataclass(frozen=True)
@@ -274,7 +319,9 @@ class EpisodeLog:
             recovery starts a fresh window).
         stuck: the stuck states met.
         reason: why the episode ended (``success``, ``trapped``,
-            ``limit_cycle``, ``max_pushes``), or ``""`` while it runs.
+            ``limit_cycle``, ``max_pushes``; ``left_table`` or ``tipped``
+            when the part went physically wrong, see :meth:`sampled`), or
+            ``""`` while it runs.
         recovered: the last push met a stuck state that the run re-plans
             around (the cells are :attr:`avoid`).
         error: ``(distance, angle)`` to the goal after the last push.
@@ -303,9 +350,8 @@ class EpisodeLog:
     def avoid(self) -> tuple[tuple[tuple[int, int, int], ...], ...]:
         """The cells of each stuck state the run re-planned around, in order
         (the last stuck state, when it ended the run, is not one)."""
-        recovered = self.stuck if not self.reason else self.stuck[:-1]
-        if self.reason in ("success", "max_pushes"):
-            recovered = self.stuck
+        ended_by_stuck = self.reason in ("trapped", "limit_cycle")
+        recovered = self.stuck[:-1] if ended_by_stuck else self.stuck
         return tuple(s.cells for s in recovered)
 
     @property
@@ -321,17 +367,27 @@ class EpisodeLog:
         return time >= self.next_sample - 1e-9
 
     def sampled(self, time: float, pose: np.ndarray, tilt: float,
-                settings: EpisodeSettings) -> EpisodeLog:  # fmt: skip
-        """With a trajectory row at ``time`` (the angle unwrapped)."""
+                settings: EpisodeSettings, height: float | None = None) -> EpisodeLog:  # fmt: skip
+        """With a trajectory row at ``time`` (the angle unwrapped); the
+        episode ends ``left_table`` when the part is off the table (its
+        frame's origin further than ``part_radius`` outside the bounds, or
+        ``height``, its frame's height above the table top, below
+        ``-fallen_depth``), or ``tipped`` when its ``tilt`` exceeds
+        ``tipped_tilt``: no push can bring it back, and a run that carried
+        on would only spend its budget (see :func:`physical_problem`)."""
         period = settings.trajectory_period
         previous = self.trajectory[-1][3] if len(self.trajectory) else float(settings.start[2])
         theta = align_angle(pose, previous)[2]
-        return dataclasses.replace(
+        new = dataclasses.replace(
             self,
             trajectory=self.trajectory.append([time, float(pose[0]), float(pose[1]), float(theta)]),
             next_sample=(math.floor(time / period + 1e-6) + 1) * period,
             max_tilt=max(self.max_tilt, float(tilt)),
         )
+        problem = physical_problem(pose, tilt, settings, height)
+        if problem is not None:
+            return dataclasses.replace(new, reason=problem)
+        return new
 
     def pushed(self, pushes: int, log: Sequence, pose: np.ndarray,
                cell: tuple[int, int, int] | None, distance: float,
@@ -413,5 +469,6 @@ __all__ = [
     "detect_chatter",
     "detect_limit_cycle",
     "detect_trap_run",
+    "physical_problem",
     "stuck_kind",
 ]

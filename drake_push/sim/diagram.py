@@ -123,6 +123,8 @@ def episode_settings(scenario: Scenario, rotation_weight: float) -> EpisodeSetti
         max_pushes=scenario.run.max_pushes,
         max_traps=scenario.run.max_traps,
         rotation_weight=rotation_weight,
+        bounds=tuple(float(v) for v in scenario.bounds),
+        part_radius=float(np.linalg.norm(scenario.part.vertices, axis=1).max()),
     )
 
 

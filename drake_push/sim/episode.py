@@ -91,6 +91,10 @@ class EpisodeResult:
     skips: int = 0
     #: Simulated time per push (s): integrated time over pushes made.
     sim_time_per_push_s: float = 0.0
+    #: Why the run ended, in words, when it went physically wrong
+    #: (``left_table``, ``tipped``) or the simulation failed (with Drake's
+    #: message); ``""`` otherwise.
+    stop_message: str = ""
     #: The rule library at the end (not in the JSON; ``--rules`` saves it).
     rule_library: RuleLibrary | None = field(default=None, repr=False)
     #: The episode monitor's log at the end: per push, the cell, the
@@ -106,11 +110,14 @@ class EpisodeResult:
     @classmethod
     def from_context(cls, handles: PushingDiagram, context, *, skips: Sequence[Skip] = (),
                      support_changes: Sequence[Sequence[int]] = (), build_time_s: float = 0.0,
-                     wall_time_s: float = 0.0, real_time_factor: float = 0.0) -> EpisodeResult:  # fmt: skip
+                     wall_time_s: float = 0.0, real_time_factor: float = 0.0,
+                     failure: str = "") -> EpisodeResult:  # fmt: skip
         """What the episode simulated in ``context`` did, read from its
         systems' states: the episode monitor's log, the executor's pushes,
         the planner's path and the switching controller's rules. The
-        arguments are what only the runner knows."""
+        arguments are what only the runner knows (``failure``: Drake's
+        message when the simulation failed, which ends the episode as
+        ``simulation_failed``)."""
         scenario = handles.scenario
         log = handles.episode_monitor.episode_log(
             handles.episode_monitor.GetMyContextFromRoot(context)
@@ -136,7 +143,7 @@ class EpisodeResult:
             contexts[str(record.context)] = contexts.get(str(record.context), 0) + 1
         final_library, context_rules = _context_rules(handles, context, made)
         error = pose_error(pose, scenario.goal)
-        reason = log.reason or "max_sim_time"
+        reason = "simulation_failed" if failure else (log.reason or "max_sim_time")
         return cls(
             **_identity(handles, build_time_s),
             context_rules=context_rules,
@@ -169,7 +176,23 @@ class EpisodeResult:
             skipped_time_s=float(sum(s.skipped_s for s in skips)),
             skips=len(skips),
             sim_time_per_push_s=float(t_end / state.pushes) if state.pushes else 0.0,
+            stop_message=_stop_message(reason, failure, log),
         )
+
+
+#: The stop reasons of a run gone physically wrong, in words.
+PHYSICAL_STOPS = {
+    "left_table": "the part left the table",
+    "tipped": "the part tipped over",
+}
+
+
+def _stop_message(reason: str, failure: str, log: EpisodeLog) -> str:
+    if reason == "simulation_failed":
+        return f"the simulation failed: {failure}"
+    if reason == "tipped":
+        return f"{PHYSICAL_STOPS[reason]} ({math.degrees(log.max_tilt):.0f} degrees off the table plane)"
+    return PHYSICAL_STOPS.get(reason, "")
 
 
 def _context_rules(handles: PushingDiagram, context, made) -> tuple[RuleLibrary | None, dict]:
@@ -342,6 +365,38 @@ def run_episode(
     if recording:
         handles.visualizer.StartRecording(False)
     sim_start = time.perf_counter()
+    failure = ""
+    try:
+        _simulate(simulator, context, runner, max_sim_time, meshcat, recording)
+    except RuntimeError as error:
+        # Drake gave up (a solver that did not converge, say): the episode
+        # ends here, with what it did so far and Drake's message, rather
+        # than taking the caller (and the rest of a sweep) down.
+        failure = " ".join(str(error).split()) or type(error).__name__
+        if progress is not None:
+            progress(f"the simulation failed at t = {context.get_time():.3f} s: {failure}")
+    sim_wall = time.perf_counter() - sim_start
+    if recording:
+        handles.visualizer.StopRecording()
+        handles.visualizer.PublishRecording()
+    result = EpisodeResult.from_context(
+        handles, context, skips=runner.skips, support_changes=runner.support_changes,
+        build_time_s=build_time, wall_time_s=time.perf_counter() - wall_start,
+        real_time_factor=context.get_time() / sim_wall if sim_wall > 0 else 0.0,
+        failure=failure,
+    )  # fmt: skip
+    if meshcat is not None:
+        draw_scene(handles, np.array(result.final_plan))
+    if html is not None:
+        write_text_atomically(html, meshcat.StaticHtml())
+    return result
+
+
+def _simulate(simulator: Simulator, context, runner: _Runner, max_sim_time: float,
+              meshcat: Meshcat | None, recording: bool) -> None:  # fmt: skip
+    """Advances ``simulator`` until the episode monitor names a stop reason
+    or the time budget is spent, making the runner's skips and support
+    changes on the way."""
     simulator.Initialize()
     while True:
         simulator.AdvanceTo(max_sim_time)
@@ -361,20 +416,6 @@ def run_episode(
         if not runner.resample_due:
             break
         runner.resample()
-    sim_wall = time.perf_counter() - sim_start
-    if recording:
-        handles.visualizer.StopRecording()
-        handles.visualizer.PublishRecording()
-    result = EpisodeResult.from_context(
-        handles, context, skips=runner.skips, support_changes=runner.support_changes,
-        build_time_s=build_time, wall_time_s=time.perf_counter() - wall_start,
-        real_time_factor=context.get_time() / sim_wall if sim_wall > 0 else 0.0,
-    )  # fmt: skip
-    if meshcat is not None:
-        draw_scene(handles, np.array(result.final_plan))
-    if html is not None:
-        write_text_atomically(html, meshcat.StaticHtml())
-    return result
 
 
 class _Runner:

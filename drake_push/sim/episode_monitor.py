@@ -19,8 +19,10 @@ from drake_push.sim.world import planar_pose, tilt
 class EpisodeMonitor(LeafSystem):
     """Records the true pose, watches each push's outcome, and says when the
     episode is over: the goal reached, a stuck state (limit cycle, trap;
-    see :mod:`drake_push.control.monitor`) met once too often, or the push
-    budget spent. The rules are the pure :meth:`EpisodeLog.pushed`.
+    see :mod:`drake_push.control.monitor`) met once too often, the push
+    budget spent, or the part gone physically wrong (off the table, or
+    tipped over; checked at every trajectory sample). The rules are the
+    pure :meth:`EpisodeLog.pushed` and :meth:`EpisodeLog.sampled`.
 
     The first ``run.max_traps`` stuck states are not the end: their cells go
     out on ``avoid_cells`` and the planner re-plans around them.
@@ -92,7 +94,11 @@ class EpisodeMonitor(LeafSystem):
         X_WP = self.body_poses_input.Eval(context)[self._body]
         pose = planar_pose(X_WP)
         if sample:
-            log = log.sampled(time, pose, tilt(X_WP), settings)
+            height = float(X_WP.translation()[2])  # the table top is z = 0
+            log = log.sampled(time, pose, tilt(X_WP), settings, height)
+            if log.reason:  # the part left the table or tipped: nothing more to judge
+                output.set_value(log)
+                return
         if executor.pushes != log.pushes:
             cell = self._planner.grid.cell_of(pose)
             distance = self._planner.distance_to_goal(pose) if cell is not None else np.inf
