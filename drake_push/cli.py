@@ -50,6 +50,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from drake_push.files import write_atomically
@@ -284,12 +285,11 @@ def command_run(args) -> int:
 
 
 def _load_library(path: Path):
+    """The library in ``path`` (a ``RuleFileError`` naming the file and the
+    fault if it is not a valid one; :func:`main` makes it one line)."""
     from drake_push.control.context import RuleLibrary
 
-    try:
-        return RuleLibrary.load(path)
-    except ValueError as error:
-        raise UsageError(f"--rules {error}") from None
+    return RuleLibrary.load(path)
 
 
 def _rule_cache(cache_dir: str | None):
@@ -326,16 +326,37 @@ def command_rules(args) -> int:
     if args.cache or args.clear_cache or args.cache_dir is not None:
         if args.library is not None:
             raise UsageError("give a RULES.npz file or --cache, not both")
-        return _command_rules_cache(args)
+        return _quiet_on_broken_pipe(lambda: _command_rules_cache(args))
     if args.library is None:
         raise UsageError("give a RULES.npz file, or --cache to list the rule cache")
+    if not args.library.strip():
+        raise UsageError("RULES.npz must name a file, got an empty string")
     path = Path(args.library)
-    if not path.exists():
-        raise UsageError(f"{path}: no such file")
-    library = _load_library(path)
-    print(f"{path}: {len(library)} context rules")
-    _print_rules(library.rules)
-    return EXIT_OK
+    library = _load_library(path)  # names the file if it is missing or not a library
+
+    def list_rules() -> int:
+        print(f"{path}: {len(library)} context rules")
+        _print_rules(library.rules)
+        return EXIT_OK
+
+    return _quiet_on_broken_pipe(list_rules)
+
+
+def _quiet_on_broken_pipe(listing: Callable[[], int]) -> int:
+    """Runs ``listing`` (which prints to stdout); a reader that has gone
+    (``drake-push rules F | head -1``) ends it quietly with exit 0, as
+    ``head`` meant, instead of a ``BrokenPipeError`` traceback. Standard
+    output is pointed at the null device so that Python's own flush at exit
+    does not fail again (the recipe of Python's ``signal`` documentation)."""
+    try:
+        code = listing()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_OK
+    return code
 
 
 def _command_rules_cache(args) -> int:
@@ -470,7 +491,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="List the rules of a library written by drake-push run --rules, or "
         "(--cache) those of the user's rule cache.",
     )
-    lib.add_argument("library", nargs="?", help="a .npz file written by drake-push run --rules")
+    lib.add_argument(
+        "library", nargs="?", metavar="RULES.npz",
+        help="a .npz file written by drake-push run --rules",
+    )  # fmt: skip
     lib.add_argument("--cache", action="store_true", help="list the rule cache instead")
     lib.add_argument("--cache-dir", metavar="DIR", help="the rule cache's folder (implies --cache)")
     lib.add_argument(
@@ -825,6 +849,15 @@ def _add_set_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _bad_input_errors() -> tuple[type[Exception], ...]:
+    """The errors that are bad input: one line and exit 2. A rule file's
+    error is among them once its module is loaded (``plan`` never loads it,
+    and only a loaded module can have raised it)."""
+    errors: tuple[type[Exception], ...] = (ScenarioError, UsageError, GridTooLargeError)
+    context = sys.modules.get("drake_push.control.context")
+    return errors + ((context.RuleFileError,) if context is not None else ())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -834,7 +867,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         return args.handler(args)
-    except (ScenarioError, UsageError, GridTooLargeError) as error:
+    except _bad_input_errors() as error:
         print(f"drake-push {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

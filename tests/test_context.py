@@ -156,7 +156,8 @@ def test_the_library_round_trips_through_its_file(tmp_path):
             b.table.mu_contact,
             b.table.pusher_radius,
         )
-    assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
+    # No temporary left behind; the lock file stays (removing it would race).
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rules.npz", "rules.npz.lock"]
 
 
 def test_a_file_that_is_not_a_library_is_refused_by_name(tmp_path):

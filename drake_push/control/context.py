@@ -33,10 +33,12 @@ pydrake.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -247,10 +249,56 @@ class RuleLibrary:
     def for_part(self, part: str) -> tuple[ContextRule, ...]:
         return tuple(r for r in self.rules if r.key.part == part)
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Writes the library to one ``.npz`` file (whole or not at all)."""
+    def merged_keeping_tried(self, other: RuleLibrary) -> RuleLibrary:
+        """Rules of both; for a key in both, the rule with more trials (on a
+        tie, this library's), so that merging is deterministic and a rule
+        learnt with more evidence is never replaced by one with less.
+
+        >>> a = ContextRule(ContextKey("p", "orthogonal", 1), None, trials=4)
+        >>> b = ContextRule(ContextKey("p", "orthogonal", 1), None, trials=4, scenario="b")
+        >>> RuleLibrary((a,)).merged_keeping_tried(RuleLibrary((b,))).rules[0].scenario
+        ''
+        """
+        library = self
+        for rule in other.rules:
+            mine = library.find_control(rule.key)
+            if mine is None or rule.trials > mine.trials:
+                library = library.with_rule(rule) if mine is None else RuleLibrary(
+                    tuple(rule if r.key == rule.key else r for r in library.rules)
+                )  # fmt: skip
+        return library
+
+    def save(self, path: str | os.PathLike, *, merge: bool = True) -> None:
+        """Writes the library to one ``.npz`` file (whole or not at all).
+
+        With ``merge`` (the default), runs sharing one file keep each other's
+        rules: under an exclusive lock on the sibling file ``PATH.lock``
+        (``fcntl.flock``; the lock file is left in place, as removing it
+        would race with a waiting writer), the file is read again and its
+        rules are merged with these (:meth:`merged_keeping_tried`, the
+        file's rules first), then the result is written. Without ``merge``
+        the file is replaced (the rule cache's one-rule files, where the
+        last write wins).
+
+        Raises:
+            RuleFileError: ``merge`` and the file there is not a valid rule
+                library (it is left as it is, not overwritten).
+            OSError: the file or its lock cannot be written.
+        """
+        path = Path(path)
+        if not merge:
+            self._write(path)
+            return
+        with open(path.with_name(path.name + ".lock"), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+            library = self
+            if path.exists():
+                library = RuleLibrary.load(path).merged_keeping_tried(self)
+            library._write(path)
+
+    def _write(self, path: Path) -> None:
         arrays: dict[str, np.ndarray] = {}
-        header = {"format": LIBRARY_FORMAT, "rules": []}
+        header = {"format": LIBRARY_FORMAT, "version": LIBRARY_VERSION, "rules": []}
         for i, rule in enumerate(self.rules):
             t = rule.table
             arrays.update({
@@ -270,41 +318,230 @@ class RuleLibrary:
         def write(target: str) -> None:
             with open(target, "wb") as handle:
                 np.savez_compressed(handle, **arrays)
+            # Read back before it replaces the file: a rule that load would
+            # refuse (NaN from a failed trial, say) never makes the whole
+            # library unreadable; the old file stays as it was.
+            try:
+                RuleLibrary.load(target)
+            except RuleFileError as error:
+                raise RuleFileError(path, f"not written: {error.what}") from None
 
         write_atomically(path, write)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> RuleLibrary:
-        """Reads a library written by :meth:`save`.
+        """Reads a library written by :meth:`save`, checking all of it: the
+        archive, the header (a JSON object of the right format and version,
+        every field of every rule of its type and range), and every array
+        (present, of its dtype and of the shape its rule's action set
+        implies, all finite). Files of version 1 (no ``version`` field)
+        load as before.
 
         Raises:
-            ValueError: the file is not a rule library (one message naming it).
+            RuleFileError: the file cannot be read or is not a valid rule
+                library (one line naming the file and the fault).
         """
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                header = json.loads(str(data["header"]))
-                if header.get("format") != LIBRARY_FORMAT:
-                    raise ValueError(f"format {header.get('format')!r}, not {LIBRARY_FORMAT!r}")
-                rules = []
-                for i, meta in enumerate(header["rules"]):
-                    actions = ActionSet(
-                        data[f"r{i}_points"], data[f"r{i}_vectors"],
-                        data[f"r{i}_edges"], data[f"r{i}_angles"],
-                    )  # fmt: skip
-                    table = ForwardTable(
-                        actions, data[f"r{i}_samples"], meta["mu_contact"], meta["pusher_radius"]
-                    )
-                    key = ContextKey(
-                        meta["part"], meta["neighbourhood"], meta["code"], meta["sector"]
-                    )
-                    rules.append(ContextRule(
-                        key, table, tuple(meta["pose"]), meta["scenario"], meta["trials"],
-                        meta["learn_time_s"],
-                    ))  # fmt: skip
-        except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as error:
-            raise ValueError(f"{path}: not a rule library ({error})") from None
-        return cls(tuple(rules))
+            with zipfile.ZipFile(path) as archive:
+                return _read_library(path, archive)
+        except RuleFileError:
+            raise
+        except FileNotFoundError:
+            raise RuleFileError(path, "no such file") from None
+        except IsADirectoryError:
+            raise RuleFileError(path, "is a folder, not a rule library") from None
+        except OSError as error:
+            raise RuleFileError(path, f"cannot be read: {error.strerror or error}") from None
+        except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OverflowError,
+                NotImplementedError, RuntimeError) as error:  # fmt: skip
+            # zipfile's faults: damaged data, sizes, unsupported or encrypted members.
+            what = "empty file" if _is_empty(path) else f"damaged or truncated archive ({error})"
+            raise RuleFileError(path, f"not a rule library: {what}") from None
+
+
+class RuleFileError(ValueError):
+    """A rule library file that cannot be read or is not valid.
+
+    Its message is one line, ``PATH: what is wrong``.
+
+    Attributes:
+        path: the file.
+        what: what is wrong with it.
+    """
+
+    def __init__(self, path: str | os.PathLike, what: str):
+        self.path = Path(path)
+        self.what = " ".join(str(what).split())  # one line, whatever the cause said
+        super().__init__(f"{self.path}: {self.what}")
+
+
+#: Version of the library file layout (the ``version`` field of its header;
+#: files without it are version 1, the same layout).
+LIBRARY_VERSION = 2
+#: Bound on a library's arrays, uncompressed, checked before reading them
+#: (a file's own sizes are not trusted with the machine's memory).
+MAX_LIBRARY_BYTES = 1 << 30
+
+
+def _is_empty(path: Path) -> bool:
+    try:
+        return path.stat().st_size == 0
+    except OSError:
+        return False
+
+
+def _read_library(path: Path, archive: zipfile.ZipFile) -> RuleLibrary:
+    """The library in an open archive, validated (see :meth:`RuleLibrary.load`)."""
+
+    def fail(what: str) -> RuleFileError:
+        return RuleFileError(path, what)
+
+    members = {info.filename: info for info in archive.infolist()}
+    total = sum(info.file_size for info in members.values())
+    if total > MAX_LIBRARY_BYTES:
+        raise fail(f"{total} bytes of arrays, more than the {MAX_LIBRARY_BYTES} a library may hold")
+
+    def array(name: str) -> np.ndarray:
+        info = members.get(f"{name}.npy")
+        if info is None:
+            raise fail(f"not a rule library: no array {name!r}")
+        with archive.open(info) as stream:
+            try:
+                version = np.lib.format.read_magic(stream)
+                read_header = {(1, 0): np.lib.format.read_array_header_1_0,
+                               (2, 0): np.lib.format.read_array_header_2_0}.get(version)  # fmt: skip
+                if read_header is None:
+                    raise ValueError(f".npy format version {version} is not read here")
+                shape, _, dtype = read_header(stream)
+                declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                if dtype.hasobject or declared > info.file_size:
+                    raise ValueError(f"its header declares {shape} {dtype}, not its data")
+            except ValueError as error:
+                raise fail(f"array {name!r}: {error}") from None
+        with archive.open(info) as stream:
+            try:
+                return np.lib.format.read_array(stream, allow_pickle=False)
+            except ValueError as error:
+                raise fail(f"array {name!r}: {error}") from None
+
+    header_array = array("header")
+    if header_array.shape != () or header_array.dtype.kind != "U":
+        raise fail("not a rule library: its header is not one string")
+    try:
+        header = json.loads(str(header_array))
+    except ValueError as error:
+        raise fail(f"not a rule library: its header is not JSON ({error})") from None
+    if not isinstance(header, dict):
+        kind = {list: "list", str: "string", bool: "boolean", type(None): "null"}.get(
+            type(header), "number"
+        )
+        raise fail(f"not a rule library: its header is a JSON {kind}, not an object")
+    if header.get("format") != LIBRARY_FORMAT:
+        raise fail(f"not a rule library: format {header.get('format')!r}, not {LIBRARY_FORMAT!r}")
+    version = header.get("version", 1)
+    if not _is_int(version) or version < 1:
+        raise fail(f"header: version: {version!r} is not a version number")
+    if version > LIBRARY_VERSION:
+        raise fail(f"header: version {version} is newer than this drake_push reads "
+                   f"({LIBRARY_VERSION}): update drake_push")  # fmt: skip
+    metas = header.get("rules")
+    if not isinstance(metas, list):
+        raise fail(f"header: rules: {_kind(metas)}, expected a list")
+    rules = []
+    for i, meta in enumerate(metas):
+        rules.append(_read_rule(i, meta, array, fail))
+    try:
+        return RuleLibrary(tuple(rules))
+    except ValueError as error:
+        raise fail(f"header: {error}") from None
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _kind(value) -> str:
+    return "missing" if value is None else f"{value!r:.40} ({type(value).__name__})"
+
+
+def _read_rule(i: int, meta, array, fail) -> ContextRule:
+    """Rule ``i`` of a library: its header entry ``meta`` and its arrays."""
+    where = f"rule {i}"
+    if not isinstance(meta, dict):
+        raise fail(f"{where}: {_kind(meta)}, expected a JSON object")
+
+    def field_of(name: str, check, expected: str):
+        value = meta.get(name)
+        if not check(value):
+            raise fail(f"{where}: {name}: {_kind(value)}, expected {expected}")
+        return value
+
+    def finite(low: float, strict: bool = False):
+        return lambda v: _is_number(v) and np.isfinite(v) and (v > low if strict else v >= low)
+
+    part = field_of("part", lambda v: isinstance(v, str) and v != "", "a part signature")
+    neighbourhood = field_of("neighbourhood", lambda v: v in NEIGHBOURHOODS,
+                             f"one of {', '.join(NEIGHBOURHOODS)}")  # fmt: skip
+    bits = len(NEIGHBOURHOODS[neighbourhood])
+    code = field_of("code", lambda v: _is_int(v) and 0 <= v < 1 << bits,
+                    f"an integer in [0, {(1 << bits) - 1}] ({bits} neighbours)")  # fmt: skip
+    sector = field_of("sector", lambda v: _is_int(v) and v >= 0, "an integer >= 0")
+    where = f"rule {i} (context {ContextKey(part, neighbourhood, code, sector)})"
+    pose = field_of(
+        "pose", lambda v: isinstance(v, list) and len(v) == 3 and all(map(finite(-np.inf), v)),
+        "3 finite numbers (x, y, theta)",
+    )  # fmt: skip
+    scenario = field_of("scenario", lambda v: isinstance(v, str), "a string")
+    trials = field_of("trials", lambda v: _is_int(v) and v >= 0, "an integer >= 0")
+    learn_time_s = field_of("learn_time_s", finite(0.0), "a finite number >= 0")
+    mu_contact = field_of("mu_contact", finite(0.0), "a finite number >= 0")
+    pusher_radius = field_of("pusher_radius", finite(0.0, strict=True), "a finite number > 0")
+
+    arrays = {}
+    for name, kinds in (("points", "f"), ("vectors", "f"), ("edges", "iu"), ("angles", "f"),
+                        ("samples", "f")):  # fmt: skip
+        a = array(f"r{i}_{name}")
+        if a.dtype.kind not in kinds:
+            expected = "integers" if kinds == "iu" else "floats"
+            raise fail(f"{where}: r{i}_{name}: dtype {a.dtype}, expected {expected}")
+        if kinds == "f" and not np.isfinite(a).all():
+            raise fail(f"{where}: r{i}_{name}: holds NaN or infinite values")
+        arrays[name] = a
+    n = len(arrays["points"]) if arrays["points"].ndim else -1
+    expected_shapes = {
+        "points": ((n, 2), f"({n}, 2)"), "vectors": ((n, 2), f"({n}, 2)"),
+        "edges": ((n,), f"({n},)"), "angles": ((n,), f"({n},)"),
+    }  # fmt: skip
+    for name, (shape, text) in expected_shapes.items():
+        if arrays[name].shape != shape or n < 0:
+            raise fail(f"{where}: r{i}_{name}: shape {arrays[name].shape}, expected {text} "
+                       f"(one row per action)")  # fmt: skip
+    samples = arrays["samples"]
+    if (
+        samples.ndim != 3
+        or samples.shape[0] != n
+        or samples.shape[2] != 3
+        or (n > 0 and samples.shape[1] < 1)
+    ):
+        raise fail(f"{where}: r{i}_samples: shape {samples.shape}, expected ({n}, S, 3) with "
+                   "S >= 1 (one row per action, one (dx, dy, dtheta) per sample)")  # fmt: skip
+    if (arrays["edges"] < 0).any():
+        raise fail(f"{where}: r{i}_edges: negative edge index")
+    if n and not (np.linalg.norm(arrays["vectors"], axis=1) > 0).all():
+        raise fail(f"{where}: r{i}_vectors: a push of length 0")
+    table = ForwardTable(
+        ActionSet(arrays["points"], arrays["vectors"], arrays["edges"], arrays["angles"]),
+        samples, float(mu_contact), float(pusher_radius),
+    )  # fmt: skip
+    return ContextRule(
+        ContextKey(part, neighbourhood, code, sector), table, tuple(map(float, pose)), scenario,
+        trials, float(learn_time_s),
+    )  # fmt: skip
 
 
 def subset_table(table: ForwardTable, keep: np.ndarray) -> ForwardTable:
@@ -457,10 +694,13 @@ __all__ = [
     "describe_context",
     "local_context",
     "LIBRARY_FORMAT",
+    "LIBRARY_VERSION",
+    "MAX_LIBRARY_BYTES",
     "ContextController",
     "ContextDecision",
     "ContextKey",
     "ContextRule",
+    "RuleFileError",
     "RuleLibrary",
     "orientation_sector",
     "part_signature",

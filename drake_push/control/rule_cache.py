@@ -17,8 +17,11 @@ one :class:`~drake_push.control.context.RuleLibrary` of one rule per file,
 written whole or not at all (:func:`drake_push.files.write_atomically`). Two
 runs at once never lose each other's rules: distinct rules are distinct files,
 and the same rule written twice is one whole file either way (the last write
-wins). A file that cannot be read, or that does not hold exactly the rule its
-name says, is skipped with a one-line warning naming it; the rest load.
+wins; so these files are written without :meth:`RuleLibrary.save`'s merge
+and its lock file). A file that cannot be read, that fails the library's
+validation (:class:`~drake_push.control.context.RuleFileError`: damaged,
+wrong shapes, NaN, ...), or that does not hold exactly the rule its name
+says, is skipped with a one-line warning naming it; the rest load.
 
 The **physics key** (:func:`physics_key`) is a hash of everything that
 changes a trial's outcome, so a different part or different physics never
@@ -301,7 +304,7 @@ class RuleCache:
         for rule in rules:
             path = folder / rule_file_name(rule.key)
             try:
-                RuleLibrary((rule,)).save(path)
+                RuleLibrary((rule,)).save(path, merge=False)  # one rule a file: replaced
             except OSError as error:
                 self.warn(f"rule cache: cannot write {path}: {error}")
                 continue
