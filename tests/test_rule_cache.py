@@ -287,6 +287,40 @@ def test_a_corrupt_entry_is_refused_by_name_without_losing_the_rest(tmp_path):
     assert sorted(r.key.code for r in cache.load(PEG).rules) == [1, 2]
 
 
+def _nan_samples(arrays):
+    arrays["r0_samples"][0, 0, 0] = np.nan
+
+
+@pytest.mark.parametrize(
+    "header, change, message",
+    [("[1]", None, "header is a JSON list"),
+     (None, _nan_samples, "r0_samples: holds NaN"),
+     (None, lambda a: a.__setitem__("r0_samples", a["r0_samples"][:-1]), "r0_samples: shape"),
+     ("pose", None, "pose: [0.5] (list), expected 3 finite numbers")],
+)  # fmt: skip
+def test_an_entry_failing_the_library_checks_is_skipped_in_one_line(tmp_path, header, change,
+                                                                    message):  # fmt: skip
+    """The rule files' validation (issue 13) reaches the cache: a corrupt
+    entry is skipped with one line naming it and its fault; the rest load."""
+    warnings: list[str] = []
+    cache = RuleCache(tmp_path, warn=warnings.append)
+    cache.store(PEG, [make_rule(code) for code in (1, 2)])
+    path = cache.folder(PEG) / rule_file_name(make_rule(2).key)
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files}
+    meta = json.loads(str(arrays["header"]))
+    if header == "pose":
+        meta["rules"][0]["pose"] = [0.5]
+    arrays["header"] = np.array(header if header not in (None, "pose") else json.dumps(meta))
+    if change is not None:
+        change(arrays)
+    np.savez(path, **arrays)
+    assert [r.key.code for r in cache.load(PEG).rules] == [1]
+    (warning,) = warnings
+    assert warning.startswith(f"rule cache: skipped {path}: ") and message in warning
+    assert "\n" not in warning
+
+
 def test_listing_and_clearing(tmp_path):
     cache = RuleCache(tmp_path, warn=lambda line: None)
     assert cache.entries() == [] and cache.clear() == 0
