@@ -24,8 +24,12 @@ the same part and physics through the user's rule cache
 it learnt stored after. ``--no-cache`` neither reads nor writes it.
 ``--rules`` means that file and nothing else: it loads the context rules
 learnt by earlier runs from the file, if it exists, and writes it back with
-the rules this run learnt, and the cache is not used. ``rules`` lists a
-library, or (``--cache``) the cache; ``--clear-cache`` empties the cache.
+the rules this run learnt, and the cache is not used; two runs sharing one
+file keep each other's rules (the save merges under a lock on the sibling
+``FILE.lock``: :meth:`drake_push.control.context.RuleLibrary.save`). A rule
+file that is damaged or not valid (truncated, wrong shapes, NaN, ...) is
+refused in one line naming it, exit 2. ``rules`` lists a library, or
+(``--cache``) the cache; ``--clear-cache`` empties the cache.
 
 SCENARIO is a scenario file, or the name of one in ``scenarios/``.
 ``--set KEY=VALUE`` (repeatable) changes one of its settings, a dotted key

@@ -808,7 +808,10 @@ def run_sweep(
             record = _record(key, scenario, outcome, chain)
             if outcome["status"] == "done" and outcome["library"] is not None:
                 # Saved before its line: a recorded episode's library is on disk.
-                outcome["library"].save(out / LIBRARIES_FOLDER / f"{key_digest(key)}.npz")
+                # One writer per file, and a snapshot: replaced, not merged.
+                outcome["library"].save(
+                    out / LIBRARIES_FOLDER / f"{key_digest(key)}.npz", merge=False
+                )
                 chain.library = outcome["library"]
             if key_text(key) not in recorded:  # else: re-run only to rebuild its library
                 _append(writer, summary, meter, record)
