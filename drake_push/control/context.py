@@ -259,14 +259,12 @@ class RuleLibrary:
         >>> RuleLibrary((a,)).merged_keeping_tried(RuleLibrary((b,))).rules[0].scenario
         ''
         """
-        library = self
+        rules = {rule.key: rule for rule in self.rules}  # in order, this library's first
         for rule in other.rules:
-            mine = library.find_control(rule.key)
+            mine = rules.get(rule.key)
             if mine is None or rule.trials > mine.trials:
-                library = library.with_rule(rule) if mine is None else RuleLibrary(
-                    tuple(rule if r.key == rule.key else r for r in library.rules)
-                )  # fmt: skip
-        return library
+                rules[rule.key] = rule  # a replaced rule keeps its place
+        return RuleLibrary(tuple(rules.values()))
 
     def save(self, path: str | os.PathLike, *, merge: bool = True) -> None:
         """Writes the library to one ``.npz`` file (whole or not at all).
