@@ -39,8 +39,17 @@ physics.plant.time_step=0.002``), checked as the file is
 Exit status: ``plan``: 0 when a path is found, 1 when there is none;
 ``run``: 0 when the part reached the goal, 1 when it did not (no path,
 budget spent, stuck); both: 2 for bad input (a scenario file that breaks
-the format, a bad option, an output file that cannot be written). Outputs
-are written whole or not at all.
+the format, a bad option, an output that cannot be written), 3 when the work
+was done but an output could not be written after all (the others were
+written; one line names the failed one); every command: 130 when
+interrupted (Ctrl-C: one line, no traceback).
+
+Outputs (``--json``, ``--html``, ``--plot``, ``--rules``) are checked before
+any work: each must be a file (not a folder) in a writable folder, with a
+name the file system takes, neither the scenario file nor another output.
+They are written at the end, whole or not at all
+(:func:`drake_push.files.write_atomically`), so an interrupted or failed
+command leaves no half-written file.
 """
 
 from __future__ import annotations
@@ -48,16 +57,31 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-from drake_push.files import write_atomically
+from drake_push.files import OutputPathError, check_output_path, same_file, write_atomically
 from drake_push.planning.planner import GridTooLargeError
 from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES
 from drake_push.scenario import Scenario, ScenarioError, load_scenario, parse_override
 
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
+#: The work was done, but an output could not be written (the others were).
+EXIT_OUTPUT_FAILED = 3
+#: Interrupted by SIGINT (Ctrl-C): 128 + the signal's number, as shells report it.
+EXIT_INTERRUPTED = 130
+#: ``RuleLibrary.save`` locks ``PATH`` + this sibling while it merges and writes.
+RULES_LOCK_SUFFIX = ".lock"
+
+try:  # a broken rule file (drake_push.control.context): bad input, like a bad scenario
+    from drake_push.control.context import RuleFileError
+except ImportError:  # not defined there yet: RuleLibrary.load raises ValueError, caught below
+
+    class RuleFileError(ValueError):  # noqa: N818 (the name it will have)
+        """Stands in for :class:`drake_push.control.context.RuleFileError`."""
 
 
 class UsageError(Exception):
@@ -90,6 +114,86 @@ def check_writable(path: Path | None, option: str) -> None:
         raise UsageError(f"{option} {path}: the folder {path.resolve().parent} does not exist")
 
 
+def check_outputs(scenario: Path, outputs: dict[str, Path | None]) -> None:
+    """Checks, before any work, that every output given (option to path)
+    can be written, is not the scenario file and is not another output's
+    file (symbolic and hard links seen through): a run must not end by
+    failing to write, or by overwriting its input or its other output.
+
+    Raises:
+        UsageError: the first output that fails, and why.
+    """
+    given = [(option, path) for option, path in outputs.items() if path is not None]
+    for option, path in given:
+        reserve = len(RULES_LOCK_SUFFIX) if option == "--rules" else 0
+        try:
+            check_output_path(path, reserve=reserve)
+        except OutputPathError as error:
+            raise UsageError(f"{option} {path}: cannot be written: {error}") from None
+        if same_file(path, scenario):
+            raise UsageError(f"{option} {path}: is the scenario file, which it would overwrite")
+    for index, (option, path) in enumerate(given):
+        for other, other_path in given[index + 1 :]:
+            if same_file(path, other_path):
+                raise UsageError(
+                    f"{option} {path} and {other} {other_path} are the same file; "
+                    "give each output its own"
+                )
+
+
+def _reason(error: BaseException) -> str:
+    if isinstance(error, OSError) and error.strerror:
+        return error.strerror
+    return str(error) or type(error).__name__
+
+
+def write_outputs(command: str, outputs: list[tuple[str, object]], progress) -> int | None:
+    """Writes each output (a label such as ``--json out.json`` and a function
+    that writes it) even when an earlier one fails, so one output that cannot
+    be written loses no other. Returns ``EXIT_OUTPUT_FAILED`` after one line
+    naming those that failed, or None when all were written."""
+    failed = []
+    for label, write in outputs:
+        try:
+            write()
+        except (OSError, ValueError) as error:  # RuleFileError is a ValueError
+            failed.append(f"{label} ({_reason(error)})")
+        else:
+            progress(f"wrote {label}")
+    if not failed:
+        return None
+    written = len(outputs) - len(failed)
+    print(
+        f"drake-push {command}: error: could not write {', '.join(failed)}"
+        + (f"; the other {written} output{'s' if written > 1 else ''} written" if written else ""),
+        file=sys.stderr,
+    )
+    return EXIT_OUTPUT_FAILED
+
+
+def _write_json(path: Path, document: dict) -> None:
+    def write(target: str) -> None:
+        with open(target, "w") as stream:
+            json.dump(document, stream, indent=1)
+            stream.write("\n")
+
+    write_atomically(path, write)
+
+
+def _check_plot_format(path: Path | None) -> None:
+    """A picture format matplotlib can write, known before the plan is made."""
+    if path is None or not path.suffix:
+        return
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    known = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in known:
+        raise UsageError(
+            f"--plot {path}: unknown picture format {path.suffix!r} "
+            f"(known: {', '.join(sorted(known))})"
+        )
+
+
 def load_with_settings(path: Path, args, sugar: dict[str, object]) -> Scenario:
     """The scenario at ``path`` with the ``--set`` overrides, after the
     settings of the short flags (``sugar``: dotted key to value, ``None``
@@ -116,8 +220,8 @@ def command_plan(args) -> int:
     path = resolve_scenario(args.scenario)
     json_out = Path(args.json) if args.json else None
     plot_out = Path(args.plot) if args.plot else None
-    check_writable(json_out, "--json")
-    check_writable(plot_out, "--plot")
+    check_outputs(path, {"--json": json_out, "--plot": plot_out})
+    _check_plot_format(plot_out)
     if args.rotation_weight is not None and not args.rotation_weight >= 0:
         raise UsageError(f"--rotation-weight must be >= 0, got {args.rotation_weight}")
     scenario = load_with_settings(path, args, {"planner.rotation_weight": args.rotation_weight})
@@ -142,28 +246,28 @@ def command_plan(args) -> int:
     else:
         print(f"{scenario.name}: no path: {result.message}")
 
+    outputs = []
     if json_out is not None:
         document = {"scenario": scenario.name, "source": str(path), **result.to_dict()}
         document["timings"]["wall_s"] = wall
-
-        def write_json(target: str) -> None:
-            with open(target, "w") as stream:
-                json.dump(document, stream, indent=1)
-                stream.write("\n")
-
-        write_atomically(json_out, write_json)
-        progress(f"wrote {json_out}")
+        outputs.append((f"--json {json_out}", lambda: _write_json(json_out, document)))
     if plot_out is not None:
-        from drake_push.planning.plots import plan_figure
 
-        figure = plan_figure(scenario, result, planner)
-        write_atomically(
-            plot_out,
-            lambda target: figure.savefig(
-                target, dpi=120, format=plot_out.suffix.lstrip(".") or "png"
-            ),
-        )
-        progress(f"wrote {plot_out}")
+        def write_plot() -> None:
+            from drake_push.planning.plots import plan_figure
+
+            figure = plan_figure(scenario, result, planner)
+            write_atomically(
+                plot_out,
+                lambda target: figure.savefig(
+                    target, dpi=120, format=plot_out.suffix.lstrip(".").lower() or "png"
+                ),
+            )
+
+        outputs.append((f"--plot {plot_out}", write_plot))
+    failed = write_outputs("plan", outputs, progress)
+    if failed is not None:
+        return failed
     return EXIT_OK if result.feasible else EXIT_NO_PATH
 
 
@@ -171,8 +275,6 @@ def command_run(args) -> int:
     path = resolve_scenario(args.scenario)
     json_out = Path(args.json) if args.json else None
     html_out = Path(args.html) if args.html else None
-    check_writable(json_out, "--json")
-    check_writable(html_out, "--html")
     if args.max_pushes is not None and args.max_pushes < 1:
         raise UsageError(f"--max-pushes must be at least 1, got {args.max_pushes}")
     if args.max_sim_time is not None and not args.max_sim_time > 0:
@@ -187,9 +289,10 @@ def command_run(args) -> int:
         if args.cache_dir is not None:
             raise UsageError("--rules and --cache-dir do not go together: --rules FILE uses that "
                              "file and no cache")  # fmt: skip
-        check_writable(rules_path, "--rules")
-        if rules_path.exists():
-            library = _load_library(rules_path)
+    # Every output, before anything is read or run.
+    check_outputs(path, {"--rules": rules_path, "--json": json_out, "--html": html_out})
+    if rules_path is not None and rules_path.exists():
+        library = _load_library(rules_path)
     if args.cache_dir is not None:
         if args.no_cache:
             raise UsageError("--cache-dir and --no-cache do not go together")
@@ -226,15 +329,26 @@ def command_run(args) -> int:
         if args.meshcat:
             progress(f"Meshcat at {meshcat.web_url()}")
     progress(f"building the world and planning ({args.controller} controller, seed {args.seed})")
-    result = run_episode(
-        scenario,
-        args.controller,
-        args.seed,
-        meshcat=meshcat,
-        html=html_out,
-        progress=progress,
-        library=library,
-    )
+    with tempfile.TemporaryDirectory(prefix="drake-push-") as scratch:
+        # The recording goes to a scratch file first and to --html with the
+        # other outputs, so that failing to write it loses none of them.
+        recording = Path(scratch) / "recording.html" if html_out is not None else None
+        result = run_episode(
+            scenario,
+            args.controller,
+            args.seed,
+            meshcat=meshcat,
+            html=recording,
+            progress=progress,
+            library=library,
+        )
+        return _finish_run(args, path, scenario, result, progress, rules_path, json_out,
+                           html_out, recording, cache, library, from_cache)  # fmt: skip
+
+
+def _finish_run(args, path, scenario, result, progress, rules_path, json_out, html_out,
+                recording, cache, library, from_cache) -> int:  # fmt: skip
+    """``run``'s summary line and outputs, once the episode has ended."""
     error = result.final_error
     print(
         f"{scenario.name}: {'reached the goal' if result.success else 'did not reach the goal'} "
@@ -257,29 +371,33 @@ def command_run(args) -> int:
             f"({c['trials']} trials, {c['learning_time_s']:.1f} s); "
             f"{len(result.contexts_met)} contexts met"
         )
+    # The learnt rules first (they cost the most to remake), then the rest;
+    # each is written even if another fails.
+    outputs = []
     if rules_path is not None and result.rule_library is not None:
-        result.rule_library.save(rules_path)
-        progress(f"wrote {rules_path} ({len(result.rule_library)} rules)")
+        outputs.append((f"--rules {rules_path} ({len(result.rule_library)} rules)",
+                        lambda: result.rule_library.save(rules_path)))  # fmt: skip
     if cache is not None and result.rule_library is not None:
-        new = [r for r in result.rule_library.rules if r.key not in library]
-        stored = cache.store(scenario, new)
-        progress(f"rule cache: {from_cache} rules from the cache, {stored} new stored")
-    if html_out is not None and html_out.exists():
-        progress(f"wrote {html_out}")
+
+        def store() -> None:
+            new = [r for r in result.rule_library.rules if r.key not in library]
+            stored = cache.store(scenario, new)
+            progress(f"rule cache: {from_cache} rules from the cache, {stored} new stored")
+
+        outputs.append((f"the rule cache {cache.folder(scenario)}", store))
     if json_out is not None:
         document = {"source": str(path), **result.to_dict()}
         if cache is not None and document.get("context_rules") is not None:
             document["context_rules"]["from_cache"] = from_cache
-
-        def write_json(target: str) -> None:
-            with open(target, "w") as stream:
-                json.dump(document, stream, indent=1)
-                stream.write("\n")
-
-        write_atomically(json_out, write_json)
-        progress(f"wrote {json_out}")
+        outputs.append((f"--json {json_out}", lambda: _write_json(json_out, document)))
+    if html_out is not None:
+        outputs.append((f"--html {html_out}", lambda: write_atomically(
+            html_out, lambda target: shutil.copyfile(recording, target))))  # fmt: skip
+    failed = write_outputs("run", outputs, progress)
     if args.meshcat and sys.stdin.isatty():
         input("Meshcat is still serving the run; press Enter to exit. ")
+    if failed is not None:
+        return failed
     return EXIT_OK if result.success else EXIT_NO_PATH
 
 
@@ -826,6 +944,15 @@ def _add_set_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        # Outputs are only written whole at the end, so there is nothing to undo.
+        print("drake-push: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -834,7 +961,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         return args.handler(args)
-    except (ScenarioError, UsageError, GridTooLargeError) as error:
+    except (ScenarioError, UsageError, GridTooLargeError, RuleFileError) as error:
         print(f"drake-push {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

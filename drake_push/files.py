@@ -148,10 +148,11 @@ def check_output_path(path: str | os.PathLike, reserve: int = 0) -> Path:
         target = _target(path)
         folder = target.parent
         limit = name_max(folder) if folder.is_dir() else DEFAULT_NAME_MAX
-        if len(os.fsencode(target.name)) + reserve > limit:
+        length = len(os.fsencode(target.name))
+        if length + reserve > limit:
             raise OutputPathError(
-                f"the file name is too long ({len(os.fsencode(target.name))} bytes"
-                + (f" and {reserve} for its lock file" if reserve else "")
+                f"the file name is too long ({length} bytes"
+                + (f" and {reserve} for its lock file" if length <= limit else "")
                 + f"; at most {limit})"
             )
         if len(os.fsencode(str(target))) + reserve >= DEFAULT_PATH_MAX:
