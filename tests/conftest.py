@@ -20,6 +20,27 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
 
 
+def pytest_addoption(parser):
+    parser.addoption(
+        "--slow", action="store_true", default=False, help="also run the tests marked slow"
+    )
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "slow: long (minutes; e.g. the CLI fuzzer), skipped unless --slow is given"
+    )
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--slow"):
+        return
+    skip = pytest.mark.skip(reason="slow: give --slow to run it")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
 def scenario_ids(files=SCENARIO_FILES):
     return [f.stem for f in files]
 
