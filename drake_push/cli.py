@@ -81,6 +81,7 @@ EXIT_INTERRUPTED = 130
 #: ``RuleLibrary.save`` locks ``PATH`` + this sibling while it merges and writes.
 RULES_LOCK_SUFFIX = ".lock"
 
+
 class UsageError(Exception):
     """Bad command-line input; reported in one line with exit status 2."""
 
