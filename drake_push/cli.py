@@ -13,7 +13,7 @@
                     [--seeds N] [--budget S] [--confirm N] [--out DIR] [--rollout | --sim]
     drake-push bench SUITE... [--controllers handcoded,geometric,learned,context]
                      [--seeds N] [--workers K | --scheduler ADDRESS] [--out DIR]
-    drake-push report RESULTS.jsonl [--out DIR]
+    drake-push report RESULTS.jsonl [--out DIR] [--playbacks]
     drake-push suite [--out DIR] [--check]
 
 With ``--controller context`` the context rules carry over between runs of
@@ -498,6 +498,12 @@ def _add_report_parser(commands) -> None:
     report.add_argument(
         "--out", metavar="DIR", help="the report's folder (default: the results file's folder)"
     )
+    report.add_argument(
+        "--playbacks",
+        action="store_true",
+        help="also replay the gallery's episodes into Meshcat playbacks (DIR/playback/*.html), "
+        "each checked against its record (runs Drake: one episode each)",
+    )
     report.add_argument("--quiet", action="store_true", help="no progress lines")
     report.set_defaults(handler=_report)
 
@@ -523,7 +529,10 @@ def _report(args) -> int:
         print(f"drake-push report: warning: {warning.message}", file=sys.stderr)
     if not results:
         raise UsageError(f"{results_path}: no records")
-    report = write_report(results, out, source=results_path)
+    progress = None if args.quiet else (lambda line: print(f"[report] {line}", file=sys.stderr))
+    report = write_report(
+        results, out, source=results_path, playbacks=args.playbacks, progress=progress
+    )
     if not args.quiet:
         print(f"wrote {report} ({len(results)} episodes)", file=sys.stderr)
     return EXIT_OK

@@ -1,7 +1,7 @@
 """The evaluation report: ``report.md``, PNG figures and the same data as CSV,
 made from a results file (``drake-push bench``'s ``results.jsonl``).
 
-    drake-push report RESULTS.jsonl [--out DIR]
+    drake-push report RESULTS.jsonl [--out DIR] [--playbacks]
 
 * :func:`load_results` reads a results file: one JSON record a line; a
   truncated last line (a sweep killed mid-write) is skipped with a warning;
@@ -24,7 +24,8 @@ silently dropped), each with a 95 % Wilson score interval
 (:func:`wilson_interval`), which stays inside [0, 1] and is honest at the
 few episodes per cell a sweep gives. The report runs no Drake: it draws the
 records, and names the ``drake-push run ... --html`` command that makes an
-episode's Meshcat playback.
+episode's Meshcat playback; with ``playbacks`` (``--playbacks``) it replays
+the gallery's episodes itself (:mod:`drake_push.evaluation.playback`).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from drake_push.evaluation.playback import episode_name
 from drake_push.files import write_atomically, write_text_atomically
 from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES
 
@@ -387,12 +389,6 @@ def _difficulty(record: dict, roots: Sequence[Path], indexes: dict[Path, dict]) 
     return 0.0
 
 
-def episode_name(record: dict) -> str:
-    """A file-name-safe name of an episode: ``scenario__controller__seedN``."""
-    key = record["key"]
-    return f"{key['scenario']}__{key['controller']}__seed{key['seed']}"
-
-
 def gallery_choices(results: Sequence[dict], roots: Sequence[Path] = ()) -> list[dict]:
     """The episodes the gallery draws: per controller, its hardest solved
     episode (highest task difficulty, then most pushes) and its failure on
@@ -451,6 +447,24 @@ def playback_command(record: dict, out_dir: str | os.PathLike = "playback") -> s
         f"drake-push run {scenario} --controller {key['controller']} --seed {key['seed']} "
         f"--html {html}"
     )
+
+
+def _playbacks(gallery, results, source, search, out: Path, progress) -> dict[str, str]:
+    """Replays the gallery's episodes into ``out/playback``: the report's line
+    for each (its link, or why there is none)."""
+    from drake_push.evaluation.playback import describe, replay
+
+    results_dir = Path(source).resolve().parent if source else out
+    lines = {}
+    for g in gallery:
+        scenario_file = find_scenario_file(g["record"], search)
+        if scenario_file is None:
+            lines[g["episode"]] = "Not replayed: its scenario file is not found."
+            continue
+        played = replay(g["record"], results, results_dir, out / "playback", scenario_file,
+                        progress)  # fmt: skip
+        lines[g["episode"]] = describe(played, out)
+    return lines
 
 
 # ------------------------------------------------------------ the claims
@@ -866,6 +880,8 @@ def write_report(
     *,
     source: str | os.PathLike | None = None,
     roots: Sequence[str | os.PathLike] = (),
+    playbacks: bool = False,
+    progress=None,
 ) -> Path:
     """Writes ``report.md``, its PNG figures and CSV tables into ``out_dir``.
 
@@ -875,6 +891,10 @@ def write_report(
         source: the results file, named in the report; its folder is also
             searched for scenario files given by relative path.
         roots: more folders to look for the records' scenario files in.
+        playbacks: also replay each gallery episode into a Meshcat playback
+            (``playback/<episode>.html``, :mod:`drake_push.evaluation.playback`),
+            checked against its record; this runs Drake, one episode each.
+        progress: called with a line of text before each replay.
 
     Returns:
         The path of ``report.md``. Every file is written whole or not at all.
@@ -914,6 +934,7 @@ def write_report(
         figures[f"trail_{g['episode']}.png"] = trail_figure(g["record"], search)
     for name, figure in figures.items():
         _save_figure(figure, out / name)
+    played = _playbacks(gallery, results, source, search, out, progress) if playbacks else {}
 
     md = ["# Evaluation report", ""]
     versions = sorted({str(r["key"].get("code_version", "?")) for r in results})
@@ -972,14 +993,20 @@ def write_report(
     md += ["## Gallery of execution trails", "",
            "The first plan (dashed), the last path followed (dotted) and the part's true path "
            "(solid). Each episode's Meshcat playback is made by the command beside it (with the "
-           "scenario file's own settings).", ""]  # fmt: skip
+           "scenario file's own settings), or by `drake-push report --playbacks`, which replays "
+           "it exactly (overrides and the rule library it started with) and checks the replay "
+           "against the record.", ""]  # fmt: skip
     if not gallery:
         md += ["_no done episodes_", ""]
     for g in tables["gallery"]:
         md += [f"### {g['episode']}: {g['why']} by {g['controller']}", "",
                f"{'solved' if g['success'] else g['stop_reason']}, {g['pushes']} pushes, "
                f"task difficulty {g['difficulty']:g}.", "",
-               f"![{g['episode']}]({g['figure']})", "", f"    {g['playback']}", ""]  # fmt: skip
+               f"![{g['episode']}]({g['figure']})", ""]  # fmt: skip
+        if g["episode"] in played:
+            md += [played[g["episode"]], ""]
+        else:
+            md += [f"    {g['playback']}", ""]
     broken = [r for r in results if not _done(r)]
     md += ["## Episodes that did not finish", ""]
     if broken:
