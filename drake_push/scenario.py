@@ -60,6 +60,16 @@ Optional keys added by this project (all with defaults):
     default 0.01: the trial world's plant step; trials at 10 ms differ from
     5 ms ones by a median 0.1 mm and 0.1 deg in contact, at half the cost).
 
+``actions``
+    The learned controller's action set (also the context controller's,
+    whose rules are learnt over the same actions; the hand-coded and
+    geometric behaviours have their own): ``points_per_edge`` (the paper's
+    k, default 4) contact points on each edge, ``directions`` (l, default 5)
+    push directions spread over ``max_angle`` (rad, default 60 degrees)
+    either side of the edge's inward normal, each pushed ``push_length``
+    (d, m, default 0.02): the paper's k = 4, l = 5, d = 2 cm. ``drake-push
+    tune`` measures other sets (see ``docs/benchmarks.md``).
+
 Every numeric setting is checked against :data:`RANGES`, one table of
 physically meaningful bounds for a table-top pushing task (with the unit
 and the reason of each); a value outside is refused with the key, the
@@ -170,6 +180,12 @@ RANGES: dict[str, Range] = {
     "pusher.radius": Range(5e-4, 0.05, "m", "a rod 1 mm to 10 cm across"),
     "pusher.push_speed": Range(1e-3, 1.0, "m/s", "1 mm/s to 1 m/s: quasi-static pushing"),
     "pusher.travel_speed": Range(1e-3, 5.0, "m/s", "1 mm/s to 5 m/s"),
+    "actions.points_per_edge": Range(1, 20, "", "contact points on each edge (the paper's k)"),
+    "actions.directions": Range(1, 31, "", "push directions per point (the paper's l)"),
+    "actions.max_angle": Range(
+        0.0, math.radians(89.0), "rad", "pushes into the edge: less than 90 degrees off its normal"
+    ),
+    "actions.push_length": Range(0.002, 0.1, "m", "one push, 2 mm to 10 cm (the paper's d)"),
     "noise.position": Range(0.0, 0.1, "m", "sensing errors up to 10 cm"),
     "noise.direction": Range(0.0, math.pi / 2, "rad", "push direction errors up to 90 degrees"),
     "noise.angle": Range(0.0, math.pi / 2, "rad", "orientation errors up to 90 degrees"),
@@ -380,6 +396,20 @@ class PusherSettings:
 
 
 @dataclass(frozen=True)
+class ActionSettings:
+    """The learned (and context) controller's action set, the paper's
+    ``k``, ``l`` and ``d`` (:func:`drake_push.control.actions.generate_actions`):
+    ``points_per_edge`` contact points on each edge, ``directions`` push
+    directions spread over ``[-max_angle, max_angle]`` (rad) about the edge's
+    inward normal, each pushed ``push_length`` (m)."""
+
+    points_per_edge: int = 4
+    directions: int = 5
+    max_angle: float = math.radians(60.0)
+    push_length: float = 0.02
+
+
+@dataclass(frozen=True)
 class NoiseSettings:
     """Sensing and execution noise (the paper's: 1 cm, +/- 10 degrees); also
     the free-space rollout's (``drake_push.control.Noise`` is this type).
@@ -439,6 +469,7 @@ class Scenario:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     physics: PhysicsSettings = field(default_factory=PhysicsSettings)
     pusher: PusherSettings = field(default_factory=PusherSettings)
+    actions: ActionSettings = field(default_factory=ActionSettings)
     noise: NoiseSettings = field(default_factory=NoiseSettings)
     run: RunSettings = field(default_factory=RunSettings)
     context: ContextSettings = field(default_factory=ContextSettings)
@@ -467,6 +498,7 @@ _TOP_KEYS = {
     "planner": False,
     "physics": False,
     "pusher": False,
+    "actions": False,
     "noise": False,
     "run": False,
     "context": False,
@@ -665,6 +697,9 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     planner = _planner_settings(r, data.get("planner") or {})
     physics = _physics_settings(r, data.get("physics") or {})
     pusher = _dataclass_from(r, "pusher", data.get("pusher") or {}, PusherSettings)
+    actions = _dataclass_from(
+        r, "actions", data.get("actions") or {}, ActionSettings, nonnegative=True
+    )
     noise = _dataclass_from(r, "noise", data.get("noise") or {}, NoiseSettings, nonnegative=True)
     run = _run_settings(r, data.get("run") or {})
     context = _context_settings(r, data.get("context") or {})
@@ -680,6 +715,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
         planner=planner,
         physics=physics,
         pusher=pusher,
+        actions=actions,
         noise=noise,
         run=run,
         context=context,

@@ -105,6 +105,10 @@ def with_plant(scenario: Scenario, **fields) -> Scenario:
         lambda s: replaced(s, "context.orientation_sectors", 4),
         lambda s: replaced(s, "context.trial_samples", 3),
         lambda s: replaced(s, "context.trial_time_step", 0.005),
+        lambda s: replaced(s, "actions.points_per_edge", 3),
+        lambda s: replaced(s, "actions.directions", 7),
+        lambda s: replaced(s, "actions.push_length", 0.03),
+        lambda s: replaced(s, "actions.max_angle", 0.5),
     ],
 )  # fmt: skip
 def test_another_part_or_other_physics_misses(change):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 import os
 import sys
 from pathlib import Path
@@ -39,6 +40,7 @@ __all__ = [
     "CONTROLLER_NAMES",
     "FREE_SPACE_CONTROLLERS",
     "PAPER_DIRECTIONS",
+    "PAPER_MAX_ANGLE",
     "PAPER_POINTS_PER_EDGE",
     "PAPER_PUSH_LENGTH",
     "TABLE_DISTRIBUTIONS",
@@ -57,6 +59,7 @@ TABLE_DISTRIBUTIONS = 100
 PAPER_POINTS_PER_EDGE = 4
 PAPER_DIRECTIONS = 5
 PAPER_PUSH_LENGTH = 0.02
+PAPER_MAX_ANGLE = math.radians(60.0)
 
 
 #: The modules whose code computes a forward table: a table cached on disk
@@ -78,6 +81,7 @@ def table_key(
     points_per_edge: int = PAPER_POINTS_PER_EDGE,
     directions: int = PAPER_DIRECTIONS,
     push_length: float = PAPER_PUSH_LENGTH,
+    max_angle: float = PAPER_MAX_ANGLE,
 ) -> str:
     """What a learned table is a pure function of, hashed: the polygon, the
     contact settings, the seed, the action parameters, the number of
@@ -87,7 +91,7 @@ def table_key(
     digest.update(np.array([mu_contact, pusher_radius], dtype=np.float64).tobytes())
     digest.update(f"{int(table_seed)}/{TABLE_DISTRIBUTIONS}/{np.__version__}".encode())
     digest.update(f"/actions {int(points_per_edge)}/{int(directions)}".encode())
-    digest.update(np.array([push_length], dtype=np.float64).tobytes())
+    digest.update(np.array([push_length, max_angle], dtype=np.float64).tobytes())
     package = Path(__file__).resolve().parent.parent
     for name in _TABLE_MODEL_SOURCES:
         digest.update((package / name).read_bytes())
@@ -114,6 +118,7 @@ def learned_table(
     points_per_edge: int = PAPER_POINTS_PER_EDGE,
     directions: int = PAPER_DIRECTIONS,
     push_length: float = PAPER_PUSH_LENGTH,
+    max_angle: float = PAPER_MAX_ANGLE,
 ) -> ForwardTable:
     """The learned controller's forward table (by default the paper's
     k = 4, l = 5, d = 2 cm actions of :func:`generate_actions`, over
@@ -133,12 +138,14 @@ def learned_table(
         polygon,
         points_per_edge=points_per_edge,
         directions=directions,
+        max_angle=max_angle,
         push_length=push_length,
         pusher_radius=pusher_radius,
     )
     key = table_key(
-        polygon, mu_contact, pusher_radius, table_seed, points_per_edge, directions, push_length
-    )
+        polygon, mu_contact, pusher_radius, table_seed, points_per_edge, directions, push_length,
+        max_angle,
+    )  # fmt: skip
     path = _table_file(key)
     table = _read_table(path, actions) if path is not None else None
     if table is None:
@@ -188,6 +195,7 @@ def make_controller(
     points_per_edge: int = PAPER_POINTS_PER_EDGE,
     directions: int = PAPER_DIRECTIONS,
     push_length: float = PAPER_PUSH_LENGTH,
+    max_angle: float = PAPER_MAX_ANGLE,
 ) -> Controller:
     """A free-space controller for ``polygon``.
 
@@ -199,9 +207,10 @@ def make_controller(
         table_seed: seeds the pressure distributions of the learned
             controller's forward table (the controller is learnt once, not
             per episode, so it does not depend on the episode's seed).
-        points_per_edge, directions, push_length: the learned controller's
-            action set (``k``, ``l``, ``d``; default the paper's 4, 5 and
-            2 cm); the other controllers ignore them.
+        points_per_edge, directions, push_length, max_angle: the learned
+            controller's action set (``k``, ``l``, ``d`` and the directions'
+            spread; default the paper's 4, 5, 2 cm and 60 degrees: a
+            scenario's ``actions``); the other controllers ignore them.
 
     Raises:
         ValueError: for an unknown name (naming the known ones).
@@ -218,6 +227,7 @@ def make_controller(
                 int(points_per_edge),
                 int(directions),
                 float(push_length),
+                float(max_angle),
             ),
         )
     kind = {"handcoded": HandCodedController, "geometric": GeometricController}[name]

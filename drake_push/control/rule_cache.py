@@ -28,9 +28,9 @@ changes a trial's outcome, so a different part or different physics never
 reuses a rule: the scenario's ``object`` (polygon, height, mass; not the
 shape's name), ``physics`` (plant config, supports, foot radius, friction,
 hydroelastic moduli, dissipation, obstacle height, support re-sampling),
-``pusher``, ``noise`` and ``context`` settings, hashed field by field so a
-field added to those dataclasses is included without a change here; the
-action set's parameters (the defaults of
+``pusher``, ``actions``, ``noise`` and ``context`` settings, hashed field by
+field so a field added to those dataclasses is included without a change
+here (the action set over the other parameters of
 :func:`~drake_push.control.actions.generate_actions`); the rule file format;
 the installed Drake version; and :data:`TRIAL_MODEL_VERSION`. Excluded, so
 that rules carry across tasks of one part as in the paper
@@ -75,7 +75,7 @@ TRIAL_MODEL_VERSION = 1
 CACHE_DIR_VARIABLE = "DRAKE_PUSH_CACHE_DIR"
 
 #: The scenario's top-level fields that go into the physics key.
-INCLUDED_FIELDS = ("object", "physics", "pusher", "noise", "context")
+INCLUDED_FIELDS = ("object", "physics", "pusher", "actions", "noise", "context")
 #: The fields left out (layout, task and budget: rules carry across them).
 EXCLUDED_FIELDS = (
     "name",
@@ -184,7 +184,9 @@ def physics_description(scenario: Scenario) -> dict[str, Any]:
     # scenario's fields), so a default written out is the default; a mapping:
     # order is no physics.
     described["physics"]["plant"] = _plain(scenario.physics.plant_config)
-    described["actions"] = _plain(_action_set_parameters())
+    # generate_actions' parameters, as the scenario sets them (a default set
+    # keys as it did before the scenario could set it).
+    described["actions"] = _plain(_action_set_parameters()) | described["actions"]
     described["library_format"] = LIBRARY_FORMAT
     described["trial_model_version"] = TRIAL_MODEL_VERSION
     described["drake"] = _drake_version()

@@ -4,6 +4,7 @@ context and the current segment, and emits the next push."""
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from types import MappingProxyType
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -119,6 +120,12 @@ class SwitchingController(LeafSystem):
     @property
     def controller_names(self) -> tuple[str, ...]:
         return (CONTEXT,) if self._context_controller is not None else tuple(self._controllers)
+
+    @property
+    def controllers(self) -> Mapping[str, Controller]:
+        """The free-space controllers by name (read-only; in local-context
+        mode, the one the context controller falls back on)."""
+        return MappingProxyType(self._controllers)
 
     @property
     def initial_library(self) -> RuleLibrary | None:
