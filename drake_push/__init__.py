@@ -18,13 +18,19 @@ The planning and mechanics layers are pure numpy; importing this package does
 not import pydrake.
 """
 
-from drake_push.scenario import (
-    Scenario,
-    ScenarioError,
-    load_scenario,
-    scenario_from_dict,
-    with_overrides,
-)
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # for type checkers and readers; at run time, loaded on first use
+    from drake_push.planning.planner import plan
+    from drake_push.scenario import (
+        Scenario,
+        ScenarioError,
+        load_scenario,
+        scenario_from_dict,
+        with_overrides,
+    )
+    from drake_push.sim.diagram import make_diagram
+    from drake_push.sim.episode import run_episode
 
 __all__ = [
     "Scenario",
@@ -37,20 +43,33 @@ __all__ = [
     "with_overrides",
 ]
 
+#: Where each name is defined. Every one is loaded on first use (PEP 562),
+#: so importing the package costs nothing: loading a scenario does not pay
+#: for compiling the search, nor for pydrake (about a second), and the
+#: ``drake-push`` command starts its own work, and its Ctrl-C handling, at
+#: once (:mod:`drake_push.entry`).
+_HOMES = {
+    "Scenario": "drake_push.scenario",
+    "ScenarioError": "drake_push.scenario",
+    "load_scenario": "drake_push.scenario",
+    "scenario_from_dict": "drake_push.scenario",
+    "with_overrides": "drake_push.scenario",
+    "plan": "drake_push.planning.planner",
+    "make_diagram": "drake_push.sim.diagram",
+    "run_episode": "drake_push.sim.episode",
+}
+
 
 def __getattr__(name: str):
-    # Lazy, so that loading a scenario does not pay for compiling the search.
-    if name == "plan":
-        from drake_push.planning.planner import plan
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'drake_push' has no attribute {name!r}")
+    import importlib
 
-        return plan
-    # Lazy too: pydrake takes about a second to import.
-    if name == "make_diagram":
-        from drake_push.sim.diagram import make_diagram
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value  # once: later lookups do not come here
+    return value
 
-        return make_diagram
-    if name == "run_episode":
-        from drake_push.sim.episode import run_episode
 
-        return run_episode
-    raise AttributeError(f"module 'drake_push' has no attribute {name!r}")
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

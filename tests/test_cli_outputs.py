@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -270,9 +271,48 @@ def test_ctrl_c_during_a_real_run_is_one_line_and_exit_130(tmp_path, scenario):
     status = child.wait(timeout=60)
     if status == 0:  # finished before the signal arrived: nothing to test
         pytest.skip("the run ended before it could be interrupted")
-    assert status == EXIT_INTERRUPTED, "".join(lines) + rest
+    # 130, or the signal itself once the line is out (CPython re-raises
+    # SIGINT at exit after an interrupt inside pydrake's C++): a shell
+    # reports both as 130.
+    assert status in (EXIT_INTERRUPTED, -signal.SIGINT), "".join(lines) + rest
     assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "drake-push: interrupted"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["task.yaml"]
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.02, 0.1, 0.3])
+def test_ctrl_c_while_the_command_starts_is_one_line_too(tmp_path, scenario, delay):
+    """Interrupted while Python loads the package and its imports (the
+    console script's entry, :mod:`drake_push.entry`): never a traceback.
+    The child says when it has imported the entry module (the console
+    script's first line): before that, the interpreter starts (a Ctrl-C
+    while it imports ``site`` is Python's own fatal error) and imports the
+    package and the entry, which load nothing else: a window of a few
+    milliseconds no Python code can close."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from drake_push.entry import main; "
+         "print('started', file=sys.stderr, flush=True); sys.exit(main())",
+         "plan", str(scenario), "--json", str(tmp_path / "out.json")],
+        stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    assert child.stderr.readline() == "started\n"  # the entry is loaded: the command's turn
+    time.sleep(delay)
+    child.send_signal(signal.SIGINT)
+    rest = child.stderr.read()
+    status = child.wait(timeout=60)
+    if status == 0:
+        pytest.skip("the command ended before it could be interrupted")
+    assert status in (EXIT_INTERRUPTED, -signal.SIGINT), rest  # a shell's $? is 130 for both
+    assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "drake-push: interrupted"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["task.yaml"]
+
+
+def test_the_console_script_is_the_entry_module():
+    text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    assert 'drake-push = "drake_push.entry:main"' in text
+    from drake_push import entry
+
+    assert entry.EXIT_INTERRUPTED == EXIT_INTERRUPTED
 
 
 def test_the_exit_codes_are_distinct():
