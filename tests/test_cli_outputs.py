@@ -183,7 +183,9 @@ def test_run_writes_every_other_output_when_one_fails(
     assert f"could not write {option} {tmp_path / failing}" in err
     assert "(Permission denied); the other 2 outputs written" in err
     written = sorted(p.name for p in tmp_path.iterdir())
-    assert written == sorted({"task.yaml", *outputs.values()} - {failing})
+    # The library's save locks a sibling PATH.lock (left in place: removing
+    # it would race a waiting writer), whether or not its write then failed.
+    assert written == sorted({"task.yaml", "rules.npz.lock", *outputs.values()} - {failing})
     if failing != "out.json":
         assert json.loads((tmp_path / "out.json").read_text())["success"] is True
     if failing != "rules.npz":
