@@ -213,3 +213,11 @@ def test_a_drake_world_episode_of_the_paper_set_is_the_learned_controllers():
     assert 0 < measure.successful_pushes <= measure.pushes
     # Pushes move the part a few centimetres each, no more than a push.
     assert 0.005 < measure.distance / measure.pushes < 0.04
+
+
+def test_a_candidates_overrides_give_a_scenario_its_action_set():
+    from drake_push.scenario import ActionSettings
+
+    candidate = Candidate(3, 7, 0.03)
+    scenario = load_scenario(ROOT / "scenarios" / "l_shape_free_a.yaml", candidate.overrides)
+    assert scenario.actions == ActionSettings(3, 7, ActionSettings().max_angle, 0.03)

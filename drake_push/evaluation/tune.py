@@ -138,6 +138,16 @@ class Candidate:
     def label(self) -> str:
         return f"k={self.points_per_edge} l={self.directions} d={self.push_length * 100:g}cm"
 
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        """The scenario overrides that run this action set (``--set``), e.g.
+        ``("actions.points_per_edge=3", "actions.directions=7", "actions.push_length=0.03")``."""
+        return (
+            f"actions.points_per_edge={self.points_per_edge}",
+            f"actions.directions={self.directions}",
+            f"actions.push_length={self.push_length:g}",
+        )
+
 
 #: The paper's action set (the learned controller's defaults,
 #: ``drake_push.control.factory.PAPER_*``; a test checks they agree).
@@ -677,6 +687,10 @@ def to_markdown(result: TuneResult, command: str | None = None) -> str:
         ),
         "",
         f"**Choice: {result.choice.candidate.label}.** {result.verdict()}",
+        "",
+        "To run it (a scenario's `actions`, or on the command line): `"
+        + " ".join(f"--set {o}" for o in result.choice.candidate.overrides)
+        + "`.",
         "",
         "## Quasi-static rollout (free space, the plan's segments)",
         "",
