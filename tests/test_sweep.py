@@ -188,6 +188,24 @@ def fake_episode(task: EpisodeTask, library=None):
             "success": True, "plan": {"feasible": True}}, None  # fmt: skip
 
 
+def test_episodes_run_part_by_part_each_chain_first(tmp_path):
+    """A sweep cut short holds whole parts: every episode of the first
+    part (by file name) runs before any of the next, its chain first."""
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    for name in ("free_short__rect1", "free_short__l", "wall_slide__rect1", "wall_slide__l"):
+        shutil.copy(ROOT / "scenarios" / "suite" / f"{name}.yaml", folder)
+    out = tmp_path / "out"
+    run_sweep([folder], ["handcoded", "context"], 1, out, workers=0, episode=fake_episode)
+    order = [(r["key"]["scenario"], r["key"]["controller"]) for r in results(out)]
+    assert order == [
+        ("free_short__l", "context"), ("wall_slide__l", "context"),
+        ("free_short__l", "handcoded"), ("wall_slide__l", "handcoded"),
+        ("free_short__rect1", "context"), ("wall_slide__rect1", "context"),
+        ("free_short__rect1", "handcoded"), ("wall_slide__rect1", "handcoded"),
+    ]  # fmt: skip
+
+
 def test_a_broken_file_in_a_folder_is_reported_and_the_rest_runs(tmp_path):
     folder = tmp_path / "suite"
     folder.mkdir()

@@ -52,7 +52,14 @@ physics, seed): the physics key of :mod:`drake_push.control.rule_cache`
 chain's episodes run one after the other in the order of their scenario
 file names, each starting with the library the previous one ended with;
 chains run in parallel with each other and with the free-space episodes. A
-parallel sweep therefore learns exactly what a serial one does. The library
+parallel sweep therefore learns exactly what a serial one does.
+
+**Order.** Episodes run part by part: a part (a chain's physics key: one
+shape and its physics) ranks by its first scenario file name, and every
+episode of an earlier part is scheduled ahead of a later part's, its chain
+first. A sweep cut short therefore holds whole parts (every task,
+controller and the rule chain), and a report of it compares like with
+like. The order decides when an episode runs, never its record. The library
 after each context episode is kept in ``DIR/libraries/`` (written before
 its line), so a resumed chain continues from where it stopped. The user's
 rule cache is never read or written: the sweep passes each episode its
@@ -522,13 +529,16 @@ class _SerialEngine:
         self._queue: list[tuple[Any, EpisodeTask, Any]] = []
 
     def submit(self, token, task: EpisodeTask, library, priority: int = 0) -> None:
-        self._queue.append((token, task, library))
+        self._queue.append((priority, token, task, library))
 
     def pending(self) -> bool:
         return bool(self._queue)
 
     def next_finished(self) -> tuple[Any, dict]:
-        token, task, library = self._queue.pop(0)
+        # The highest priority first, as Dask's scheduler does; in submission
+        # order among equals.
+        best = max(range(len(self._queue)), key=lambda i: (self._queue[i][0], -i))
+        _, token, task, library = self._queue.pop(best)
         return token, run_inline(self._episode, task, library)
 
     def close(self) -> None:
@@ -749,7 +759,9 @@ def run_sweep(
     # Every episode, the independent ones and the chains.
     independent: list[tuple[dict, SuiteScenario, EpisodeTask]] = []
     chains: dict[tuple[str, int], _Chain] = {}
-    for scenario in sorted(scenarios, key=lambda s: (Path(s.path).name, s.path)):
+    ordered = sorted(scenarios, key=lambda s: (Path(s.path).name, s.path))
+    rank = {part: i for i, part in enumerate(dict.fromkeys(s.chain for s in ordered))}
+    for scenario in ordered:
         for controller in controllers:
             for seed in seed_list:
                 key = episode_key(scenario.name, scenario.path, scenario.sha256, controller,
@@ -791,12 +803,13 @@ def run_sweep(
             _append(writer, summary, meter, record)
         if engine is None:
             return _finish(summary, meter, started)
-        # Chains first and ahead of the rest: each is a sequence, the
-        # sweep's critical path.
+        # Part by part (the module's "Order"), each part's chain ahead of its other
+        # episodes: a chain is a sequence, the sweep's critical path.
         for chain in pending_chains:
-            engine.submit(("chain", chain), chain.positions[chain.next][2], chain.library, 10)
+            engine.submit(("chain", chain), chain.positions[chain.next][2], chain.library,
+                          _priority(rank, chain.positions[0][1], chain=True))  # fmt: skip
         for position in independent:
-            engine.submit(("one", position), position[2], None)
+            engine.submit(("one", position), position[2], None, _priority(rank, position[1]))
         while engine.pending():
             (kind, item), outcome = engine.next_finished()
             if kind == "one":
@@ -817,13 +830,20 @@ def run_sweep(
                 _append(writer, summary, meter, record)
             chain.next += 1
             if _advance(chain, recorded, out):
-                engine.submit(("chain", chain), chain.positions[chain.next][2], chain.library, 10)
+                engine.submit(("chain", chain), chain.positions[chain.next][2], chain.library,
+                              _priority(rank, scenario, chain=True))  # fmt: skip
     finally:
         if writer is not None:
             writer.close()
         if engine is not None:
             engine.close()
     return _finish(summary, meter, started)
+
+
+def _priority(rank: dict[str, int], scenario: SuiteScenario, chain: bool = False) -> int:
+    """An episode's priority (higher runs first): its part's rank (the
+    module's "Order"), and within a part its chain before the rest."""
+    return 2 * (len(rank) - rank[scenario.chain]) + int(chain)
 
 
 def _all_keys(scenarios, controllers, seeds, version, overrides) -> Iterable[dict]:
