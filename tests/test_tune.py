@@ -221,3 +221,6 @@ def test_a_candidates_overrides_give_a_scenario_its_action_set():
     candidate = Candidate(3, 7, 0.03)
     scenario = load_scenario(ROOT / "scenarios" / "l_shape_free_a.yaml", candidate.overrides)
     assert scenario.actions == ActionSettings(3, 7, ActionSettings().max_angle, 0.03)
+    assert candidate.actions() == scenario.actions  # what tune measures it with
+    wider = ActionSettings(max_angle=1.2)
+    assert candidate.actions(wider) == ActionSettings(3, 7, 1.2, 0.03)

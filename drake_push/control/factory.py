@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import math
 import os
 import sys
 from pathlib import Path
@@ -30,6 +29,7 @@ from drake_push.registry import (
     FREE_SPACE_CONTROLLERS,
     check_controller,
 )
+from drake_push.scenario import ActionSettings
 
 # The controllers' names (FREE_SPACE_CONTROLLERS, CONTEXT_CONTROLLER, and
 # CONTROLLER_NAMES: all of them) and the one check of a name live in
@@ -39,6 +39,7 @@ __all__ = [
     "CONTEXT_CONTROLLER",
     "CONTROLLER_NAMES",
     "FREE_SPACE_CONTROLLERS",
+    "PAPER_ACTIONS",
     "PAPER_DIRECTIONS",
     "PAPER_MAX_ANGLE",
     "PAPER_POINTS_PER_EDGE",
@@ -54,12 +55,14 @@ __all__ = [
 #: over (the paper's model of the part's unknown support).
 TABLE_DISTRIBUTIONS = 100
 
-#: The paper's action parameters, the learned controller's defaults: points
-#: per edge ``k``, push directions ``l`` and push length ``d`` (m).
-PAPER_POINTS_PER_EDGE = 4
-PAPER_DIRECTIONS = 5
-PAPER_PUSH_LENGTH = 0.02
-PAPER_MAX_ANGLE = math.radians(60.0)
+#: The paper's action set, the learned controller's default (a scenario's
+#: ``actions`` default): points per edge ``k``, push directions ``l`` over
+#: +/- 60 degrees, and push length ``d`` (m).
+PAPER_ACTIONS = ActionSettings()
+PAPER_POINTS_PER_EDGE = PAPER_ACTIONS.points_per_edge
+PAPER_DIRECTIONS = PAPER_ACTIONS.directions
+PAPER_PUSH_LENGTH = PAPER_ACTIONS.push_length
+PAPER_MAX_ANGLE = PAPER_ACTIONS.max_angle
 
 
 #: The modules whose code computes a forward table: a table cached on disk
@@ -78,20 +81,17 @@ def table_key(
     mu_contact: float,
     pusher_radius: float,
     table_seed: int,
-    points_per_edge: int = PAPER_POINTS_PER_EDGE,
-    directions: int = PAPER_DIRECTIONS,
-    push_length: float = PAPER_PUSH_LENGTH,
-    max_angle: float = PAPER_MAX_ANGLE,
+    actions: ActionSettings = PAPER_ACTIONS,
 ) -> str:
     """What a learned table is a pure function of, hashed: the polygon, the
-    contact settings, the seed, the action parameters, the number of
+    contact settings, the seed, the action set, the number of
     distributions and the text of the code that computes it."""
     digest = hashlib.sha256()
     digest.update(np.asarray(polygon.vertices, dtype=np.float64).tobytes())
     digest.update(np.array([mu_contact, pusher_radius], dtype=np.float64).tobytes())
     digest.update(f"{int(table_seed)}/{TABLE_DISTRIBUTIONS}/{np.__version__}".encode())
-    digest.update(f"/actions {int(points_per_edge)}/{int(directions)}".encode())
-    digest.update(np.array([push_length, max_angle], dtype=np.float64).tobytes())
+    digest.update(f"/actions {int(actions.points_per_edge)}/{int(actions.directions)}".encode())
+    digest.update(np.array([actions.push_length, actions.max_angle], dtype=np.float64).tobytes())
     package = Path(__file__).resolve().parent.parent
     for name in _TABLE_MODEL_SOURCES:
         digest.update((package / name).read_bytes())
@@ -115,18 +115,13 @@ def learned_table(
     mu_contact: float,
     pusher_radius: float,
     table_seed: int,
-    points_per_edge: int = PAPER_POINTS_PER_EDGE,
-    directions: int = PAPER_DIRECTIONS,
-    push_length: float = PAPER_PUSH_LENGTH,
-    max_angle: float = PAPER_MAX_ANGLE,
+    actions: ActionSettings = PAPER_ACTIONS,
 ) -> ForwardTable:
-    """The learned controller's forward table (by default the paper's
-    k = 4, l = 5, d = 2 cm actions of :func:`generate_actions`, over
-    :data:`TABLE_DISTRIBUTIONS` pressure distributions), built once per
-    process for each set of arguments: a sweep's episodes share it (tables
-    and controllers are immutable). ``points_per_edge``, ``directions`` and
-    ``push_length`` are the action set's ``k``, ``l`` and ``d`` (``drake-push
-    tune`` measures others).
+    """The learned controller's forward table over ``actions`` (by default
+    the paper's k = 4, l = 5, d = 2 cm of :func:`generate_actions`; ``drake-push
+    tune`` measures others), over :data:`TABLE_DISTRIBUTIONS` pressure
+    distributions, built once per process for each set of arguments: a
+    sweep's episodes share it (tables and controllers are immutable).
 
     It is also kept in the user cache (``<cache>/tables/``, keyed by
     :func:`table_key`), so a new process reads it (milliseconds) rather than
@@ -134,25 +129,22 @@ def learned_table(
     a second more). A cached file that cannot be read, or does not match the
     action set, is built again and replaced; a cache that cannot be written
     is left alone (``DRAKE_PUSH_TABLE_CACHE=0`` turns it off)."""
-    actions = generate_actions(
+    action_set = generate_actions(
         polygon,
-        points_per_edge=points_per_edge,
-        directions=directions,
-        max_angle=max_angle,
-        push_length=push_length,
+        points_per_edge=actions.points_per_edge,
+        directions=actions.directions,
+        max_angle=actions.max_angle,
+        push_length=actions.push_length,
         pusher_radius=pusher_radius,
     )
-    key = table_key(
-        polygon, mu_contact, pusher_radius, table_seed, points_per_edge, directions, push_length,
-        max_angle,
-    )  # fmt: skip
+    key = table_key(polygon, mu_contact, pusher_radius, table_seed, actions)
     path = _table_file(key)
-    table = _read_table(path, actions) if path is not None else None
+    table = _read_table(path, action_set) if path is not None else None
     if table is None:
         supports = sample_three_point_supports(
             polygon, TABLE_DISTRIBUTIONS, np.random.default_rng(table_seed)
         )
-        table = build_forward_table(polygon, actions, supports, mu_contact, pusher_radius)
+        table = build_forward_table(polygon, action_set, supports, mu_contact, pusher_radius)
         if path is not None:
             _write_table(path, table)
     for array in (table.samples, table.actions.points, table.actions.vectors):
@@ -192,10 +184,7 @@ def make_controller(
     mu_contact: float = 0.3,
     pusher_radius: float = PUSHER_RADIUS,
     table_seed: int = 0,
-    points_per_edge: int = PAPER_POINTS_PER_EDGE,
-    directions: int = PAPER_DIRECTIONS,
-    push_length: float = PAPER_PUSH_LENGTH,
-    max_angle: float = PAPER_MAX_ANGLE,
+    actions: ActionSettings = PAPER_ACTIONS,
 ) -> Controller:
     """A free-space controller for ``polygon``.
 
@@ -207,10 +196,9 @@ def make_controller(
         table_seed: seeds the pressure distributions of the learned
             controller's forward table (the controller is learnt once, not
             per episode, so it does not depend on the episode's seed).
-        points_per_edge, directions, push_length, max_angle: the learned
-            controller's action set (``k``, ``l``, ``d`` and the directions'
-            spread; default the paper's 4, 5, 2 cm and 60 degrees: a
-            scenario's ``actions``); the other controllers ignore them.
+        actions: the learned controller's action set (a scenario's
+            ``actions``; default the paper's k = 4, l = 5, d = 2 cm over
+            +/- 60 degrees); the other controllers ignore it.
 
     Raises:
         ValueError: for an unknown name (naming the known ones).
@@ -224,10 +212,7 @@ def make_controller(
                 float(mu_contact),
                 float(pusher_radius),
                 int(table_seed),
-                int(points_per_edge),
-                int(directions),
-                float(push_length),
-                float(max_angle),
+                actions,
             ),
         )
     kind = {"handcoded": HandCodedController, "geometric": GeometricController}[name]

@@ -53,6 +53,7 @@ the Drake world from the episode seed; the forward tables use table seed 0.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 import sys
@@ -66,7 +67,7 @@ import numpy as np
 
 from drake_push.files import write_text_atomically
 from drake_push.planning.planner import Planner, PlanResult
-from drake_push.scenario import Scenario
+from drake_push.scenario import ActionSettings, Scenario
 
 # The controllers (drake_push.control) are imported where they are used:
 # the command line builds this command's parser from the defaults below on
@@ -137,6 +138,16 @@ class Candidate:
     @property
     def label(self) -> str:
         return f"k={self.points_per_edge} l={self.directions} d={self.push_length * 100:g}cm"
+
+    def actions(self, base: ActionSettings | None = None) -> ActionSettings:
+        """This candidate's action set: ``base`` (a scenario's ``actions``;
+        default the paper's) with its ``k``, ``l`` and ``d``."""
+        return dataclasses.replace(
+            base or ActionSettings(),
+            points_per_edge=self.points_per_edge,
+            directions=self.directions,
+            push_length=self.push_length,
+        )
 
     @property
     def overrides(self) -> tuple[str, ...]:
@@ -323,9 +334,7 @@ def _controller(task: _Task, candidate: Candidate):
         scenario.physics.friction.pusher_part,
         scenario.pusher.radius,
         0,
-        points_per_edge=candidate.points_per_edge,
-        directions=candidate.directions,
-        push_length=candidate.push_length,
+        candidate.actions(scenario.actions),
     )
 
 

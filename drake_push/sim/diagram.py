@@ -246,10 +246,7 @@ def make_diagram(
                 scenario.physics.friction.pusher_part,
                 scenario.pusher.radius,
                 options.table_seed,
-                points_per_edge=scenario.actions.points_per_edge,
-                directions=scenario.actions.directions,
-                max_angle=scenario.actions.max_angle,
-                push_length=scenario.actions.push_length,
+                scenario.actions,
             )
         }
     check_context_grid(scenario)  # before planning: a refused run ends at once
