@@ -309,6 +309,31 @@ def test_ctrl_c_while_the_command_starts_is_one_line_too(tmp_path, scenario, del
     assert sorted(p.name for p in tmp_path.iterdir()) == ["task.yaml"]
 
 
+def test_an_interrupt_that_surfaces_as_another_error_is_reported_as_the_interrupt(
+    monkeypatch, capsys
+):
+    """numpy turns a Ctrl-C inside its C core's import into an ImportError:
+    after a SIGINT, whatever ends the command is the interrupt; without
+    one, an error is not hidden."""
+    from drake_push import entry
+
+    def interrupted_import(argv=None):
+        monkeypatch.setattr(entry, "_interrupted", True)
+        raise ImportError("PyCapsule_Import could not import module 'datetime'")
+
+    monkeypatch.setattr(cli, "main", interrupted_import)
+    assert entry.main() == EXIT_INTERRUPTED
+    assert capsys.readouterr().err == "drake-push: interrupted\n"
+
+    def broken(argv=None):
+        raise ImportError("a real one")
+
+    monkeypatch.setattr(entry, "_interrupted", False)
+    monkeypatch.setattr(cli, "main", broken)
+    with pytest.raises(ImportError, match="a real one"):
+        entry.main()
+
+
 def test_the_console_script_is_the_entry_module():
     text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
     assert 'drake-push = "drake_push.entry:main"' in text
