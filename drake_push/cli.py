@@ -380,8 +380,13 @@ def _finish_run(args, path, scenario, result, progress, rules_path, json_out, ht
     if result.context_rules:
         c = result.context_rules
         progress(
-            f"context rules: {c['known_at_start']} known at the start, {c['learnt']} learnt "
-            f"({c['trials']} trials, {c['learning_time_s']:.1f} s); "
+            f"context rules: {c['known_at_start']} known at the start, {c['learnt']} learnt"
+            + (
+                f", {c['relearnt']} learnt again ({', '.join(c['relearnt_rules'])})"
+                if c.get("relearnt")
+                else ""
+            )
+            + f" ({c['trials']} trials, {c['learning_time_s']:.1f} s); "
             f"{len(result.contexts_met)} contexts met"
         )
     # The learnt rules first (they cost the most to remake), then the rest;
@@ -393,7 +398,9 @@ def _finish_run(args, path, scenario, result, progress, rules_path, json_out, ht
     if cache is not None and result.rule_library is not None:
 
         def store() -> None:
-            new = [r for r in result.rule_library.rules if r.key not in library]
+            # New rules, and rules learnt again (they replace the cached ones).
+            new = [r for r in result.rule_library.rules
+                   if library.find_control(r.key) is not r]  # fmt: skip
             stored = cache.store(scenario, new)
             progress(f"rule cache: {from_cache} rules from the cache, {stored} new stored")
 

@@ -43,7 +43,9 @@ Optional keys added by this project (all with defaults):
 ``run``
     ``max_pushes`` (default 300) and ``max_sim_time`` (s, default 900): the
     episode's budget; ``max_traps`` (default 5): trap states met before the
-    run gives up; ``skip_transit`` (default true); ``simulator``: fields of
+    run gives up; ``skip_transit`` (default true); ``only_available_pushes``
+    (default true: the learned and context controllers choose only among
+    the pushes the executor can make from the estimate); ``simulator``: fields of
     Drake's ``SimulatorConfig`` for the episode's simulator, applied by
     Drake (``drake_push.sim.config.apply_simulator_config``; default none:
     the simulator as built).
@@ -58,7 +60,13 @@ Optional keys added by this project (all with defaults):
     different orientations separate rules); ``trial_samples`` (default 2:
     trials per action when a rule is learnt); ``trial_time_step`` (s,
     default 0.01: the trial world's plant step; trials at 10 ms differ from
-    5 ms ones by a median 0.1 mm and 0.1 deg in contact, at half the cost).
+    5 ms ones by a median 0.1 mm and 0.1 deg in contact, at half the cost);
+    ``relearn`` (default true) and ``relearn_distance`` (m, default 0.02):
+    when the run meets a stuck state while the sensed context's rule was
+    learnt in another task or farther than ``relearn_distance`` from the
+    part, that rule is learnt again where the part is and replaces the old
+    one (once per context and run; see
+    :class:`~drake_push.control.context.Relearning`).
 
 ``actions``
     The learned controller's action set (also the context controller's,
@@ -201,6 +209,7 @@ RANGES: dict[str, Range] = {
     "context.orientation_sectors": Range(1, 64, "", "rules per context code"),
     "context.trial_samples": Range(1, 100, "", "trials per action when a rule is learnt"),
     "context.trial_time_step": Range(1e-4, 0.02, "s", "as physics.plant.time_step"),
+    "context.relearn_distance": Range(1e-3, 10.0, "m", "1 mm to 10 m from where a rule was learnt"),
 }
 
 
@@ -433,12 +442,17 @@ class RunSettings:
     ``skip_transit``: the pusher's moves while the part rests and the pusher
     is clear of everything are not integrated but made at once
     (``drake_push.sim.transit``); ``false`` simulates every move.
+    ``only_available_pushes``: the table-driven controllers (learned and
+    context) choose only among the pushes the executor can make from the
+    estimate (``drake_push.control.pusher_path.available_pushes``); ``false``
+    chooses from the whole table, as the paper's controllers did.
     """
 
     max_pushes: int = 300
     max_sim_time: float = 900.0
     max_traps: int = 5
     skip_transit: bool = True
+    only_available_pushes: bool = True
     #: ``SimulatorConfig`` fields the scenario sets, ``(name, value)`` pairs.
     simulator: tuple[tuple[str, Any], ...] = ()
 
@@ -453,6 +467,8 @@ class ContextSettings:
     orientation_sectors: int = 1
     trial_samples: int = 2
     trial_time_step: float = 0.01
+    relearn: bool = True
+    relearn_distance: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -779,9 +795,7 @@ def _context_settings(r: _Reader, c: Any) -> ContextSettings:
     settings = _dataclass_from(r, "context", numbers, ContextSettings)
     if settings.theta_slices < 4:
         r.fail("context.theta_slices", f"must be >= 4, got {settings.theta_slices!r}")
-    return ContextSettings(neighbourhood, settings.cell_size, settings.theta_slices,
-                           settings.orientation_sectors, settings.trial_samples,
-                           settings.trial_time_step)  # fmt: skip
+    return dataclasses.replace(settings, neighbourhood=neighbourhood)
 
 
 def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bool = False):

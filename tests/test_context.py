@@ -14,6 +14,7 @@ from drake_push.control.context import (
     ContextController,
     ContextKey,
     ContextRule,
+    Relearning,
     RuleLibrary,
     context_code,
     describe_context,
@@ -23,6 +24,7 @@ from drake_push.control.context import (
     subset_table,
 )
 from drake_push.control.factory import learned_table, make_controller
+from drake_push.control.monitor import EpisodeLog, StuckState
 from drake_push.control.records import ExecutorState
 from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
@@ -224,6 +226,45 @@ def test_the_rule_of_the_context_decides_and_a_rule_that_cannot_move_the_part_is
     assert decision.action == FREE.act(POSE, SEGMENT, np.random.default_rng(0))
 
 
+def test_only_the_pushes_that_can_be_made_are_chosen_and_judged():
+    c = controller()
+    table = FREE.table
+    free_choice = c.decide(RuleLibrary(), c.key(0, 0.0), POSE, SEGMENT).action
+    chosen = np.all(np.isclose(table.actions.points, free_choice.point), axis=1) & np.all(
+        np.isclose(table.actions.vectors * (np.linalg.norm(free_choice.vector)
+                   / np.linalg.norm(table.actions.vectors, axis=1))[:, None],
+                   free_choice.vector), axis=1)  # fmt: skip
+    assert chosen.sum() == 1
+    # The best push cannot be made here: the next best that can is chosen.
+    blocked_best = lambda actions, pose: ~chosen  # noqa: E731
+    decision = c.decide(RuleLibrary(), c.key(0, 0.0), POSE, SEGMENT, blocked_best)
+    assert decision.action != free_choice and not decision.predicted_trap
+    # The learned controller does the same with the mask given directly.
+    rng = np.random.default_rng(0)
+    assert FREE.act(POSE, SEGMENT, rng, available=~chosen) == decision.action
+    assert FREE.act(POSE, SEGMENT, rng, available=np.ones(len(chosen), bool)) == free_choice
+    # Only pushes that would move the part backwards can be made: a predicted trap.
+    backwards = table.mean[:, 1] < -0.002  # the segment runs along +y
+    decision = c.decide(RuleLibrary(), c.key(0, 0.0), POSE, SEGMENT, lambda a, p: backwards)
+    assert (
+        decision.predicted_trap
+        and backwards[
+            np.flatnonzero(np.all(np.isclose(table.actions.points, decision.action.point), axis=1))
+        ].any()
+    )
+    # None can be made: a predicted trap (the executor will refuse the push).
+    none = lambda actions, pose: np.zeros(len(actions), bool)  # noqa: E731
+    decision = c.decide(RuleLibrary(), c.key(0, 0.0), POSE, SEGMENT, none)
+    assert decision.predicted_trap and decision.gain == 0.0
+    # A rule's own (smaller) action set is what the mask is asked for.
+    sideways = np.abs(table.mean[:, 0]) > 2 * np.abs(table.mean[:, 1])
+    rule = ContextRule(c.key(9, 0.0), subset_table(table, sideways))
+    asked = []
+    c.decide(RuleLibrary((rule,)), c.key(9, 0.0), POSE, SEGMENT,
+             lambda actions, pose: asked.append(len(actions)) or np.ones(len(actions), bool))  # fmt: skip
+    assert asked == [int(sideways.sum())]
+
+
 # --- The switching controller learns once per context ----------------------------
 
 
@@ -236,10 +277,10 @@ class CountingLearner:
         return ContextRule(key, FREE.table, tuple(pose))
 
 
-def switching_system(learner, library=None):
+def switching_system(learner, library=None, relearning=None):
     system = SwitchingController(
         {"learned": FREE}, "learned", 3, period=0.01, context_controller=controller(),
-        learner=learner, library=library,
+        learner=learner, library=library, relearning=relearning,
     )  # fmt: skip
     context = system.CreateDefaultContext()
     system.estimated_pose_input.FixValue(context, POSE)
@@ -293,6 +334,87 @@ def test_rules_known_at_the_start_are_not_learnt_and_none_is_learnt_mid_push():
     system.executor_state_input.FixValue(context, idle(end=0.0))
     simulator.AdvanceTo(0.4)
     assert [k.code for k in learner.calls] == [2]
+
+
+def stuck_log(count: int) -> EpisodeLog:
+    """An episode log that has met ``count`` stuck states."""
+    return EpisodeLog(stuck=tuple(StuckState(p, "trap", 0.1, ((0, 0, 0),)) for p in range(count)))
+
+
+def test_a_rule_learnt_elsewhere_is_learnt_again_where_the_run_gets_stuck():
+    learner = CountingLearner()
+    key5 = ContextKey(SIGNATURE, "orthogonal", 5)
+    # The rule of context 5 was learnt in another task (a corner, say).
+    corner = ContextRule(key5, FREE.table, (0.5, 0.5, 0.0), "corner", trials=40)
+    system, context = switching_system(learner, RuleLibrary((corner,)), Relearning("slot", 0.02))
+    system.context_input.FixValue(context, np.array([1, 0, 1, 0, 0, 0], float))
+    system.executor_state_input.FixValue(context, idle())
+    system.episode_log_input.FixValue(context, stuck_log(0))
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(0.1)
+    assert learner.calls == []  # not stuck: the carried rule serves
+    system.episode_log_input.FixValue(context, stuck_log(1))
+    simulator.AdvanceTo(0.2)
+    assert learner.calls == [key5]  # stuck with a rule from elsewhere: learnt here
+    rule = system.library(context).find_control(key5)
+    assert rule is not corner and rule.relearnt == 1 and rule.pose == tuple(POSE)
+    log = system.learning_log(context)
+    assert log.relearnt == (key5,) and log.stuck_seen == 1
+    # Stuck again in the same context: learnt here already, once is enough.
+    system.episode_log_input.FixValue(context, stuck_log(2))
+    simulator.AdvanceTo(0.3)
+    assert learner.calls == [key5]
+    # A library saved and merged keeps the rule learnt again over the old one,
+    # though the old one had more trials.
+    merged = RuleLibrary((corner,)).merged_keeping_tried(system.library(context))
+    assert merged.find_control(key5).relearnt == 1
+
+
+@pytest.mark.parametrize(
+    "rule_scenario, rule_pose, relearning, stuck, expected_calls",
+    [
+        ("slot", (0.21, 0.12, 0.0), Relearning("slot", 0.02), 1, 0),  # learnt here: kept
+        ("slot", (0.26, 0.12, 0.0), Relearning("slot", 0.02), 1, 1),  # 6 cm away: again
+        ("slot", (0.26, 0.12, 0.0), Relearning("slot", 0.1), 1, 0),  # within 10 cm: kept
+        ("corner", (0.5, 0.5, 0.0), None, 1, 0),  # relearning off
+        ("corner", (0.5, 0.5, 0.0), Relearning("slot"), 0, 0),  # never stuck
+    ],
+)
+def test_when_a_rule_is_learnt_again(rule_scenario, rule_pose, relearning, stuck, expected_calls):
+    learner = CountingLearner()
+    key5 = ContextKey(SIGNATURE, "orthogonal", 5)
+    known = RuleLibrary((ContextRule(key5, FREE.table, rule_pose, rule_scenario),))
+    system, context = switching_system(learner, known, relearning)
+    system.context_input.FixValue(context, np.array([1, 0, 1, 0, 0, 0], float))
+    system.executor_state_input.FixValue(context, idle())
+    system.episode_log_input.FixValue(context, stuck_log(stuck))
+    Simulator(system, context).AdvanceTo(0.1)
+    assert len(learner.calls) == expected_calls
+
+
+def test_a_stuck_state_met_mid_push_or_in_free_space_relearns_nothing():
+    learner = CountingLearner()
+    key5 = ContextKey(SIGNATURE, "orthogonal", 5)
+    known = RuleLibrary((ContextRule(key5, FREE.table, (0.5, 0.5, 0.0), "corner"),))
+    system, context = switching_system(learner, known, Relearning("slot"))
+    system.context_input.FixValue(context, np.zeros(6))  # free space: no rule to relearn
+    system.executor_state_input.FixValue(context, idle())
+    system.episode_log_input.FixValue(context, stuck_log(1))
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(0.1)
+    assert learner.calls == [] and system.learning_log(context).stuck_seen == 1
+    # That stuck state is spent: back in context 5 nothing is relearnt for it.
+    system.context_input.FixValue(context, np.array([1, 0, 1, 0, 0, 0], float))
+    simulator.AdvanceTo(0.2)
+    assert learner.calls == []
+    # A new one met while a push is under way waits for the push to end.
+    system.episode_log_input.FixValue(context, stuck_log(2))
+    system.executor_state_input.FixValue(context, idle(end=10.0))
+    simulator.AdvanceTo(0.3)
+    assert learner.calls == []
+    system.executor_state_input.FixValue(context, idle(end=0.0))
+    simulator.AdvanceTo(0.4)
+    assert learner.calls == [key5]
 
 
 # --- Trials in the simulated world ----------------------------------------------
@@ -363,12 +485,14 @@ def test_context_settings_default_and_read():
     assert scenario.planner.replan == "tube" and scenario.run.max_traps == 5
     scenario = scenario_from_dict({
         **WALL_PEG, "context": {"neighbourhood": "deep", "cell_size": 0.005, "theta_slices": 64,
-                                "orientation_sectors": 4, "trial_samples": 1, "trial_time_step": 0.005},
+                                "orientation_sectors": 4, "trial_samples": 1, "trial_time_step": 0.005,
+                                "relearn": False, "relearn_distance": 0.05},
         "planner": {"replan": "continual"}, "run": {"max_traps": 2},
     })  # fmt: skip
     c = scenario.context
     assert (c.neighbourhood, c.cell_size, c.theta_slices, c.orientation_sectors, c.trial_samples,
-            c.trial_time_step) == ("deep", 0.005, 64, 4, 1, 0.005)  # fmt: skip
+            c.trial_time_step, c.relearn, c.relearn_distance) == ("deep", 0.005, 64, 4, 1, 0.005,
+                                                                  False, 0.05)  # fmt: skip
     assert scenario.planner.replan == "continual" and scenario.run.max_traps == 2
 
 
@@ -380,6 +504,9 @@ def test_context_settings_default_and_read():
         ({"context": {"theta_slices": 2}}, r"context\.theta_slices"),
         ({"context": {"trial_samples": 0}}, r"context\.trial_samples"),
         ({"context": {"trial_time_step": -0.01}}, r"context\.trial_time_step"),
+        ({"context": {"relearn": "yes"}}, r"context\.relearn: must be true or false"),
+        ({"context": {"relearn_distance": 0}}, r"context\.relearn_distance"),
+        ({"context": {"relearn_distance": 100.0}}, r"context\.relearn_distance"),
         ({"context": {"cell": 0.01}}, r"context\.cell: unknown key \(did you mean 'cell_size'\?\)"),
         ({"planner": {"replan": "sometimes"}}, r"planner\.replan: must be tube or continual"),
         ({"run": {"max_traps": 0}}, r"run\.max_traps"),

@@ -35,7 +35,8 @@ from .conftest import ROOT
 ACTIONS = 5
 
 
-def make_rule(code: int, seed: int = 0, trials: int = 10, sector: int = 0, task: str = "t"):
+def make_rule(code: int, seed: int = 0, trials: int = 10, sector: int = 0, task: str = "t",
+              relearnt: int = 0):  # fmt: skip
     rng = np.random.default_rng(seed)
     table = ForwardTable(
         ActionSet(
@@ -47,10 +48,10 @@ def make_rule(code: int, seed: int = 0, trials: int = 10, sector: int = 0, task:
         0.005,
     )  # fmt: skip
     key = ContextKey("abcdef012345", "orthogonal", code, sector)
-    return ContextRule(key, table, (0.1, 0.2, 0.3), task, trials, 1.5)
+    return ContextRule(key, table, (0.1, 0.2, 0.3), task, trials, 1.5, relearnt)
 
 
-GOOD = RuleLibrary((make_rule(5), make_rule(12, seed=1, sector=3)))
+GOOD = RuleLibrary((make_rule(5), make_rule(12, seed=1, sector=3, relearnt=2)))
 
 
 @pytest.fixture
@@ -86,7 +87,7 @@ def same_rules(a: RuleLibrary, b: RuleLibrary) -> bool:
     return [r.key for r in a.rules] == [r.key for r in b.rules] and all(
         np.array_equal(x.table.samples, y.table.samples)
         and np.array_equal(x.table.actions.points, y.table.actions.points)
-        and (x.pose, x.trials, x.scenario) == (y.pose, y.trials, y.scenario)
+        and (x.pose, x.trials, x.scenario, x.relearnt) == (y.pose, y.trials, y.scenario, y.relearnt)
         for x, y in zip(a.rules, b.rules)
     )
 
@@ -105,6 +106,15 @@ def test_an_old_file_without_a_version_still_loads(good_file):
     del header["version"]
     rewrite(good_file, header, arrays)
     assert same_rules(RuleLibrary.load(good_file), GOOD)
+
+
+def test_a_file_from_before_rules_were_learnt_again_loads_them_as_never_relearnt(good_file):
+    header, arrays = contents(good_file)
+    assert [r["relearnt"] for r in header["rules"]] == [0, 2]
+    for rule in header["rules"]:
+        del rule["relearnt"]
+    rewrite(good_file, header, arrays)
+    assert [r.relearnt for r in RuleLibrary.load(good_file).rules] == [0, 0]
 
 
 @pytest.mark.parametrize("fraction", [0.0, 0.001, 0.01, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99])
@@ -248,6 +258,9 @@ NAN = float("nan")
         ("scenario", 3, "scenario: 3 (int), expected a string"),
         ("trials", -1, "trials: -1 (int), expected an integer >= 0"),
         ("trials", 2.5, "trials: 2.5 (float)"),
+        ("relearnt", -1, "relearnt: -1 (int), expected an integer >= 0"),
+        ("relearnt", 1.5, "relearnt: 1.5 (float), expected an integer >= 0"),
+        ("relearnt", "1", "relearnt: '1' (str)"),
         ("learn_time_s", "x", "learn_time_s: 'x' (str), expected a finite number >= 0"),
         ("learn_time_s", -1.0, "learn_time_s: -1.0 (float)"),
         ("mu_contact", float("inf"), "mu_contact: inf (float), expected a finite number >= 0"),
@@ -367,6 +380,15 @@ def test_on_one_context_the_rule_with_more_trials_is_kept_ties_keep_the_files(
     assert rule.scenario == kept and rule.trials == max(file_trials, new_trials)
     seed = 2 if kept == "new" else 1
     np.testing.assert_array_equal(rule.table.samples, make_rule(5, seed=seed).table.samples)
+
+
+def test_on_one_context_a_rule_learnt_again_wins_over_the_one_it_replaced(tmp_path):
+    path = tmp_path / "r.npz"
+    RuleLibrary((make_rule(5, seed=1, trials=90, task="corner"),)).save(path)
+    RuleLibrary((make_rule(5, seed=2, trials=30, task="slot", relearnt=1),)).save(path)
+    assert RuleLibrary.load(path).rules[0].scenario == "slot"  # fewer trials, but newer
+    RuleLibrary((make_rule(5, seed=3, trials=90, task="corner"),)).save(path)
+    assert RuleLibrary.load(path).rules[0].scenario == "slot"  # the old one does not come back
 
 
 def test_a_save_over_a_corrupt_file_refuses_and_leaves_it(good_file):

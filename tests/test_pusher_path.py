@@ -18,7 +18,10 @@ from drake_push.control.actions import generate_actions
 from drake_push.control.pusher_path import (
     APPROACH,
     MAX_APPROACH,
+    PushApproaches,
+    PushAvailability,
     PusherPathSettings,
+    available_pushes,
     direction_error,
     interpolate,
     plan_pusher_path,
@@ -231,3 +234,72 @@ def test_the_path_and_the_records_import_no_pydrake(module):
         "sys.exit(any(m.split('.')[0] == 'pydrake' for m in sys.modules))"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+# --- Which pushes can be made from a pose, all at once ---------------------------------
+
+
+def crowded_case(seed: int):
+    """A part among 3-8 obstacles close around it (some touching its
+    approaches), often near a rim: many of its pushes cannot be made."""
+    rng = np.random.default_rng([20261218, seed])
+    part = SHAPES[sorted(SHAPES)[seed % len(SHAPES)]]
+    estimate = np.array([*rng.uniform(0.03, 0.47, 2), rng.uniform(-np.pi, np.pi)])
+    placed = ShapelyPolygon(part.placed(estimate))
+    obstacles = []
+    for _ in range(int(rng.integers(3, 9))):
+        box = square(estimate[:2] + rng.uniform(-0.12, 0.12, 2), rng.uniform(0.005, 0.03))
+        if not ShapelyPolygon(box).intersects(placed):
+            obstacles.append(Polygon(box))
+    settings = PusherPathSettings(
+        part=part, obstacles=tuple(obstacles), bounds=BOUNDS, pusher_radius=RADIUS,
+        push_height=PUSH_HEIGHT, lift_height=LIFT_HEIGHT, direction_noise=0.0,
+    )  # fmt: skip
+    return settings, generate_actions(part, pusher_radius=RADIUS), estimate
+
+
+@pytest.mark.parametrize("case", range(40))
+def test_available_pushes_are_exactly_the_pushes_the_path_does_not_block(case):
+    """For every action, ``available_pushes`` says what ``plan_pusher_path``
+    says (no direction error, as the controller asks), in crowded scenes
+    where some pushes can and some cannot be made."""
+    settings, actions, estimate = crowded_case(case)
+    here = np.array([*estimate[:2], LIFT_HEIGHT])
+    expected = np.array([
+        not path(settings, PushCommand(actions[a], tuple(estimate)), here)[1].blocked
+        for a in range(len(actions))
+    ])  # fmt: skip
+    availability = PushAvailability(settings)
+    np.testing.assert_array_equal(availability(actions, estimate), expected)
+    # The pose-free part is kept per action set, and gives the same again.
+    np.testing.assert_array_equal(availability(actions, estimate), expected)
+    assert len(availability._approaches) == 1
+
+
+def test_the_crowded_cases_hold_pushes_of_both_kinds():
+    """The equivalence above is not vacuous: most scenes have pushes of both kinds."""
+    mixed = 0
+    for case in range(40):
+        settings, actions, estimate = crowded_case(case)
+        mask = PushAvailability(settings)(actions, estimate)
+        mixed += bool(mask.any() and not mask.all())
+    assert mixed >= 20
+
+
+def test_a_push_whose_end_or_approach_is_in_an_obstacle_is_not_available():
+    part = SHAPES["square"]
+    actions = generate_actions(part, pusher_radius=RADIUS)
+    estimate = np.array([0.25, 0.25, 0.0])
+    free = PusherPathSettings(part, (), BOUNDS, RADIUS, PUSH_HEIGHT, LIFT_HEIGHT)
+    assert PushAvailability(free)(actions, estimate).all()
+    # A wall 12 mm off the part's -x side, longer than the side: no push
+    # from there (the pusher cannot be lowered between), every other one.
+    x = 0.25 - float(part.vertices[:, 0].max()) - 0.012
+    wall = Polygon(np.array([[x - 0.02, 0.15], [x, 0.15], [x, 0.35], [x - 0.02, 0.35]]))
+    walled = dataclasses.replace(free, obstacles=(wall,))
+    approaches = PushApproaches.of(walled, actions.points, actions.vectors)
+    mask = available_pushes(walled, approaches, estimate)
+    from_minus_x = approaches.approach[:, 0] < -float(part.vertices[:, 0].max())
+    assert from_minus_x.any() and not mask[from_minus_x].any() and mask[~from_minus_x].all()
+    # Turned half a turn the part's -x side faces away from the wall: all can be made.
+    assert PushAvailability(walled)(actions, np.array([0.30, 0.25, np.pi])).all()

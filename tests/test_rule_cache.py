@@ -127,6 +127,8 @@ def test_another_part_or_other_physics_misses(change):
         lambda s: replaced(s, "run.max_pushes", 7),
         lambda s: replaced(s, "tolerance.position", 0.002),
         lambda s: replaced(s, "object.shape", "something"),
+        lambda s: replaced(s, "context.relearn", False),
+        lambda s: replaced(s, "context.relearn_distance", 0.05),
     ],
 )  # fmt: skip
 def test_another_task_of_the_same_part_and_physics_hits(change):

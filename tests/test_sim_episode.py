@@ -37,8 +37,12 @@ from . import golden
 from .conftest import INFEASIBLE, ROOT, SCENARIO_FILES
 
 SCENARIOS = ROOT / "scenarios"
-#: Scenarios where the free-space controllers are trapped from the start.
-TRAPPED_FREE_SPACE = {"corner_trap"}
+#: Runs where a free-space controller is trapped from the start: the
+#: hand-coded and geometric behaviours' one push each needs the pusher
+#: between the part and a rim. (The learned controller chooses among the
+#: pushes that can be made, ``run.only_available_pushes``, and gets out:
+#: test_the_learned_controller_pushes_only_where_the_pusher_can_go.)
+TRAPPED_FREE_SPACE = {("corner_trap", "handcoded"), ("corner_trap", "geometric")}
 #: Simulated seconds of each scenario's short run.
 SHORT_RUN = golden.SHORT_RUN
 #: How far the part may press into a compliant obstacle or rim (m).
@@ -134,7 +138,7 @@ def test_the_run_makes_progress_or_reports_no_path(short_run):
         assert result.final_pose == scenario.start.tolist()
         assert result.plan["feasible"] is False
         return
-    if scenario.name in TRAPPED_FREE_SPACE:
+    if (scenario.name, result.controller) in TRAPPED_FREE_SPACE:
         # Every push a free-space controller wants needs the pusher between
         # the part and a rim: none can be made, the run is stuck (a trap,
         # not a limit cycle) and the recovery's re-plans cannot change that.
@@ -158,6 +162,25 @@ def test_the_run_makes_progress_or_reports_no_path(short_run):
     closer = active.distance_to_goal(end) < active.distance_to_goal(start)
     along = float((end - start)[:2] @ first[:2]) > 0
     assert closer or along, (active.distance_to_goal(start), active.distance_to_goal(end))
+
+
+def test_the_learned_controller_pushes_only_where_the_pusher_can_go():
+    """In the corner trap the learned table's best pushes need the pusher
+    between the part and a rim. Choosing from the whole table (the paper's
+    way, ``run.only_available_pushes: false``) every push is refused and
+    the run is trapped where it started; choosing among the pushes that
+    can be made, its pushes are made, and after re-planning round the
+    stuck states they meet (the part pinned in the corner) it reaches the
+    goal."""
+    scenario = load_scenario(SCENARIOS / "corner_trap.yaml")
+    paper_way = load_scenario(
+        SCENARIOS / "corner_trap.yaml", [("run.only_available_pushes", False)]
+    )
+    whole = run_episode(paper_way, "learned", 0, max_sim_time=SHORT_RUN)
+    assert whole.stop_reason == "trapped" and whole.blocked_pushes == whole.pushes
+    available = run_episode(scenario, "learned", 0)
+    assert available.blocked_pushes <= available.pushes / 10
+    assert available.success and available.traps_escaped == available.traps_met >= 1
 
 
 # --- The paper's L task, to the goal -----------------------------------------

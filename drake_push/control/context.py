@@ -190,6 +190,8 @@ class ContextRule:
         scenario: the task it was learnt on.
         trials: pushes tried.
         learn_time_s: wall time of the trials.
+        relearnt: how many times the context's rule has been learnt again
+            (:class:`Relearning`): this rule replaced one of ``relearnt - 1``.
     """
 
     key: ContextKey
@@ -198,6 +200,7 @@ class ContextRule:
     scenario: str = ""
     trials: int = 0
     learn_time_s: float = 0.0
+    relearnt: int = 0
 
     def __deepcopy__(self, memo: dict):
         return self  # immutable
@@ -250,9 +253,11 @@ class RuleLibrary:
         return tuple(r for r in self.rules if r.key.part == part)
 
     def merged_keeping_tried(self, other: RuleLibrary) -> RuleLibrary:
-        """Rules of both; for a key in both, the rule with more trials (on a
-        tie, this library's), so that merging is deterministic and a rule
-        learnt with more evidence is never replaced by one with less.
+        """Rules of both; for a key in both, the rule learnt again more
+        often (:attr:`ContextRule.relearnt`: a rule that replaced a failing
+        one is never undone by the one it replaced), then the one with more
+        trials, and on a tie this library's: merging is deterministic and a
+        rule learnt with more evidence is never replaced by one with less.
 
         >>> a = ContextRule(ContextKey("p", "orthogonal", 1), None, trials=4)
         >>> b = ContextRule(ContextKey("p", "orthogonal", 1), None, trials=4, scenario="b")
@@ -262,7 +267,7 @@ class RuleLibrary:
         rules = {rule.key: rule for rule in self.rules}  # in order, this library's first
         for rule in other.rules:
             mine = rules.get(rule.key)
-            if mine is None or rule.trials > mine.trials:
+            if mine is None or (rule.relearnt, rule.trials) > (mine.relearnt, mine.trials):
                 rules[rule.key] = rule  # a replaced rule keeps its place
         return RuleLibrary(tuple(rules.values()))
 
@@ -309,6 +314,7 @@ class RuleLibrary:
                 "code": int(rule.key.code), "sector": int(rule.key.sector),
                 "pose": list(map(float, rule.pose)), "scenario": rule.scenario,
                 "trials": int(rule.trials), "learn_time_s": float(rule.learn_time_s),
+                "relearnt": int(rule.relearnt),
                 "mu_contact": t.mu_contact, "pusher_radius": t.pusher_radius,
             })  # fmt: skip
         arrays["header"] = np.array(json.dumps(header))
@@ -497,6 +503,10 @@ def _read_rule(i: int, meta, array, fail) -> ContextRule:
     scenario = field_of("scenario", lambda v: isinstance(v, str), "a string")
     trials = field_of("trials", lambda v: _is_int(v) and v >= 0, "an integer >= 0")
     learn_time_s = field_of("learn_time_s", finite(0.0), "a finite number >= 0")
+    # Absent in files written before rules could be learnt again: 0.
+    relearnt = meta.get("relearnt", 0)
+    if not (_is_int(relearnt) and relearnt >= 0):
+        raise fail(f"{where}: relearnt: {_kind(relearnt)}, expected an integer >= 0")
     mu_contact = field_of("mu_contact", finite(0.0), "a finite number >= 0")
     pusher_radius = field_of("pusher_radius", finite(0.0, strict=True), "a finite number > 0")
 
@@ -538,7 +548,7 @@ def _read_rule(i: int, meta, array, fail) -> ContextRule:
     )  # fmt: skip
     return ContextRule(
         ContextKey(part, neighbourhood, code, sector), table, tuple(map(float, pose)), scenario,
-        trials, float(learn_time_s),
+        trials, float(learn_time_s), int(relearnt),
     )  # fmt: skip
 
 
@@ -609,8 +619,16 @@ class ContextController:
         return cached
 
     def decide(self, library: RuleLibrary, key: ContextKey, pose: np.ndarray,
-               segment: Segment) -> ContextDecision:  # fmt: skip
+               segment: Segment, availability=None) -> ContextDecision:  # fmt: skip
         """The push for ``pose`` following ``segment`` in context ``key``.
+
+        With ``availability`` (``availability(actions, pose) -> (A,)``, which
+        pushes of a set the executor can make from the pose,
+        :class:`~drake_push.control.pusher_path.PushAvailability`), only the
+        rule's pushes that can be made here are chosen from and judged for
+        progress (a rule was learnt where its pushes could be made, which
+        is not everywhere its context is read); when none can, it is a
+        predicted trap.
 
         Raises:
             KeyError: ``key`` needs a rule the library does not have.
@@ -628,10 +646,71 @@ class ContextController:
         step = controller.step or float(controller.table.actions.push_length.mean())
         wanted = wanted_motion(pose, segment, step, controller.rotation_weight)
         distance, alpha = controller.scores(wanted)
+        table = controller.table
+        if availability is not None:
+            available = np.asarray(availability(table.actions, pose), dtype=bool)
+            if not available.any():
+                best = int(np.argmin(distance))  # the executor will find it blocked
+                return ContextDecision(
+                    table.actions[best].scaled(float(alpha[best])), key, True, 0.0
+                )
+            distance = np.where(available, distance, np.inf)
+            table = subset_table(table, available)
         best = int(np.argmin(distance))
-        gain = progress_gain(controller.table, wanted, controller.rotation_weight)
+        gain = progress_gain(table, wanted, controller.rotation_weight)
         action = controller.table.actions[best].scaled(float(alpha[best]))
         return ContextDecision(action, key, gain < TRAP_GAIN, gain)
+
+
+@dataclass(frozen=True)
+class Relearning:
+    """When a rule carried to where it does not work is learnt again.
+
+    The paper keeps one rule per context code and never changes it. But a
+    code is coarse: at 1 cm cells a part wedged in a slot and one in a
+    corner both read "every neighbour blocked" (code 63), and a rule learnt
+    in the corner, carried to the slot by the rule library, predicts pushes
+    that the slot's walls do not allow; the run then goes round in stuck
+    states it cannot leave (the pilot sweep's peg tasks,
+    ``docs/benchmarks.md``). The rule is relearnt when the evidence says so:
+
+    * the run has just met a **stuck state** (a trap or a limit cycle,
+      :mod:`drake_push.control.monitor`), and
+    * the sensed context's rule was learnt **elsewhere**: in another task,
+      or farther than ``distance`` from the part's estimate (the
+      obstacles near its trial pose may not be the ones near the part), and
+    * it has not been learnt again in this run already (one relearn per
+      context and run bounds the cost: a rule learnt here and still stuck
+      is the context's limit, not a stale rule).
+
+    Then the rule is learnt from trials where the part is, replaces the old
+    one in the library (its :attr:`ContextRule.relearnt` one higher), and
+    is carried on from there. The run also re-plans around the stuck
+    state, as it always does.
+
+    Args:
+        scenario: the task's name (a rule's ``scenario`` says where it was learnt).
+        distance: how far from its trial pose a rule counts as learnt
+            elsewhere (m; ``context.relearn_distance``).
+    """
+
+    scenario: str
+    distance: float = 0.02
+
+    def stale(self, rule: ContextRule, estimate: np.ndarray) -> bool:
+        """Whether ``rule`` was learnt elsewhere than at ``estimate``.
+
+        >>> rule = ContextRule(ContextKey("p", "orthogonal", 63), None, (0.0, 0.0, 0.0), "slot")
+        >>> here = Relearning("slot", 0.02)
+        >>> here.stale(rule, np.array([0.01, 0.0, 0.0])), here.stale(rule, np.array([0.03, 0.0, 0.0]))
+        (False, True)
+        >>> Relearning("corner", 0.02).stale(rule, np.zeros(3))
+        True
+        """
+        if rule.scenario != self.scenario:
+            return True
+        offset = np.asarray(estimate[:2], dtype=np.float64) - np.asarray(rule.pose[:2])
+        return bool(np.hypot(*offset) > self.distance)
 
 
 def progress_gain(table: ForwardTable, wanted: np.ndarray, rotation_weight: float) -> float:
@@ -700,6 +779,7 @@ __all__ = [
     "ContextRule",
     "RuleFileError",
     "RuleLibrary",
+    "Relearning",
     "orientation_sector",
     "part_signature",
     "progress_gain",

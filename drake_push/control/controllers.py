@@ -368,10 +368,17 @@ class LearnedController:
         )
         return distance, alpha
 
-    def act(self, pose_estimate: np.ndarray, segment: Segment, rng: np.random.Generator) -> Action:
+    def act(self, pose_estimate: np.ndarray, segment: Segment, rng: np.random.Generator,
+            available: np.ndarray | None = None) -> Action:  # fmt: skip
+        """The push of least distance; with ``available`` (``(A,)``, which
+        pushes the executor can make from the estimate,
+        :func:`~drake_push.control.pusher_path.available_pushes`), the best
+        of those, or of all when none is."""
         step = self.step if self.step is not None else float(self.table.actions.push_length.mean())
         wanted = wanted_motion(pose_estimate, segment, step, self.rotation_weight)
         distance, alpha = self.scores(wanted)
+        if available is not None and np.any(available):
+            distance = np.where(available, distance, np.inf)
         best = int(np.argmin(distance))
         return self.table.actions[best].scaled(float(alpha[best]))
 

@@ -152,25 +152,9 @@ def plan_pusher_path(
     here = np.asarray(here)
     estimate = np.asarray(command.pose_estimate, dtype=np.float64)
     error = direction_error(settings, seed, index)
-    part, radius = settings.part, settings.pusher_radius
     length = float(np.linalg.norm(action.vector))
     u_P = rotation(error) @ (action.vector / max(length, 1e-12))
-    p_PTouch = pusher_start(part, action.point[None], radius)[0]
-    # Lower where the disc clears the *estimated* part by the sensing
-    # margin, so that it cannot land on the true part.
-    back = APPROACH
-    clear = False
-    while back <= MAX_APPROACH:
-        p_PCandidate = p_PTouch - back * u_P
-        margin = boundary_distance(part, p_PCandidate[None])[0] - radius
-        clear = margin >= settings.sensing_margin and not part.contains(p_PCandidate[None])[0]
-        if clear:
-            break
-        back += APPROACH_STEP
-    # The disc must sweep from there to the contact without crossing the
-    # (estimated) part: a start found beyond another of its edges (past
-    # a notch's side, say) would drive the pusher through it.
-    clear = clear and sweep_clear(settings, p_PCandidate, p_PTouch)
+    p_PTouch, back, clear = push_approach(settings, action.point, u_P)
     R_WP = rotation(estimate[2])
     p_WApproach = estimate[:2] + R_WP @ (p_PTouch - back * u_P)
     p_WEnd = estimate[:2] + R_WP @ (p_PTouch + length * u_P)
@@ -229,6 +213,109 @@ def plan_pusher_path(
     return tuple(waypoints), PushRecord(**record, lifted=lifted)
 
 
+def push_approach(
+    settings: PusherPathSettings, point: np.ndarray, u_P: np.ndarray
+) -> tuple[np.ndarray, float, bool]:
+    """Where a push at contact ``point`` along ``u_P`` (part frame) starts:
+    ``(p_PTouch, back, clear)``, the disc's centre at contact, how far
+    behind it the pusher is lowered, and whether that start is clear.
+
+    The pusher is lowered where the disc clears the *estimated* part by the
+    sensing margin (so that it cannot land on the true part), at least
+    ``APPROACH`` behind the contact and further in steps of
+    ``APPROACH_STEP`` up to ``MAX_APPROACH``; and it must sweep from there
+    to the contact without crossing the part (a start found beyond another
+    of its edges, past a notch's side say, would drive the pusher through
+    it). All in the part's frame: it does not depend on the pose.
+    """
+    part, radius = settings.part, settings.pusher_radius
+    p_PTouch = pusher_start(part, np.asarray(point, dtype=np.float64)[None], radius)[0]
+    back = APPROACH
+    clear = False
+    while back <= MAX_APPROACH:
+        p_PCandidate = p_PTouch - back * u_P
+        margin = boundary_distance(part, p_PCandidate[None])[0] - radius
+        clear = margin >= settings.sensing_margin and not part.contains(p_PCandidate[None])[0]
+        if clear:
+            break
+        back += APPROACH_STEP
+    clear = clear and sweep_clear(settings, p_PCandidate, p_PTouch)
+    return p_PTouch, back, bool(clear)
+
+
+@dataclass(frozen=True)
+class PushApproaches:
+    """The nominal approach of every action of a set (no direction error),
+    part frame: what of a push's feasibility does not depend on the pose.
+
+    Attributes:
+        clear: ``(A,)`` a clear start behind the part exists (:func:`push_approach`).
+        approach: ``(A, 2)`` where the pusher is lowered (part frame).
+        end: ``(A, 2)`` where the full-length push ends (part frame).
+    """
+
+    clear: np.ndarray
+    approach: np.ndarray
+    end: np.ndarray
+
+    @classmethod
+    def of(
+        cls, settings: PusherPathSettings, points: np.ndarray, vectors: np.ndarray
+    ) -> PushApproaches:
+        """The approaches of the pushes at ``points`` (A, 2) by ``vectors`` (A, 2)."""
+        count = len(points)
+        clear = np.zeros(count, dtype=bool)
+        approach, end = np.zeros((count, 2)), np.zeros((count, 2))
+        for a in range(count):
+            length = float(np.linalg.norm(vectors[a]))
+            u_P = np.asarray(vectors[a], dtype=np.float64) / max(length, 1e-12)
+            p_PTouch, back, clear[a] = push_approach(settings, points[a], u_P)
+            approach[a] = p_PTouch - back * u_P
+            end[a] = p_PTouch + length * u_P
+        return cls(clear, approach, end)
+
+
+def available_pushes(
+    settings: PusherPathSettings, approaches: PushApproaches, estimate: npt.ArrayLike
+) -> np.ndarray:
+    """``(A,)`` whether each push of ``approaches`` can be made from the
+    pose ``estimate``: exactly :func:`plan_pusher_path`'s test for a push
+    without direction error (a clear start behind the part, and both the
+    approach point and the full push's end reachable: inside the rims and
+    clear of every obstacle), for all the actions at once. The executor
+    still decides each push with its drawn direction error, so a push
+    available here may be refused there (rarely: near an obstacle's edge).
+    """
+    estimate = np.asarray(estimate, dtype=np.float64)
+    R_WP = rotation(estimate[2])
+    p_WApproach = estimate[:2] + approaches.approach @ R_WP.T
+    p_WEnd = estimate[:2] + approaches.end @ R_WP.T
+    ok = approaches.clear.copy()
+    if ok.any():
+        ok[ok] = reachable_points(settings, p_WApproach[ok])
+    if ok.any():
+        ok[ok] = reachable_points(settings, p_WEnd[ok])
+    return ok
+
+
+class PushAvailability:
+    """``availability(actions, estimate)``: :func:`available_pushes` for an
+    action set, its pose-free part (:class:`PushApproaches`) computed once
+    per action set and kept (a free-space table's, and each context rule's).
+    """
+
+    def __init__(self, settings: PusherPathSettings):
+        self.settings = settings
+        self._approaches: dict[int, tuple[object, PushApproaches]] = {}
+
+    def __call__(self, actions, estimate: npt.ArrayLike) -> np.ndarray:
+        kept = self._approaches.get(id(actions))
+        if kept is None or kept[0] is not actions:
+            kept = (actions, PushApproaches.of(self.settings, actions.points, actions.vectors))
+            self._approaches[id(actions)] = kept  # the set is kept, so its id is not reused
+        return available_pushes(self.settings, kept[1], estimate)
+
+
 def fast_approach(
     settings: PusherPathSettings, p_PStart: np.ndarray, u_P: np.ndarray, back: float
 ) -> float:
@@ -259,14 +346,24 @@ def sweep_clear(settings: PusherPathSettings, p_PStart: np.ndarray, p_PTouch: np
 def reachable(settings: PusherPathSettings, p_W: np.ndarray) -> bool:
     """The pusher, lowered at ``p_W`` (world ``(x, y)``), is inside the
     table's rims and clear of every obstacle."""
+    return bool(reachable_points(settings, np.asarray(p_W, dtype=np.float64)[None, :2])[0])
+
+
+def reachable_points(settings: PusherPathSettings, p_W: np.ndarray) -> np.ndarray:
+    """:func:`reachable` for each of the points ``p_W`` (M, 2), (M,)."""
+    p_W = np.asarray(p_W, dtype=np.float64).reshape(-1, 2)
     xmin, ymin, xmax, ymax = settings.bounds
     r = settings.pusher_radius
-    if not (xmin + r <= p_W[0] <= xmax - r and ymin + r <= p_W[1] <= ymax - r):
-        return False
+    x, y = p_W[:, 0], p_W[:, 1]
+    ok = (xmin + r <= x) & (x <= xmax - r) & (ymin + r <= y) & (y <= ymax - r)
     for obstacle in settings.obstacles:
-        if obstacle.contains(p_W[None])[0] or boundary_distance(obstacle, p_W[None])[0] < r:
-            return False
-    return True
+        # Only points within the obstacle's box grown by r can touch it.
+        low, high = obstacle.vertices.min(axis=0) - r, obstacle.vertices.max(axis=0) + r
+        near = ok & np.all((p_W >= low) & (p_W <= high), axis=1)
+        if near.any():
+            q = p_W[near]
+            ok[near] = ~obstacle.contains(q) & (boundary_distance(obstacle, q) >= r)
+    return ok
 
 
 def clear_path(
@@ -318,12 +415,17 @@ __all__ = [
     "DWELL",
     "MAX_APPROACH",
     "RETRACT",
+    "PushApproaches",
+    "PushAvailability",
     "PusherPathSettings",
+    "available_pushes",
     "clear_path",
     "direction_error",
     "fast_approach",
     "interpolate",
     "plan_pusher_path",
+    "push_approach",
     "reachable",
+    "reachable_points",
     "sweep_clear",
 ]

@@ -36,8 +36,9 @@ the installed Drake version; and :data:`TRIAL_MODEL_VERSION`. Excluded, so
 that rules carry across tasks of one part as in the paper
 (:data:`EXCLUDED_FIELDS`): the task's ``name``, ``description`` and
 ``source``, its ``bounds``, ``obstacles``, ``start`` and ``goal``, its
-``tolerance``, ``planner`` and ``run`` budget settings, and the object's
-``shape`` name. The episode's seed is not in the key either: a rule is
+``tolerance``, ``planner`` and ``run`` budget settings, the object's
+``shape`` name, and ``context.relearn`` and ``context.relearn_distance``
+(when a run learns a rule again, not what a trial does). The episode's seed is not in the key either: a rule is
 meant to serve every episode of its part.
 
 This module is pure Python and numpy; it imports no pydrake.
@@ -89,6 +90,9 @@ EXCLUDED_FIELDS = (
     "planner",
     "run",
     "object.shape",
+    # When a rule is learnt again is the run's business, not the trial's.
+    "context.relearn",
+    "context.relearn_distance",
 )
 
 #: Hex digits of the physics key (a folder name).

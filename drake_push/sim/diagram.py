@@ -23,12 +23,12 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
-from drake_push.control.context import ContextController, RuleLibrary, part_signature
+from drake_push.control.context import ContextController, Relearning, RuleLibrary, part_signature
 from drake_push.control.context import context_cspace as build_context_cspace
 from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, make_controller
 from drake_push.control.monitor import EpisodeSettings
-from drake_push.control.pusher_path import PusherPathSettings
+from drake_push.control.pusher_path import PushAvailability, PusherPathSettings
 from drake_push.mechanics import supports
 from drake_push.planning.cspace import CSpace, describe_grid, make_grid
 from drake_push.planning.memory import check_memory, cspace_bytes
@@ -347,6 +347,14 @@ def make_diagram(
             context_controller=context_controller,
             learner=learner,
             library=options.library,
+            relearning=(
+                Relearning(scenario.name, settings.relearn_distance)
+                if local_context and settings.relearn
+                else None
+            ),
+            availability=(
+                PushAvailability(executor.settings) if scenario.run.only_available_pushes else None
+            ),
         ),
     )
     monitor = builder.AddNamedSystem(
@@ -371,6 +379,8 @@ def make_diagram(
     builder.Connect(plant.get_body_poses_output_port(), monitor.body_poses_input)
     builder.Connect(executor.executor_state_output, monitor.executor_state_input)
     builder.Connect(monitor.avoid_cells_output, planner_system.avoid_cells_input)
+    if local_context:
+        builder.Connect(monitor.episode_log_output, switching.episode_log_input)
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(

@@ -201,17 +201,21 @@ def _context_rules(handles: PushingDiagram, context, made) -> tuple[RuleLibrary 
     if switching.context_controller is None:
         return None, {}
     initial = switching.initial_library
-    final_library = switching.library(switching.GetMyContextFromRoot(context))
+    switching_context = switching.GetMyContextFromRoot(context)
+    final_library = switching.library(switching_context)
     learnt = [r for r in final_library.rules if r.key not in initial]
+    log = switching.learning_log(switching_context)  # every rule learnt here, new or again
     used: dict[str, int] = {}
     for record in made:
         used[record.rule] = used.get(record.rule, 0) + 1
     return final_library, {
         "known_at_start": len(initial),
         "learnt": len(learnt),
-        "learning_time_s": sum(r.learn_time_s for r in learnt),
-        "trials": sum(r.trials for r in learnt),
+        "relearnt": len(log.relearnt),
+        "learning_time_s": log.learn_time_s,
+        "trials": log.trials,
         "learnt_rules": [str(r.key) for r in learnt],
+        "relearnt_rules": [str(key) for key in log.relearnt],
         "pushes_per_rule": used,
     }
 

@@ -3,7 +3,9 @@ context and the current segment, and emits the next push."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
@@ -11,13 +13,43 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from drake_push.angles import align_angle
-from drake_push.control.context import ContextController, ContextKey, ContextRule, RuleLibrary
-from drake_push.control.controllers import Controller
+from drake_push.control.actions import ActionSet
+from drake_push.control.context import (
+    ContextController,
+    ContextKey,
+    ContextRule,
+    Relearning,
+    RuleLibrary,
+)
+from drake_push.control.controllers import Controller, LearnedController
 from drake_push.control.factory import CONTEXT_CONTROLLER as CONTEXT
+from drake_push.control.monitor import EpisodeLog
 from drake_push.control.records import ExecutorState, PushCommand
 from drake_push.planning.types import Segment
 from drake_push.sim.context_sensor import context_code
 from drake_push.streams import Stream, stream_rng
+
+
+@dataclass(frozen=True)
+class LearningLog:
+    """What the switching controller has learnt in an episode.
+
+    Attributes:
+        stuck_seen: the stuck states of the episode already acted on.
+        relearnt: the contexts whose rule was learnt again, in order.
+        trials: pushes tried for every rule learnt (new or again).
+        learn_time_s: wall time of those trials.
+    """
+
+    stuck_seen: int = 0
+    relearnt: tuple[ContextKey, ...] = ()
+    trials: int = 0
+    learn_time_s: float = 0.0
+
+    def learnt(self, rule: ContextRule) -> LearningLog:
+        """This log with ``rule``'s trials counted."""
+        return dataclasses.replace(self, trials=self.trials + rule.trials,
+                                   learn_time_s=self.learn_time_s + rule.learn_time_s)  # fmt: skip
 
 
 class SwitchingController(LeafSystem):
@@ -34,6 +66,16 @@ class SwitchingController(LeafSystem):
       state. ``find_control`` looks the context's rule up; when there is
       none, ``learn_rule`` (the ``learner``) builds one from trials, once,
       and the library grows. The all-free context uses the free-space table.
+      With ``relearning``, a rule learnt elsewhere is learnt again where
+      the part is when the run meets a stuck state in its context
+      (:class:`~drake_push.control.context.Relearning`).
+
+    With ``availability`` (``availability(actions, pose) -> (A,)``: which
+    pushes of a set the executor can make from the estimate,
+    :class:`~drake_push.control.pusher_path.PushAvailability`), the
+    table-driven controllers (learned, and the context controller's rules)
+    choose only among the pushes that can be made; the hand-coded and
+    geometric behaviours, which make one push each, are left as they are.
 
     Ports:
         input ``estimated_pose``: ``(x, y, theta)``.
@@ -42,6 +84,10 @@ class SwitchingController(LeafSystem):
         input ``executor_state``: the executor's state (abstract; local
             context mode only): rules are learnt only for contexts met when
             the executor is idle and about to ask for a push.
+        input ``episode_log``: the episode monitor's
+            :class:`~drake_push.control.monitor.EpisodeLog` (abstract; local
+            context mode only, read for its stuck states when
+            ``relearning`` is given; may be left unconnected otherwise).
         output ``push_command``: a :class:`PushCommand` (abstract), computed
             when the executor asks for it (pull-driven). In local-context
             mode it is empty (``action=None``: the executor waits one period)
@@ -50,7 +96,8 @@ class SwitchingController(LeafSystem):
             :class:`RuleLibrary` (abstract).
 
     State: none in fixed-rule mode. In local-context mode one abstract
-    :class:`RuleLibrary`, changed by a periodic unrestricted update every
+    :class:`RuleLibrary` and one :class:`LearningLog` (the stuck states
+    seen and the contexts learnt again), changed by a periodic unrestricted update every
     ``period`` seconds, offset by half a period from the executor's ticks so
     that a rule learnt for the sensed context is there when the executor
     next asks. The controllers' randomness comes from ``default_rng([seed,
@@ -69,8 +116,12 @@ class SwitchingController(LeafSystem):
         context_controller: ContextController | None = None,
         learner: Callable[[ContextKey, np.ndarray], ContextRule] | None = None,
         library: RuleLibrary | None = None,
+        relearning: Relearning | None = None,
+        availability: Callable[[ActionSet, np.ndarray], np.ndarray] | None = None,
     ):
         super().__init__()
+        self._relearning = relearning
+        self._availability = availability
         self._context_controller = context_controller
         if context_controller is not None:
             if learner is None:
@@ -104,6 +155,10 @@ class SwitchingController(LeafSystem):
             self._library_state = self.DeclareAbstractState(
                 AbstractValue.Make(self._initial_library)
             )
+            self.episode_log_input = self.DeclareAbstractInputPort(
+                "episode_log", AbstractValue.Make(EpisodeLog())
+            )
+            self._learning_state = self.DeclareAbstractState(AbstractValue.Make(LearningLog()))
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, period / 2, self._learn)
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
             self.rule_library_output = self.DeclareStateOutputPort(
@@ -140,6 +195,10 @@ class SwitchingController(LeafSystem):
         """The rule library in ``context`` (local-context mode)."""
         return context.get_abstract_state(self._library_state).get_value()
 
+    def learning_log(self, context) -> LearningLog:
+        """What has been learnt so far in ``context`` (local-context mode)."""
+        return context.get_abstract_state(self._learning_state).get_value()
+
     def choose(self, context_bits: np.ndarray) -> str:
         """The controller's name for a context (fixed-rule mode)."""
         if self._context_controller is not None:
@@ -165,12 +224,19 @@ class SwitchingController(LeafSystem):
             library = library or RuleLibrary()
             if self._context_controller.needs_rule(library, key):
                 return PushCommand(None, tuple(map(float, pose)), CONTEXT, code, str(key))
-            decision = self._context_controller.decide(library, key, pose, segment)
+            decision = self._context_controller.decide(
+                library, key, pose, segment, self._availability
+            )
             return PushCommand(decision.action, tuple(map(float, pose)), CONTEXT, code,
                                str(key), decision.predicted_trap)  # fmt: skip
         name = self.choose(context_bits)
         rng = stream_rng(self._seed, Stream.CONTROLLER, int(round(time / self._period)))
-        action = self._controllers[name].act(pose, segment, rng)
+        controller = self._controllers[name]
+        if self._availability is not None and isinstance(controller, LearnedController):
+            available = self._availability(controller.table.actions, pose)
+            action = controller.act(pose, segment, rng, available=available)
+        else:
+            action = controller.act(pose, segment, rng)
         return PushCommand(action, tuple(map(float, pose)), name, code)
 
     def _calc_command(self, context, output) -> None:
@@ -186,17 +252,33 @@ class SwitchingController(LeafSystem):
 
     def _initialize(self, context, state) -> None:
         state.get_mutable_abstract_state(self._library_state).set_value(self._initial_library)
+        state.get_mutable_abstract_state(self._learning_state).set_value(LearningLog())
 
     def _learn(self, context, state) -> None:
-        """``learn_rule`` for the sensed context if it has no rule and the
-        executor is about to ask for a push."""
+        """``learn_rule`` for the sensed context if it has no rule, or if
+        its rule is to be learnt again (a stuck state just met, the rule
+        learnt elsewhere), when the executor is about to ask for a push."""
         executor = self.executor_state_input.Eval(context)
         if context.get_time() < executor.end_time - self._period / 2:
             return  # a push is under way: contexts met mid-push are not acted in
-        estimate = self.estimated_pose_input.Eval(context)
+        estimate = np.array(self.estimated_pose_input.Eval(context), dtype=np.float64)
         key = self.context_key(estimate, self.context_input.Eval(context))
         library = self.library(context)
-        if not self._context_controller.needs_rule(library, key):
+        log = self.learning_log(context)
+        if self._context_controller.needs_rule(library, key):
+            rule = self._learner(key, estimate)
+            state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
+            state.get_mutable_abstract_state(self._learning_state).set_value(log.learnt(rule))
             return
-        rule = self._learner(key, np.array(estimate, dtype=np.float64))
-        state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
+        if self._relearning is None or not self.episode_log_input.HasValue(context):
+            return
+        stuck = len(self.episode_log_input.Eval(context).stuck)
+        if stuck == log.stuck_seen:
+            return
+        log = dataclasses.replace(log, stuck_seen=stuck)
+        old = library.find_control(key)
+        if old is not None and key not in log.relearnt and self._relearning.stale(old, estimate):
+            rule = dataclasses.replace(self._learner(key, estimate), relearnt=old.relearnt + 1)
+            state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
+            log = dataclasses.replace(log.learnt(rule), relearnt=log.relearnt + (key,))
+        state.get_mutable_abstract_state(self._learning_state).set_value(log)
