@@ -13,7 +13,7 @@
                     [--seeds N] [--budget S] [--confirm N] [--out DIR] [--rollout | --sim]
     drake-push bench SUITE... [--controllers handcoded,geometric,learned,context]
                      [--seeds N] [--workers K | --scheduler ADDRESS] [--out DIR]
-    drake-push report RESULTS.jsonl [--out DIR] [--playbacks]
+    drake-push report RESULTS.jsonl [RESULTS.jsonl ...] [--out DIR] [--playbacks]
     drake-push suite [--out DIR] [--check]
 
 With ``--controller context`` the context rules carry over between runs of
@@ -648,16 +648,22 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_report_parser(commands) -> None:
     report = commands.add_parser(
         "report",
-        help="write the evaluation report (report.md, figures, CSV) of a results file",
-        description="Write report.md, its PNG figures and the same data as CSV from a results "
-        "file of drake-push bench (drake_push.evaluation.report). A truncated last line (a sweep "
+        help="write the evaluation report (report.md, figures, CSV) of results files",
+        description="Write report.md, its PNG figures and the same data as CSV from one or more "
+        "results files of drake-push bench (drake_push.evaluation.report): several files make "
+        "one report (the free-space controllers of one sweep and the context controller of "
+        "another, say), and may not hold the same episode twice. A truncated last line (a sweep "
         "killed mid-write) is skipped with a warning; a later line for the same key replaces an "
-        "earlier one. Exit 0: written; 2: bad input (a missing or broken results file, a bad "
-        "--out).",
+        "earlier one. Exit 0: written; 2: bad input (a missing or broken results file, an "
+        "episode in two files, a bad --out).",
     )
-    report.add_argument("results", help="a results.jsonl file written by drake-push bench")
     report.add_argument(
-        "--out", metavar="DIR", help="the report's folder (default: the results file's folder)"
+        "results", nargs="+", help="results.jsonl files written by drake-push bench"
+    )
+    report.add_argument(
+        "--out",
+        metavar="DIR",
+        help="the report's folder (default: the first results file's folder)",
     )
     report.add_argument(
         "--playbacks",
@@ -672,10 +678,10 @@ def _add_report_parser(commands) -> None:
 def _report(args) -> int:
     import warnings
 
-    from drake_push.evaluation.report import ResultsError, load_results, write_report
+    from drake_push.evaluation.report import ResultsError, load_results_files, write_report
 
-    results_path = Path(args.results)
-    out = Path(args.out) if args.out else results_path.parent
+    results_paths = [Path(p) for p in args.results]
+    out = Path(args.out) if args.out else results_paths[0].parent
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
     if not out.exists() and not out.resolve().parent.is_dir():
@@ -683,17 +689,16 @@ def _report(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            results = load_results(results_path)
+            results = load_results_files(results_paths)
         except ResultsError as error:
             raise UsageError(str(error)) from None
     for warning in caught:
         print(f"drake-push report: warning: {warning.message}", file=sys.stderr)
     if not results:
-        raise UsageError(f"{results_path}: no records")
+        raise UsageError(f"{', '.join(map(str, results_paths))}: no records")
     progress = None if args.quiet else (lambda line: print(f"[report] {line}", file=sys.stderr))
-    report = write_report(
-        results, out, source=results_path, playbacks=args.playbacks, progress=progress
-    )
+    source = results_paths[0] if len(results_paths) == 1 else results_paths
+    report = write_report(results, out, source=source, playbacks=args.playbacks, progress=progress)
     if not args.quiet:
         print(f"wrote {report} ({len(results)} episodes)", file=sys.stderr)
     return EXIT_OK

@@ -24,6 +24,7 @@ from drake_push.evaluation.report import (
     controller_rows,
     gallery_choices,
     load_results,
+    load_results_files,
     rules_rows,
     wilson_interval,
     write_report,
@@ -300,3 +301,40 @@ def test_the_hardest_solved_is_the_hardest_task_of_the_suite_index(tmp_path):
         records.append(record)
     (hardest,) = gallery_choices(records)
     assert (hardest["scenario"], hardest["difficulty"]) == ("hard__rect1", 5.0)
+
+
+def test_several_results_files_make_one_report_and_may_not_repeat_an_episode(tmp_path, capsys):
+    """Two sweeps' files (say, the free-space controllers of one and the
+    context controller of a later one) report as one; the same episode in
+    both, whatever the code version, is refused naming both files."""
+    lines = SMALL.read_text().splitlines(keepends=True)
+    records = [json.loads(line) for line in lines if line.strip()]
+    context = [i for i, r in enumerate(records) if r["key"]["controller"] == "context"]
+    others = [i for i in range(len(records)) if i not in context]
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    first, second = tmp_path / "a" / "results.jsonl", tmp_path / "b" / "results.jsonl"
+    first.write_text("".join(lines[i] for i in others))
+    second.write_text("".join(lines[i] for i in context))
+    merged = load_results_files([first, second])
+    assert [r["key"] for r in merged] == [
+        r["key"] for r in load_results(first) + load_results(second)
+    ]
+    assert len(merged) == len(load_results(SMALL))
+    # Each record knows its file's folder (a context episode's libraries are there).
+    assert {r["_results_dir"] for r in merged} == {str(first.parent), str(second.parent)}
+    out = tmp_path / "report"
+    assert main(["report", str(first), str(second), "--out", str(out), "--quiet"]) == 0
+    text = (out / "report.md").read_text()
+    assert f"`{first}`" in text and f"`{second}`" in text
+    whole = tmp_path / "whole"
+    write_report(load_results(SMALL), whole, source=SMALL)
+    assert (out / "controllers.csv").read_text() == (whole / "controllers.csv").read_text()
+    # One episode in both files, run by another code version: refused.
+    again = json.loads(lines[context[0]])
+    again["key"]["code_version"] = "another"
+    first.write_text(first.read_text() + json.dumps(again) + "\n")
+    with pytest.raises(ResultsError, match=r"repeats the episode .* of .*a/results.jsonl"):
+        load_results_files([first, second])
+    assert main(["report", str(first), str(second), "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert "give each episode once" in error and len(error.splitlines()) == 1

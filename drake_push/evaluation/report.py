@@ -78,6 +78,46 @@ def _key_id(key: dict) -> str:
     return json.dumps(key, sort_keys=True)
 
 
+#: The field :func:`load_results` adds to each record: the folder of the
+#: results file it came from (where its sweep keeps ``libraries/``).
+RESULTS_DIR_FIELD = "_results_dir"
+
+
+def _episode_id(key: dict) -> str:
+    """An episode whatever code ran it: its key without the code version."""
+    return json.dumps({k: v for k, v in key.items() if k != "code_version"}, sort_keys=True)
+
+
+def load_results_files(paths: Sequence[str | os.PathLike]) -> list[dict]:
+    """The records of several results files, one report's worth: e.g. the
+    free-space controllers of one sweep and the context controller of a
+    later one, or a sweep's parts run on different machines.
+
+    Each file is read as :func:`load_results` reads it. The files must not
+    hold the same episode twice (the same scenario, controller, seed and
+    overrides, whatever the code version): which one to count is the
+    user's choice, so it is refused.
+
+    Raises:
+        ResultsError: a file cannot be read, or repeats an episode of an
+            earlier file (naming both files and the episode).
+    """
+    records: list[dict] = []
+    seen: dict[str, Path] = {}
+    for path in map(Path, paths):
+        for record in load_results(path):
+            episode = _episode_id(record["key"])
+            if episode in seen:
+                key = record["key"]
+                raise ResultsError(
+                    f"{path}: repeats the episode {key['scenario']} / {key['controller']} / "
+                    f"seed {key['seed']} of {seen[episode]}: give each episode once"
+                )
+            seen[episode] = path
+            records.append(record)
+    return records
+
+
 def load_results(path: str | os.PathLike) -> list[dict]:
     """The records of a results file, one per key.
 
@@ -122,6 +162,7 @@ def load_results(path: str | os.PathLike) -> list[dict]:
         for field in ("scenario", "controller", "seed"):
             if field not in record["key"]:
                 raise ResultsError(f"{path}:{number}: the record's key has no {field!r}")
+        record[RESULTS_DIR_FIELD] = str(path.resolve().parent)
         records[_key_id(record["key"])] = record
     return list(records.values())
 
@@ -454,13 +495,15 @@ def _playbacks(gallery, results, source, search, out: Path, progress) -> dict[st
     for each (its link, or why there is none)."""
     from drake_push.evaluation.playback import describe, replay
 
-    results_dir = Path(source).resolve().parent if source else out
+    default_dir = _sources(source)[0].resolve().parent if source else out
     lines = {}
     for g in gallery:
         scenario_file = find_scenario_file(g["record"], search)
         if scenario_file is None:
             lines[g["episode"]] = "Not replayed: its scenario file is not found."
             continue
+        # A context episode's library is in the folder of the file it came from.
+        results_dir = Path(g["record"].get(RESULTS_DIR_FIELD) or default_dir)
         played = replay(g["record"], results, results_dir, out / "playback", scenario_file,
                         progress)  # fmt: skip
         lines[g["episode"]] = describe(played, out)
@@ -468,6 +511,15 @@ def _playbacks(gallery, results, source, search, out: Path, progress) -> dict[st
 
 
 # ------------------------------------------------------------ the claims
+
+
+def _sources(source) -> list[Path]:
+    """``source`` (a path, several, or ``None``) as a list of paths."""
+    if source is None:
+        return []
+    if isinstance(source, (str, os.PathLike)):
+        return [Path(source)]
+    return [Path(p) for p in source]
 
 
 def _pooled(records: list[dict], event) -> tuple[int, int]:
@@ -878,7 +930,7 @@ def write_report(
     results: Sequence[dict],
     out_dir: str | os.PathLike,
     *,
-    source: str | os.PathLike | None = None,
+    source: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
     roots: Sequence[str | os.PathLike] = (),
     playbacks: bool = False,
     progress=None,
@@ -888,8 +940,8 @@ def write_report(
     Args:
         results: records from :func:`load_results`.
         out_dir: the folder (made if missing).
-        source: the results file, named in the report; its folder is also
-            searched for scenario files given by relative path.
+        source: the results file (or files), named in the report; their
+            folders are also searched for scenario files given by relative path.
         roots: more folders to look for the records' scenario files in.
         playbacks: also replay each gallery episode into a Meshcat playback
             (``playback/<episode>.html``, :mod:`drake_push.evaluation.playback`),
@@ -901,7 +953,7 @@ def write_report(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    search = [Path(r) for r in roots] + ([Path(source).resolve().parent] if source else [])
+    search = [Path(r) for r in roots] + [p.resolve().parent for p in _sources(source)]
     search.append(Path(__file__).resolve().parents[2])  # the project's own scenarios/
     tables = {
         "controllers": controller_rows(results),
@@ -940,7 +992,7 @@ def write_report(
     versions = sorted({str(r["key"].get("code_version", "?")) for r in results})
     md.append(
         f"{len(results)} episodes"
-        + (f" from `{source}`" if source else "")
+        + (" from " + ", ".join(f"`{p}`" for p in _sources(source)) if source else "")
         + f": {len({r['key']['scenario'] for r in results})} scenarios, "
         f"controllers {', '.join(controller_order(results)) or 'none'}, "
         f"seeds {', '.join(str(s) for s in sorted({r['key']['seed'] for r in results}))}; "
