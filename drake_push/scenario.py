@@ -188,6 +188,7 @@ RANGES: dict[str, Range] = {
     "pusher.radius": Range(5e-4, 0.05, "m", "a rod 1 mm to 10 cm across"),
     "pusher.push_speed": Range(1e-3, 1.0, "m/s", "1 mm/s to 1 m/s: quasi-static pushing"),
     "pusher.travel_speed": Range(1e-3, 5.0, "m/s", "1 mm/s to 5 m/s"),
+    "pusher.max_force": Range(0.01, 10_000.0, "N", "a finger's push to a robot arm's"),
     "actions.points_per_edge": Range(1, 20, "", "contact points on each edge (the paper's k)"),
     "actions.directions": Range(1, 31, "", "push directions per point (the paper's l)"),
     "actions.max_angle": Range(
@@ -397,11 +398,15 @@ class PhysicsSettings:
 
 @dataclass(frozen=True)
 class PusherSettings:
-    """The pusher rod: a vertical cylinder of ``radius`` moved in the plane."""
+    """The pusher rod: a vertical cylinder of ``radius`` moved in the plane,
+    pressing with at most ``max_force`` (N; ``None``: ten times the force
+    that slides the part on the table,
+    :func:`drake_push.sim.world.pusher_max_force`)."""
 
     radius: float = 0.005
     push_speed: float = 0.05
     travel_speed: float = 0.3
+    max_force: float | None = None
 
 
 @dataclass(frozen=True)
@@ -806,7 +811,9 @@ def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bo
     values = {}
     for name, raw in value.items():
         default = getattr(defaults, name)
-        if isinstance(default, bool):
+        if default is None and raw is None:  # optional, derived when not given
+            values[name] = None
+        elif isinstance(default, bool):
             if not isinstance(raw, bool):
                 r.fail(f"{key}.{name}", f"must be true or false, got {raw!r}")
             values[name] = raw

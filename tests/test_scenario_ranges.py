@@ -94,7 +94,7 @@ def test_the_defaults_are_within_their_ranges():
         for f in dataclasses.fields(cls):
             value = getattr(cls(**({"polygon": None} if cls is PushedObject else {})), f.name)
             allowed = RANGES.get(f"{prefix}.{f.name}")
-            if allowed is not None and not isinstance(value, bool):
+            if allowed is not None and value is not None and not isinstance(value, bool):
                 assert allowed.low <= value <= allowed.high, f"{prefix}.{f.name}"
 
 

@@ -43,9 +43,11 @@ from drake_push.sim.diagram import make_diagram
 from drake_push.sim.world import (
     START_CLEARANCE,
     add_world,
+    PUSHER_LIFT_EFFORT_LIMIT,
     part_pose_transform,
     planar_pose,
     prism_inertia,
+    pusher_max_force,
     tilt,
 )
 
@@ -461,6 +463,59 @@ def test_the_built_plant_has_the_projects_settings():
     assert plant.get_contact_model() == ContactModel.kHydroelastic
     assert plant.get_discrete_contact_approximation() == DiscreteContactApproximation.kLagged
     assert plant.get_contact_surface_representation() == HydroelasticContactRepresentation.kPolygon
+
+
+# --- The pusher's force ------------------------------------------------------
+
+
+def actuator_limits(scenario) -> dict[str, float]:
+    world, _ = build_world(scenario)
+    plant = world.plant
+    return {
+        plant.get_joint_actuator(i).name(): plant.get_joint_actuator(i).effort_limit()
+        for i in plant.GetJointActuatorIndices(world.pusher)
+    }
+
+
+def test_the_pusher_presses_with_ten_times_the_force_that_slides_the_part():
+    scenario = scenario_variant("l_shape_free_a")
+    assert scenario.pusher.max_force is None
+    mu, mass = scenario.physics.friction.part_table, scenario.object.mass
+    assert pusher_max_force(scenario) == pytest.approx(10 * mu * mass * GRAVITY)
+    limits = actuator_limits(scenario)
+    assert limits["pusher_x"] == limits["pusher_y"] == pytest.approx(pusher_max_force(scenario))
+    assert limits["pusher_z"] == PUSHER_LIFT_EFFORT_LIMIT
+    # Pinned against a wall, the wall's friction cannot lift the part's weight.
+    assert scenario.physics.friction.part_obstacle * pusher_max_force(scenario) < mass * GRAVITY
+
+
+def test_a_heavier_or_grippier_part_gets_a_stronger_pusher():
+    base = pusher_max_force(scenario_variant("l_shape_free_a"))
+    data = yaml.safe_load((SCENARIOS / "l_shape_free_a.yaml").read_text())
+    heavy = scenario_from_dict({**data, "object": {**data["object"], "mass": 2.0}}, "heavy.yaml")
+    grippy = scenario_variant("l_shape_free_a", physics={"friction": {"part_table": 0.6}})
+    assert pusher_max_force(heavy) == pytest.approx(base * 2.0 / 0.2)
+    assert pusher_max_force(grippy) == pytest.approx(base * 2)
+
+
+def test_a_scenarios_max_force_is_the_pushers_limit():
+    scenario = scenario_variant("l_shape_free_a", pusher={"max_force": 25.0})
+    assert pusher_max_force(scenario) == 25.0
+    assert actuator_limits(scenario)["pusher_x"] == 25.0
+    # Written out and read back, an unset max_force stays unset.
+    from drake_push.scenario import scenario_data
+
+    unset = scenario_variant("l_shape_free_a")
+    again = scenario_from_dict(yaml.safe_load(yaml.safe_dump(scenario_data(unset))), "again.yaml")
+    assert again.pusher.max_force is None
+
+
+@pytest.mark.parametrize(
+    "value, words", [(0.0, "positive"), (-3.0, "positive"), ("strong", "number"), (1e5, "outside")]
+)
+def test_a_bad_max_force_is_refused_naming_the_key(value, words):
+    with pytest.raises(ScenarioError, match=rf"pusher\.max_force.*{words}"):
+        scenario_variant("l_shape_free_a", pusher={"max_force": value})
 
 
 def test_the_scenarios_plant_fields_go_over_the_defaults():

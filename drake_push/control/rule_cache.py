@@ -70,7 +70,7 @@ from drake_push.scenario import Scenario
 #: Bump when the trial code (``drake_push/sim/trials.py``, the world it
 #: builds, the executor's push or the learner) changes what a trial measures:
 #: every cached rule is then learnt again.
-TRIAL_MODEL_VERSION = 1
+TRIAL_MODEL_VERSION = 2
 
 #: Environment variable naming the cache's root folder.
 CACHE_DIR_VARIABLE = "DRAKE_PUSH_CACHE_DIR"

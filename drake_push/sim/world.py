@@ -79,14 +79,17 @@ RIM_COLOUR = np.array([0.55, 0.5, 0.42, 1.0])
 PUSHER_COLOUR = np.array([0.2, 0.45, 0.8, 1.0])
 FOOT_COLOUR = np.array([0.1, 0.1, 0.1, 1.0])
 
-#: Pusher PD gains and effort limit (``../shared/drake-notes.md``: stable at
-#: 5-10 ms steps with the plant's implicit PD; an explicit PD system was not).
+#: Pusher PD gains (``../shared/drake-notes.md``: stable at 5-10 ms steps
+#: with the plant's implicit PD; an explicit PD system was not).
 PUSHER_GAINS = PdControllerGains(p=2000.0, d=80.0)
-#: Effort limits (N) of the x, y joints (several times the force any push
-#: needs) and of the z joint: a lowering pusher that meets something presses
-#: with at most a fraction of a part's weight.
-PUSHER_EFFORT_LIMIT = 50.0
+#: Without ``pusher.max_force``, the x, y joints' effort limit is this many
+#: times the force that slides the part on the table (``mu m g``): 5.9 N
+#: for the default 0.2 kg part at mu 0.3. See :func:`pusher_max_force`.
+PUSHER_FORCE_FACTOR = 10.0
+#: Effort limit (N) of the z joint: a lowering pusher that meets something
+#: presses with at most about a part's weight.
 PUSHER_LIFT_EFFORT_LIMIT = 2.0
+GRAVITY = 9.81
 #: Rim wall height and thickness (m); the pusher works inside or above them.
 RIM_HEIGHT = 0.02
 RIM_THICKNESS = 0.02
@@ -261,6 +264,29 @@ def _proximity(
     return props
 
 
+def pusher_max_force(scenario: Scenario) -> float:
+    """The most force (N) the pusher presses with in the plane: the x and y
+    joints' effort limit.
+
+    ``pusher.max_force`` when the scenario sets it; otherwise
+    :data:`PUSHER_FORCE_FACTOR` times the force that slides the part on the
+    table, ``mu_part_table * mass * g``. Ten times that is ample for every
+    push that moves the part: sliding it along a wall, with the push at
+    ``a`` from the wall into it, takes ``mu m g / (cos a - mu_wall sin a)``,
+    1.6 ``mu m g`` at 45 degrees and mu 0.3. It is also what keeps a part
+    flat when it is pinned: pressed against a wall with force ``F``, the
+    wall's friction pulls the part's side up with up to ``mu_wall F``, and at
+    a fixed 50 N (the limit before) that was 7.6 times the weight of the
+    default part, which rode up rims and tipped over in corners. At the
+    default limit it is 0.9 of the weight. A heavier or grippier part gets
+    a proportionally stronger pusher, so no part is too heavy to push.
+    """
+    if scenario.pusher.max_force is not None:
+        return float(scenario.pusher.max_force)
+    pushed = scenario.object
+    return PUSHER_FORCE_FACTOR * scenario.physics.friction.part_table * pushed.mass * GRAVITY
+
+
 def add_world(
     builder: DiagramBuilder,
     scenario: Scenario,
@@ -392,9 +418,10 @@ def add_world(
         PrismaticJoint("pusher_y", carriage_x.body_frame(), carriage_y.body_frame(), [0, 1, 0]),
         PrismaticJoint("pusher_z", carriage_y.body_frame(), rod.body_frame(), [0, 0, 1]),
     ]
+    max_force = pusher_max_force(scenario)
     for joint in joints:
         joint = plant.AddJoint(joint)
-        limit = PUSHER_LIFT_EFFORT_LIMIT if joint.name() == "pusher_z" else PUSHER_EFFORT_LIMIT
+        limit = PUSHER_LIFT_EFFORT_LIMIT if joint.name() == "pusher_z" else max_force
         actuator = plant.AddJointActuator(joint.name(), joint, limit)
         actuator.set_controller_gains(PUSHER_GAINS)
     # The rod's frame is its bottom centre; a cylinder's own frame is its
