@@ -33,12 +33,24 @@ Optional keys added by this project (all with defaults):
     every so many pushes: the paper's randomly varying support).
 
 ``pusher``
-    ``radius`` (m, default 0.005), ``push_speed`` and ``travel_speed`` (m/s).
+    ``radius`` (m, default 0.005), ``push_speed`` and ``travel_speed`` (m/s),
+    ``max_force`` (N, default ten times the force that slides the part on
+    the table: ``drake_push.sim.world.pusher_max_force``).
 
 ``noise``
     ``position``: sensing error radius (m, default 0.01); ``direction``: push
     direction error bound (rad, default 10 degrees); ``angle``: orientation
     sensing error bound (rad, default 0).
+
+``estimation``
+    What the planner, the controllers and the context sensor take the part's
+    pose to be: ``method`` ``raw`` (the default: each sensor reading as it
+    comes, the paper's way) or ``filter`` (a contact-aware particle filter
+    of ``particles`` particles, default 400, that fuses the readings taken
+    while the part rests with each push's predicted motion and the free
+    configuration space: ``drake_push.sim.pose_estimator``). With the
+    filter the pusher holds at the end of each push ``dwell`` seconds more
+    (default 0.1: two more readings of the resting part).
 
 ``run``
     ``max_pushes`` (default 300) and ``max_sim_time`` (s, default 900): the
@@ -189,6 +201,8 @@ RANGES: dict[str, Range] = {
     "pusher.push_speed": Range(1e-3, 1.0, "m/s", "1 mm/s to 1 m/s: quasi-static pushing"),
     "pusher.travel_speed": Range(1e-3, 5.0, "m/s", "1 mm/s to 5 m/s"),
     "pusher.max_force": Range(0.01, 10_000.0, "N", "a finger's push to a robot arm's"),
+    "estimation.particles": Range(10, 100_000, "", "a filter's particles: 10 to 100,000"),
+    "estimation.dwell": Range(0.0, 10.0, "s", "a pause of up to 10 s after each push"),
     "actions.points_per_edge": Range(1, 20, "", "contact points on each edge (the paper's k)"),
     "actions.directions": Range(1, 31, "", "push directions per point (the paper's l)"),
     "actions.max_angle": Range(
@@ -440,6 +454,23 @@ class NoiseSettings:
     angle: float = 0.0
 
 
+#: The pose estimators ``estimation.method`` may name.
+ESTIMATION_METHODS = ("raw", "filter")
+
+
+@dataclass(frozen=True)
+class EstimationSettings:
+    """How the part's pose is estimated from the sensor's readings:
+    ``method`` ``raw`` (each reading as it comes) or ``filter`` (the
+    particle filter of :mod:`drake_push.control.estimation` in the diagram,
+    with ``particles`` particles; the pusher holds ``dwell`` seconds longer
+    at the end of each push, so that it sees the part at rest)."""
+
+    method: str = "raw"
+    particles: int = 400
+    dwell: float = 0.1
+
+
 @dataclass(frozen=True)
 class RunSettings:
     """An episode's budget, and how it is simulated.
@@ -494,6 +525,7 @@ class Scenario:
     noise: NoiseSettings = field(default_factory=NoiseSettings)
     run: RunSettings = field(default_factory=RunSettings)
     context: ContextSettings = field(default_factory=ContextSettings)
+    estimation: EstimationSettings = field(default_factory=EstimationSettings)
     description: str = ""
     source: str = "<dict>"
 
@@ -523,6 +555,7 @@ _TOP_KEYS = {
     "noise": False,
     "run": False,
     "context": False,
+    "estimation": False,
 }
 
 
@@ -724,6 +757,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     noise = _dataclass_from(r, "noise", data.get("noise") or {}, NoiseSettings, nonnegative=True)
     run = _run_settings(r, data.get("run") or {})
     context = _context_settings(r, data.get("context") or {})
+    estimation = _estimation_settings(r, data.get("estimation") or {})
 
     scenario = Scenario(
         name=name,
@@ -740,6 +774,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
         noise=noise,
         run=run,
         context=context,
+        estimation=estimation,
         description=description,
         source=source,
     )
@@ -788,6 +823,19 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         if weight < 0:
             r.fail("planner.rotation_weight", f"must be >= 0, got {weight!r}")
     return PlannerSettings(levels=levels, rotation_weight=weight, replan=replan)
+
+
+def _estimation_settings(r: _Reader, e: Any) -> EstimationSettings:
+    r.mapping("estimation", e, {f: False for f in EstimationSettings.__dataclass_fields__})
+    method = e.get("method", EstimationSettings.method)
+    if method not in ESTIMATION_METHODS:
+        r.fail("estimation.method",
+               f"must be one of {', '.join(ESTIMATION_METHODS)}, got {method!r}")  # fmt: skip
+    numbers = {k: v for k, v in e.items() if k != "method"}
+    settings = _dataclass_from(r, "estimation", numbers, EstimationSettings, nonnegative=True)
+    if settings.particles < 1:
+        r.fail("estimation.particles", f"must be an integer >= 1, got {settings.particles!r}")
+    return dataclasses.replace(settings, method=method)
 
 
 def _context_settings(r: _Reader, c: Any) -> ContextSettings:
@@ -1151,6 +1199,7 @@ def scenario_data(scenario: Scenario) -> dict[str, Any]:
         "noise": settings(scenario.noise),
         "run": run,
         "context": settings(scenario.context),
+        "estimation": settings(scenario.estimation),
     }
 
 

@@ -24,6 +24,8 @@ value  stream               what it draws (words after the stream)
 7      ``TRIAL_DIRECTION``  the direction errors of a rule's trials (the
                             context, :attr:`ContextKey.stream_word`;
                             ``sim.trials``)
+8      ``ESTIMATOR``        the pose filter's draws (the update's index;
+                            ``sim.pose_estimator``)
 10     ``TIMESTEP_BENCH``   ``benchmarks/bench_timestep.py``'s direction
                             errors (word ``0``)
 =====  ===================  =================================================
@@ -51,6 +53,7 @@ class Stream(IntEnum):
     SUPPORT_CHANGE = 5
     TRIAL_SUPPORTS = 6
     TRIAL_DIRECTION = 7
+    ESTIMATOR = 8
     TIMESTEP_BENCH = 10
 
 

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_push.control.actions import Action, ActionSet, ForwardTable
-from drake_push.control.controllers import LearnedController, wanted_motion
+from drake_push.control.controllers import LearnedController, predicted_outcomes, wanted_motion
 from drake_push.files import write_atomically
 from drake_push.planning.cspace import CSpace, Grid, build_cspace, make_grid
 from drake_push.planning.types import Segment
@@ -572,12 +572,18 @@ class ContextDecision:
         gain: :func:`progress_gain`: the largest fraction of the wanted
             motion any available push is predicted to remove (1: all of it;
             0: none).
+        row: the row of the rule's table (of the free-space table, for the
+            free context or a rule with no action) that chose the push.
+        outcomes: that row's displacement samples for the push as made
+            (:func:`~drake_push.control.controllers.predicted_outcomes`).
     """
 
     action: Action
     key: ContextKey
     predicted_trap: bool
     gain: float
+    row: int = -1
+    outcomes: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -641,8 +647,9 @@ class ContextController:
             # No push can be made here: say so, and ask for the free-space
             # push (the executor will find it blocked; the run's trap
             # detection takes it from there) rather than wait for ever.
-            action = self.free.act(pose, segment, np.random.default_rng(0))
-            return ContextDecision(action, key, True, 0.0)
+            row, alpha = self.free.choice(pose, segment)
+            return ContextDecision(self.free.table.actions[row].scaled(alpha), key, True, 0.0,
+                                   row, predicted_outcomes(self.free.table, row, alpha))  # fmt: skip
         step = controller.step or float(controller.table.actions.push_length.mean())
         wanted = wanted_motion(pose, segment, step, controller.rotation_weight)
         distance, alpha = controller.scores(wanted)
@@ -652,14 +659,16 @@ class ContextController:
             if not available.any():
                 best = int(np.argmin(distance))  # the executor will find it blocked
                 return ContextDecision(
-                    table.actions[best].scaled(float(alpha[best])), key, True, 0.0
-                )
+                    table.actions[best].scaled(float(alpha[best])), key, True, 0.0, best,
+                    predicted_outcomes(table, best, float(alpha[best])),
+                )  # fmt: skip
             distance = np.where(available, distance, np.inf)
             table = subset_table(table, available)
         best = int(np.argmin(distance))
         gain = progress_gain(table, wanted, controller.rotation_weight)
         action = controller.table.actions[best].scaled(float(alpha[best]))
-        return ContextDecision(action, key, gain < TRAP_GAIN, gain)
+        outcomes = predicted_outcomes(controller.table, best, float(alpha[best]))
+        return ContextDecision(action, key, gain < TRAP_GAIN, gain, best, outcomes)
 
 
 @dataclass(frozen=True)

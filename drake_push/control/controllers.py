@@ -374,13 +374,29 @@ class LearnedController:
         pushes the executor can make from the estimate,
         :func:`~drake_push.control.pusher_path.available_pushes`), the best
         of those, or of all when none is."""
+        best, alpha = self.choice(pose_estimate, segment, available)
+        return self.table.actions[best].scaled(alpha)
+
+    def choice(self, pose_estimate: np.ndarray, segment: Segment,
+               available: np.ndarray | None = None) -> tuple[int, float]:  # fmt: skip
+        """``(row, scale)`` of the push :meth:`act` makes: the table row
+        chosen and the scale ``alpha`` of its push."""
         step = self.step if self.step is not None else float(self.table.actions.push_length.mean())
         wanted = wanted_motion(pose_estimate, segment, step, self.rotation_weight)
         distance, alpha = self.scores(wanted)
         if available is not None and np.any(available):
             distance = np.where(available, distance, np.inf)
         best = int(np.argmin(distance))
-        return self.table.actions[best].scaled(float(alpha[best]))
+        return best, float(alpha[best])
+
+
+def predicted_outcomes(table: ForwardTable, row: int, scale: float) -> tuple:
+    """Row ``row``'s displacement samples for its push scaled by ``scale``
+    (to first order a quasi-static push ``scale`` times as long moves the
+    part ``scale`` times as far, as :class:`LearnedController` assumes), as
+    a tuple of ``(dx, dy, dtheta)``: :attr:`PushCommand.outcomes
+    <drake_push.control.records.PushCommand.outcomes>`."""
+    return tuple(tuple(float(v) for v in sample) for sample in scale * table.samples[row])
 
 
 __all__ = [
@@ -392,6 +408,7 @@ __all__ = [
     "GeometricController",
     "HandCodedController",
     "LearnedController",
+    "predicted_outcomes",
     "segment_progress",
     "wanted_motion",
 ]

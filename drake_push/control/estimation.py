@@ -269,6 +269,11 @@ class PoseBelief:
         outside_likelihood``: 1 inside the set, ``eps`` outside, a steep step
         at its edge. Then ``w_i <- w_i L_i / sum_j w_j L_j``.
 
+        With ``angle_noise = 0`` the reading's angle is exact: every
+        particle takes it, and only the position is weighed (a set of width
+        ``angle_floor`` would discard nearly every particle a push has
+        turned, and the belief would keep collapsing onto a few).
+
         When the reading is inconsistent with the whole belief (its marginal
         likelihood ``sum_j w_j L_j`` is at most ``10 eps``: every particle
         lies clearly outside its set), the belief is re-seeded from the
@@ -277,15 +282,19 @@ class PoseBelief:
         """
         settings = self.settings
         reading = _pose(reading)
-        distance = np.hypot(self.particles[:, 0] - reading[0], self.particles[:, 1] - reading[1])
-        angle_error = np.abs(angle_difference(self.particles[:, 2], reading[2]))
-        position_likelihood = _soft_indicator(distance, settings.position_noise, settings)
-        angle_likelihood = _soft_indicator(angle_error, settings.angle_bound, settings)
-        likelihood = position_likelihood * angle_likelihood
+        particles = self.particles
+        distance = np.hypot(particles[:, 0] - reading[0], particles[:, 1] - reading[1])
+        likelihood = _soft_indicator(distance, settings.position_noise, settings)
+        if settings.angle_noise == 0.0:
+            particles = np.array(particles)
+            particles[:, 2] = reading[2]
+        else:
+            angle_error = np.abs(angle_difference(particles[:, 2], reading[2]))
+            likelihood = likelihood * _soft_indicator(angle_error, settings.angle_bound, settings)
         evidence = float(self.weights @ likelihood)
         if evidence <= 10.0 * settings.outside_likelihood:
             return PoseBelief.initial(reading, settings, rng)
-        belief = PoseBelief(self.particles, self.weights * likelihood, settings)
+        belief = PoseBelief(particles, self.weights * likelihood, settings)
         return belief.resampled(rng)
 
     def constrained(self, checker: CollisionChecker, rng: np.random.Generator) -> PoseBelief:

@@ -306,6 +306,9 @@ class EpisodeLog:
     Attributes:
         trajectory: ``[t, x, y, theta]`` rows of the true pose, angles
             unwrapped (continuous from the start's angle).
+        estimate_trajectory: ``[t, x, y, theta]`` rows, at the same times,
+            of the pose the planner and the controllers were given (the
+            estimate, or the raw reading), angles as the estimate has them.
         next_sample: when the next row is due (s).
         max_tilt: the largest tilt of the part off the table seen (rad).
         pushes: pushes completed, as last seen.
@@ -328,6 +331,7 @@ class EpisodeLog:
     """
 
     trajectory: Rows = field(default_factory=Rows)
+    estimate_trajectory: Rows = field(default_factory=Rows)
     next_sample: float = 0.0
     max_tilt: float = 0.0
     pushes: int = 0
@@ -367,14 +371,16 @@ class EpisodeLog:
         return time >= self.next_sample - 1e-9
 
     def sampled(self, time: float, pose: np.ndarray, tilt: float,
-                settings: EpisodeSettings, height: float | None = None) -> EpisodeLog:  # fmt: skip
+                settings: EpisodeSettings, height: float | None = None,
+                estimate: np.ndarray | None = None) -> EpisodeLog:  # fmt: skip
         """With a trajectory row at ``time`` (the angle unwrapped); the
         episode ends ``left_table`` when the part is off the table (its
         frame's origin further than ``part_radius`` outside the bounds, or
         ``height``, its frame's height above the table top, below
         ``-fallen_depth``), or ``tipped`` when its ``tilt`` exceeds
         ``tipped_tilt``: no push can bring it back, and a run that carried
-        on would only spend its budget (see :func:`physical_problem`)."""
+        on would only spend its budget (see :func:`physical_problem`).
+        ``estimate``, when given, is recorded in :attr:`estimate_trajectory`."""
         period = settings.trajectory_period
         previous = self.trajectory[-1][3] if len(self.trajectory) else float(settings.start[2])
         theta = align_angle(pose, previous)[2]
@@ -384,6 +390,9 @@ class EpisodeLog:
             next_sample=(math.floor(time / period + 1e-6) + 1) * period,
             max_tilt=max(self.max_tilt, float(tilt)),
         )
+        if estimate is not None:
+            row = [time, *map(float, estimate)]
+            new = dataclasses.replace(new, estimate_trajectory=self.estimate_trajectory.append(row))
         problem = physical_problem(pose, tilt, settings, height)
         if problem is not None:
             return dataclasses.replace(new, reason=problem)

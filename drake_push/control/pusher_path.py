@@ -54,6 +54,10 @@ RETRACT = 0.008
 DWELL = 0.04
 #: How long a blocked push waits in place (s).
 BLOCKED_WAIT = 0.1
+#: After a push's end the part is at rest this soon (s): the PD's lag
+#: closes within it. :attr:`PushRecord.pressing
+#: <drake_push.control.records.PushRecord.pressing>` ends here.
+SETTLE = 0.02
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,10 @@ class PusherPathSettings:
             :mod:`drake_push.sim.transit`, the lifted way costs almost no
             simulated time, while a low way round the part passes within the
             sensing margin of it and must be simulated).
+        end_dwell: how long the pusher holds at the end of a push, touching
+            the resting part, before it retracts (s): ``DWELL``, or longer
+            so that a pose filter sees readings of the part at rest (within
+            the sensing margin, the transit shortcut never skips it).
     """
 
     part: Polygon
@@ -94,13 +102,15 @@ class PusherPathSettings:
     clearance: float = 0.003
     sensing_margin: float = 0.012
     low_transit: bool = True
+    end_dwell: float = DWELL
 
     def __post_init__(self):
         set_field = object.__setattr__  # normalised once, in the constructor
         set_field(self, "obstacles", tuple(self.obstacles))
         set_field(self, "bounds", tuple(float(b) for b in self.bounds))
         for name in ("pusher_radius", "push_height", "lift_height", "push_speed",
-                     "travel_speed", "direction_noise", "clearance", "sensing_margin"):  # fmt: skip
+                     "travel_speed", "direction_noise", "clearance", "sensing_margin",
+                     "end_dwell"):  # fmt: skip
             set_field(self, name, float(getattr(self, name)))
         set_field(self, "low_transit", bool(self.low_transit))
         if len(self.bounds) != 4:
@@ -168,6 +178,7 @@ def plan_pusher_path(
         context=command.context,
         rule=command.rule,
         predicted_trap=command.predicted_trap,
+        outcomes=command.outcomes,
         pose_estimate=tuple(map(float, estimate)),
         direction_error=float(error),
         contact_point=(float(p_WContact[0]), float(p_WContact[1])),
@@ -176,7 +187,7 @@ def plan_pusher_path(
     low, high = settings.push_height, settings.lift_height
     if not (clear and reachable(settings, p_WApproach) and reachable(settings, p_WEnd)):
         wait = (time + BLOCKED_WAIT, *here)
-        return ((time, *here), wait), PushRecord(**record, blocked=True)
+        return ((time, *here), wait), PushRecord(**record, blocked=True, pressing=(time, time))
     corners = [here]
     lifted = (
         not settings.low_transit
@@ -196,6 +207,7 @@ def plan_pusher_path(
         waypoints.append((t, *map(float, b)))
     t += DWELL
     waypoints.append((t, *map(float, corners[-1])))
+    pressing_from = t
     # Close in at travel speed while the disc clears the whole estimated
     # part by the sensing margin; from there on contact may come (on the
     # target edge or another: a notch's side), so: push speed.
@@ -204,13 +216,16 @@ def plan_pusher_path(
         p_WSlow = estimate[:2] + R_WP @ (p_PTouch - (back - fast) * u_P)
         t += max(fast / settings.travel_speed, 0.02)
         waypoints.append((t, float(p_WSlow[0]), float(p_WSlow[1]), low))
+        pressing_from = t
     t += (back - fast + length) / settings.push_speed
     waypoints.append((t, float(p_WEnd[0]), float(p_WEnd[1]), low))
-    t += DWELL
+    pressing_to = t + min(SETTLE, settings.end_dwell)
+    t += settings.end_dwell
     waypoints.append((t, float(p_WEnd[0]), float(p_WEnd[1]), low))
     t += max(settings.retract_distance / settings.travel_speed, 0.02)
     waypoints.append((t, float(p_WRetract[0]), float(p_WRetract[1]), low))
-    return tuple(waypoints), PushRecord(**record, lifted=lifted)
+    pressing = (pressing_from, pressing_to)
+    return tuple(waypoints), PushRecord(**record, lifted=lifted, pressing=pressing)
 
 
 def push_approach(

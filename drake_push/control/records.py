@@ -38,6 +38,12 @@ class PushCommand:
             free-space controllers).
         predicted_trap: the context controller predicts that no available
             push makes progress here.
+        outcomes: what the table that chose the push predicts it will do:
+            ``(dx, dy, dtheta)`` samples of the part's displacement in its
+            frame at the push's start, for the push as commanded (its row's
+            samples times the controller's scale of the push); empty for a
+            behaviour without a table (hand-coded, geometric). The pose
+            estimator's motion model.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -50,6 +56,7 @@ class PushCommand:
     context: int = 0
     rule: str = ""
     predicted_trap: bool = False
+    outcomes: tuple[tuple[float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,14 @@ class PushRecord:
             see :mod:`drake_push.sim.transit`).
         skipped_path: the pusher's ``(x, y, z)`` corners along that skipped
             stretch (world frame), so a playback can draw it.
+        outcomes: the command's predicted displacements
+            (:attr:`PushCommand.outcomes`).
+        pressing: ``(start, end)`` simulated times between which the pusher
+            may move the part: from the slow close-in (push speed) to just
+            after the push's end (the pusher then holds still, then
+            retracts); ``(time, time)`` for a blocked push. Before and after
+            it the part rests (a quasi-static part stops with the pusher).
+            Moved earlier with the path by a skip.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -98,6 +113,8 @@ class PushRecord:
     predicted_trap: bool = False
     skipped_s: float = 0.0
     skipped_path: tuple[tuple[float, float, float], ...] = ()
+    outcomes: tuple[tuple[float, float, float], ...] = ()
+    pressing: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)

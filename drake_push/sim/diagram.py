@@ -28,8 +28,9 @@ from drake_push.control.context import context_cspace as build_context_cspace
 from drake_push.control.controllers import Controller
 from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, make_controller
 from drake_push.control.monitor import EpisodeSettings
-from drake_push.control.pusher_path import PushAvailability, PusherPathSettings
+from drake_push.control.pusher_path import DWELL, PushAvailability, PusherPathSettings
 from drake_push.mechanics import supports
+from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import CSpace, describe_grid, make_grid
 from drake_push.planning.memory import check_memory, cspace_bytes
 from drake_push.planning.planner import Planner, PlanResult
@@ -37,6 +38,7 @@ from drake_push.scenario import Scenario
 from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
 from drake_push.sim.episode_monitor import EpisodeMonitor
 from drake_push.sim.planner_system import PlannerSystem
+from drake_push.sim.pose_estimator import PoseEstimator, filter_settings
 from drake_push.sim.push_executor import PushExecutor
 from drake_push.sim.switching_controller import SwitchingController
 from drake_push.sim.trials import TrialLearner, TrialWorld
@@ -136,7 +138,8 @@ class PushingDiagram:
         diagram: the ``Diagram``; subsystems ``plant``, ``scene_graph``,
             ``planner``, ``context_sensor``, ``switching_controller``,
             ``push_executor``, ``episode_monitor`` (and
-            ``meshcat_visualizer`` with Meshcat).
+            ``meshcat_visualizer`` with Meshcat, ``pose_estimator`` with
+            ``estimation.method: filter``).
         world: the plant's handles.
         plan: the first plan (from the scenario's start).
         planner: the :class:`Planner` the planner system re-plans with.
@@ -169,6 +172,13 @@ class PushingDiagram:
     @property
     def context_sensor(self) -> ContextSensor:
         return self.subsystem("context_sensor")
+
+    @property
+    def pose_estimator(self) -> PoseEstimator | None:
+        """The pose filter, or ``None`` (``estimation.method: raw``)."""
+        if self.diagram.HasSubsystemNamed("pose_estimator"):
+            return self.subsystem("pose_estimator")
+        return None
 
     @property
     def switching_controller(self) -> SwitchingController:
@@ -294,6 +304,7 @@ def make_diagram(
     )
     start = scenario.start
     lift = lift_height(scenario, world.part_z)
+    filtering = scenario.estimation.method == "filter"
     executor = builder.AddNamedSystem(
         "push_executor",
         PushExecutor(
@@ -311,6 +322,7 @@ def make_diagram(
                 # Skipped, a lifted move costs no simulated time; a low one
                 # passes within the sensing margin of the part and is simulated.
                 low_transit=not scenario.run.skip_transit,
+                end_dwell=DWELL + (scenario.estimation.dwell if filtering else 0.0),
             ),
             seed=seed,
             initial_position=np.array([start[0], start[1], lift]),
@@ -368,9 +380,28 @@ def make_diagram(
     if local_context:
         builder.Connect(executor.executor_state_output, switching.executor_state_input)
     builder.Connect(plant.get_body_poses_output_port(), sensor.body_poses_input)
-    builder.Connect(sensor.estimated_pose_output, planner_system.estimated_pose_input)
-    builder.Connect(sensor.estimated_pose_output, switching.estimated_pose_input)
-    builder.Connect(sensor.context_output, switching.context_input)
+    pose, context_bits = sensor.estimated_pose_output, sensor.context_output
+    if filtering:
+        estimator = builder.AddNamedSystem(
+            "pose_estimator",
+            PoseEstimator(
+                CollisionChecker.from_scenario(scenario),
+                filter_settings(scenario),
+                seed,
+                context_cspace.free,
+                context_cspace.grid,
+                period=SENSOR_PERIOD,
+                offset=SENSOR_PERIOD / 2,
+                neighbours=NEIGHBOURHOODS[settings.neighbourhood],
+            ),
+        )
+        builder.Connect(sensor.estimated_pose_output, estimator.reading_input)
+        builder.Connect(executor.executor_state_output, estimator.executor_state_input)
+        pose, context_bits = estimator.estimated_pose_output, estimator.context_output
+    builder.Connect(pose, planner_system.estimated_pose_input)
+    builder.Connect(pose, switching.estimated_pose_input)
+    builder.Connect(pose, monitor.estimated_pose_input)
+    builder.Connect(context_bits, switching.context_input)
     builder.Connect(planner_system.segment_output, switching.segment_input)
     builder.Connect(switching.push_command_output, executor.push_command_input)
     builder.Connect(

@@ -95,6 +95,14 @@ class EpisodeResult:
     #: (``left_table``, ``tipped``) or the simulation failed (with Drake's
     #: message); ``""`` otherwise.
     stop_message: str = ""
+    #: How the controllers' pose was estimated (``estimation.method``:
+    #: ``raw`` or ``filter``), and that pose beside the true one: rows
+    #: ``[t, x, y, theta]`` at the trajectory's times (the last at the end).
+    estimation: str = "raw"
+    estimate_trajectory: list[list[float]] = field(default_factory=list)
+    #: Position error (m) of that pose against the true one: at the end, and
+    #: the median and mean over the trajectory's rows.
+    estimate_error: dict[str, float] = field(default_factory=dict)
     #: The rule library at the end (not in the JSON; ``--rules`` saves it).
     rule_library: RuleLibrary | None = field(default=None, repr=False)
     #: The episode monitor's log at the end: per push, the cell, the
@@ -137,6 +145,7 @@ class EpisodeResult:
             trajectory.pop()
         trajectory.append([t_end, float(pose[0]), float(pose[1]),
                            float(align_angle(pose, previous)[2])])  # fmt: skip
+        estimates = _estimate_trajectory(handles, context, log, t_end)
         made = state.log[: state.pushes]  # the pushes made (not one commanded as it ended)
         contexts: dict[str, int] = {}
         for record in made:
@@ -177,7 +186,43 @@ class EpisodeResult:
             skips=len(skips),
             sim_time_per_push_s=float(t_end / state.pushes) if state.pushes else 0.0,
             stop_message=_stop_message(reason, failure, log),
+            estimation=scenario.estimation.method,
+            estimate_trajectory=estimates,
+            estimate_error=_estimate_error(trajectory, estimates),
         )
+
+
+def _estimate_trajectory(handles: PushingDiagram, context, log: EpisodeLog,
+                         t_end: float) -> list[list[float]]:  # fmt: skip
+    """The monitor's estimate rows, the last replaced by the estimate at
+    ``t_end`` (as the trajectory's last row is the final pose)."""
+    estimator = handles.pose_estimator
+    source = estimator if estimator is not None else handles.context_sensor
+    port = source.estimated_pose_output
+    estimate = port.Eval(source.GetMyContextFromRoot(context))
+    rows = list(log.estimate_trajectory)
+    if rows and rows[-1][0] >= t_end - 1e-12:
+        rows.pop()
+    rows.append([t_end, *map(float, estimate)])
+    return rows
+
+
+def _estimate_error(trajectory: Sequence, estimates: Sequence) -> dict[str, float]:
+    """Position error of the estimate rows against the true rows at the
+    same times (rows whose times differ are left out)."""
+    true = {round(row[0], 9): row for row in trajectory}
+    errors = [
+        math.hypot(row[1] - true[t][1], row[2] - true[t][2])
+        for row in estimates
+        if (t := round(row[0], 9)) in true
+    ]
+    if not errors:
+        return {}
+    return {
+        "final": float(errors[-1]),
+        "median": float(np.median(errors)),
+        "mean": float(np.mean(errors)),
+    }
 
 
 #: The stop reasons of a run gone physically wrong, in words.

@@ -31,6 +31,9 @@ class EpisodeMonitor(LeafSystem):
         input ``body_poses``: the plant's body poses (the part's true pose).
         input ``executor_state``: the push executor's
             :class:`~drake_push.control.records.ExecutorState`.
+        input ``estimated_pose``: the pose the controllers are given (the
+            estimate, or the raw reading), recorded beside the true pose;
+            optional.
         output ``episode_log``: the :class:`EpisodeLog`, with what the
             current inputs add (so a simulator monitor reading it at the end
             of a step sees the push just completed, as the next step's
@@ -58,6 +61,7 @@ class EpisodeMonitor(LeafSystem):
         self.executor_state_input = self.DeclareAbstractInputPort(
             "executor_state", AbstractValue.Make(ExecutorState(((0.0, 0.0, 0.0, 0.0),)))
         )
+        self.estimated_pose_input = self.DeclareVectorInputPort("estimated_pose", 3)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EpisodeLog()))
         self.DeclarePerStepUnrestrictedUpdateEvent(self._update)
         self.episode_log_output = self.DeclareAbstractOutputPort(
@@ -95,7 +99,12 @@ class EpisodeMonitor(LeafSystem):
         pose = planar_pose(X_WP)
         if sample:
             height = float(X_WP.translation()[2])  # the table top is z = 0
-            log = log.sampled(time, pose, tilt(X_WP), settings, height)
+            estimate = (
+                self.estimated_pose_input.Eval(context)
+                if self.estimated_pose_input.HasValue(context)
+                else None
+            )
+            log = log.sampled(time, pose, tilt(X_WP), settings, height, estimate)
             if log.reason:  # the part left the table or tipped: nothing more to judge
                 output.set_value(log)
                 return

@@ -100,10 +100,13 @@ class PushExecutor(LeafSystem):
         corners.append(desired[:3])
         later = tuple((w[0] - shift, *w[1:]) for w in state.waypoints if w[0] > until)
         waypoints = ((now, *map(float, desired[:3])),) + later
+        last = state.log[-1]
         record = dataclasses.replace(
-            state.log[-1],
-            skipped_s=state.log[-1].skipped_s + shift,
+            last,
+            skipped_s=last.skipped_s + shift,
             skipped_path=tuple(tuple(map(float, c)) for c in corners),
+            # A skip ends before the pusher can touch the part.
+            pressing=(max(now, last.pressing[0] - shift), max(now, last.pressing[1] - shift)),
         )
         new = dataclasses.replace(state, waypoints=waypoints, log=state.log[:-1] + (record,))
         context.get_mutable_abstract_state(self._state).set_value(new)

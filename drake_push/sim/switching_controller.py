@@ -21,7 +21,7 @@ from drake_push.control.context import (
     Relearning,
     RuleLibrary,
 )
-from drake_push.control.controllers import Controller, LearnedController
+from drake_push.control.controllers import Controller, LearnedController, predicted_outcomes
 from drake_push.control.factory import CONTEXT_CONTROLLER as CONTEXT
 from drake_push.control.monitor import EpisodeLog
 from drake_push.control.records import ExecutorState, PushCommand
@@ -228,15 +228,19 @@ class SwitchingController(LeafSystem):
                 library, key, pose, segment, self._availability
             )
             return PushCommand(decision.action, tuple(map(float, pose)), CONTEXT, code,
-                               str(key), decision.predicted_trap)  # fmt: skip
+                               str(key), decision.predicted_trap, decision.outcomes)  # fmt: skip
         name = self.choose(context_bits)
         rng = stream_rng(self._seed, Stream.CONTROLLER, int(round(time / self._period)))
         controller = self._controllers[name]
-        if self._availability is not None and isinstance(controller, LearnedController):
-            available = self._availability(controller.table.actions, pose)
-            action = controller.act(pose, segment, rng, available=available)
-        else:
-            action = controller.act(pose, segment, rng)
+        if isinstance(controller, LearnedController):
+            available = None
+            if self._availability is not None:
+                available = self._availability(controller.table.actions, pose)
+            row, alpha = controller.choice(pose, segment, available)
+            action = controller.table.actions[row].scaled(alpha)
+            outcomes = predicted_outcomes(controller.table, row, alpha)
+            return PushCommand(action, tuple(map(float, pose)), name, code, outcomes=outcomes)
+        action = controller.act(pose, segment, rng)
         return PushCommand(action, tuple(map(float, pose)), name, code)
 
     def _calc_command(self, context, output) -> None:
