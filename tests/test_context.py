@@ -18,9 +18,11 @@ from drake_push.control.context import (
     RuleLibrary,
     context_code,
     describe_context,
+    learning_curve,
     local_context,
     orientation_sector,
     part_signature,
+    prediction_error,
     subset_table,
 )
 from drake_push.control.factory import learned_table, make_controller
@@ -171,6 +173,181 @@ def test_a_file_that_is_not_a_library_is_refused_by_name(tmp_path):
     text.write_text("hello")
     with pytest.raises(ValueError, match="notes.npz: not a rule library"):
         RuleLibrary.load(text)
+
+
+# --- Rules refined by the pushes they choose (issue 14) ----------------------------
+
+#: Three pushes, two trial samples each: +x, +y, and a turn.
+HAND_SAMPLES = np.array([
+    [[0.010, 0.000, 0.00], [0.012, 0.002, 0.02]],
+    [[0.000, 0.008, 0.00], [0.000, 0.010, 0.00]],
+    [[0.002, 0.000, 0.20], [0.000, 0.000, 0.10]],
+])  # fmt: skip
+WEIGHT = 0.05  # m/rad
+
+
+def hand_rule(code: int = 9) -> ContextRule:
+    actions = ActionSet(np.zeros((3, 2)), np.array([[0.02, 0.0], [0.0, 0.02], [0.02, 0.0]]),
+                        np.zeros(3, int), np.zeros(3))  # fmt: skip
+    table = ForwardTable(actions, HAND_SAMPLES.copy(), 0.3, 0.005)
+    return ContextRule(ContextKey(SIGNATURE, "orthogonal", code), table, (0.1, 0.2, 0.0), "t", 6)
+
+
+def test_a_rule_starts_unrefined_and_its_counts_are_one_integer_per_action():
+    rule = hand_rule()
+    assert rule.refinements == (0, 0, 0) and rule.refined_pushes == 0
+    given = ContextRule(rule.key, rule.table, refinements=np.array([1, 0, 4]))
+    assert given.refinements == (1, 0, 4) and type(given.refinements[0]) is int
+    assert given.refined_pushes == 5 and hash(given.refinements) == hash((1, 0, 4))
+    for bad, message in [((1, 2), r"shape \(2,\), expected \(3,\)"), ((0, -1, 0), r"\[0, -1, 0\], expected integers >= 0"),
+                         ((0.5, 0, 0), r"\[0.5, 0.0, 0.0\], expected integers >= 0"), (((1, 2, 3),), r"shape \(1, 3\)")]:  # fmt: skip
+        with pytest.raises(ValueError, match="rule of context 9: refinements: " + message):
+            ContextRule(rule.key, rule.table, refinements=bad)
+
+
+def test_a_push_moves_its_row_towards_what_it_did_and_nothing_else():
+    rule = hand_rule()
+    observed = np.array([0.002, 0.004, 0.03])  # the +y push went less far, and turned
+    refined = rule.refined(1, observed)
+    # The row's mean moves a third of the way (2 trials + this push).
+    old_mean = HAND_SAMPLES[1].mean(axis=0)
+    np.testing.assert_allclose(refined.table.mean[1], old_mean + (observed - old_mean) / 3)
+    np.testing.assert_allclose(refined.table.mean[1], [0.002 / 3, 0.009 - 0.005 / 3, 0.01])
+    np.testing.assert_allclose(refined.table.spread[1], rule.table.spread[1], atol=1e-15)
+    # Other rows, the action set and the rule's other fields are untouched.
+    np.testing.assert_array_equal(refined.table.samples[[0, 2]], HAND_SAMPLES[[0, 2]])
+    assert refined.table.actions is rule.table.actions
+    assert refined.refinements == (0, 1, 0) and refined.refined_pushes == 1
+    assert (refined.key, refined.pose, refined.scenario, refined.trials, refined.relearnt) == (
+        rule.key, rule.pose, rule.scenario, rule.trials, rule.relearnt)  # fmt: skip
+    # The rule it came from is as it was: a new rule, not a changed one.
+    np.testing.assert_array_equal(rule.table.samples, HAND_SAMPLES)
+    assert rule.refinements == (0, 0, 0) and refined.table.samples is not rule.table.samples
+    # And the prediction is nearer what the push did.
+    before = prediction_error(rule, 1, observed, rotation_weight=WEIGHT)
+    after = prediction_error(refined, 1, observed, rotation_weight=WEIGHT)
+    assert after == pytest.approx(before * 2 / 3) and after < before
+
+
+def test_the_prediction_error_is_translation_plus_weighted_rotation():
+    rule = hand_rule()  # row 0's mean: (0.011, 0.001, 0.01)
+    error = prediction_error(rule, 0, [0.014, 0.005, 0.11], rotation_weight=WEIGHT)
+    assert error == pytest.approx(0.005 + WEIGHT * 0.1)  # hypot(3, 4) mm + 50 mm/rad x 0.1 rad
+    assert prediction_error(rule.table, 0, [0.014, 0.005, 0.11], rotation_weight=0.0) == (
+        pytest.approx(0.005))  # fmt: skip
+    # A half-length push is predicted to move the part half as far.
+    assert prediction_error(rule, 0, [0.0055, 0.0005, 0.005], 0.5, rotation_weight=WEIGHT) == (
+        pytest.approx(0.0, abs=1e-15))  # fmt: skip
+    with pytest.raises(ValueError, match="rotation_weight: -1.0 .float., expected a finite"):
+        prediction_error(rule, 0, [0.0, 0.0, 0.0], rotation_weight=-1.0)
+
+
+def test_the_same_push_again_and_again_drives_the_error_down_to_nothing():
+    """A running mean: after n pushes of y the row's mean is
+    ``(2 m_0 + n y) / (2 + n)``, so its error is ``2 e_0 / (2 + n)``."""
+    rule = hand_rule()
+    y = np.array([0.004, -0.002, -0.05])
+    errors, refined = learning_curve(rule, [(2, y, 1.0)] * 200, rotation_weight=WEIGHT)
+    first = prediction_error(rule, 2, y, rotation_weight=WEIGHT)
+    assert first == pytest.approx(np.hypot(0.003, 0.002) + WEIGHT * 0.2)
+    np.testing.assert_allclose(errors, 2 * first / (2 + np.arange(200)), rtol=1e-9)
+    assert (np.diff(errors) < 0).all() and errors[-1] < 0.01 * errors[0]
+    assert refined.refinements == (0, 0, 200)
+    np.testing.assert_allclose(refined.table.mean[2], (2 * HAND_SAMPLES[2].mean(0) + 200 * y) / 202)
+
+
+def test_scattered_pushes_bring_the_row_to_their_mean():
+    rule = hand_rule()
+    rng = np.random.default_rng(3)
+    observed = np.array([0.005, 0.0, 0.0]) + rng.normal(scale=[0.002, 0.001, 0.02], size=(2000, 3))
+    errors, refined = learning_curve(rule, [(0, o, 1.0) for o in observed], rotation_weight=WEIGHT)
+    prior = 2 * HAND_SAMPLES[0].mean(axis=0)
+    for n in (1, 10, 2000):  # trials and pushes, each weighing one
+        partial = rule
+        for o in observed[:n]:
+            partial = partial.refined(0, o)
+        np.testing.assert_allclose(partial.table.mean[0], (prior + observed[:n].sum(0)) / (2 + n))
+    np.testing.assert_allclose(refined.table.mean[0], observed.mean(0), atol=1e-4)
+    assert abs(refined.table.mean[0, 0] - 0.005) < 2e-4  # the trials said 0.011; pushes, 0.005
+    assert len(errors) == 2000 and errors[:10].mean() > errors[-500:].mean()
+
+
+def test_a_shortened_push_refines_the_row_as_a_full_length_one():
+    """The controller may push ``alpha`` of a row's length: the motion seen
+    counts as ``1 / alpha`` of a full push's."""
+    rule = hand_rule()
+    full = rule.refined(0, [0.008, 0.001, 0.02])
+    half = rule.refined(0, [0.004, 0.0005, 0.01], scale=0.5)
+    np.testing.assert_allclose(half.table.samples, full.table.samples, rtol=1e-12)
+    np.testing.assert_allclose(half.table.mean[0], HAND_SAMPLES[0].mean(0) + (
+        np.array([0.008, 0.001, 0.02]) - HAND_SAMPLES[0].mean(0)) / 3)  # fmt: skip
+    unscaled = rule.refined(0, [0.004, 0.0005, 0.01])
+    assert not np.allclose(unscaled.table.mean[0], half.table.mean[0])
+
+
+@pytest.mark.parametrize(
+    "action, observed, scale, message",
+    [
+        (3, [0.0, 0.0, 0.0], 1.0, r"action: 3 \(int\), expected an integer in \[0, 2\]"),
+        (-1, [0.0, 0.0, 0.0], 1.0, r"action: -1 \(int\)"),
+        (1.0, [0.0, 0.0, 0.0], 1.0, r"action: 1.0 \(float\)"),
+        (True, [0.0, 0.0, 0.0], 1.0, r"action: True \(bool\)"),
+        (0, [0.0, 0.0], 1.0, r"observed: \[0.0, 0.0\] \(shape \(2,\)\), expected \(dx, dy, dtheta\)"),
+        (0, [[0.0, 0.0, 0.0]], 1.0, r"observed: .* \(shape \(1, 3\)\)"),
+        (0, [0.0, np.nan, 0.0], 1.0, r"observed: \[0.0, nan, 0.0\].*3 finite numbers"),
+        (0, [0.0, 0.0, np.inf], 1.0, r"observed: \[0.0, 0.0, inf\]"),
+        (0, "far", 1.0, r"observed: 'far' \(str\)"),
+        (0, [0.0, 0.0, 0.0], 0.0, r"scale: 0.0 \(float\), expected a finite number > 0"),
+        (0, [0.0, 0.0, 0.0], -0.5, r"scale: -0.5 \(float\)"),
+        (0, [0.0, 0.0, 0.0], np.nan, r"scale: nan \(float\)"),
+        (0, [0.0, 0.0, 0.0], np.inf, r"scale: inf \(float\)"),
+        (0, [0.0, 0.0, 0.0], "1", r"scale: '1' \(str\)"),
+        (0, [1e308, 0.0, 0.0], 1e-3, r"observed / scale = \[inf, 0.0, 0.0\] is not finite"),
+    ],
+)  # fmt: skip
+def test_a_push_that_cannot_refine_a_rule_is_refused_naming_why(action, observed, scale, message):
+    rule = hand_rule()
+    with pytest.raises(ValueError, match="refining the rule of context 9: " + message):
+        rule.refined(action, observed, scale)
+    with pytest.raises(ValueError, match="prediction error: " + message):
+        prediction_error(rule, action, observed, scale, rotation_weight=WEIGHT)
+    np.testing.assert_array_equal(rule.table.samples, HAND_SAMPLES)
+    # An index from numpy (as np.argmin gives) is a row like any other.
+    assert rule.refined(np.int64(2), np.zeros(3)).refinements == (0, 0, 1)
+
+
+def test_a_library_refines_one_rule_in_its_place():
+    rules = (hand_rule(5), hand_rule(9), hand_rule(12))
+    library = RuleLibrary(rules)
+    key = rules[1].key
+    refined = library.refined(key, 0, [0.02, 0.0, 0.0], scale=0.5)
+    assert [r.key.code for r in refined.rules] == [5, 9, 12]  # the order kept
+    assert refined.rules[0] is rules[0] and refined.rules[2] is rules[2]
+    assert refined.find_control(key).refinements == (1, 0, 0)
+    np.testing.assert_allclose(refined.find_control(key).table.mean[0],
+                               [(0.022 + 0.04) / 3, 0.002 / 3, 0.02 / 3])  # fmt: skip
+    assert library.find_control(key) is rules[1] and rules[1].refinements == (0, 0, 0)
+    with pytest.raises(KeyError, match="no rule for context 7 to refine"):
+        library.refined(ContextKey(SIGNATURE, "orthogonal", 7), 0, [0.0, 0.0, 0.0])
+
+
+def test_the_context_controller_follows_its_rule_once_refined():
+    """A rule whose one +y push is found never to move the part (a wall the
+    trials did not meet, say) comes to predict a trap: the refined table,
+    not the learnt one, decides."""
+    c = controller()
+    key = c.key(9, 0.0)
+    library = RuleLibrary((hand_rule(9),))
+    decision = c.decide(library, key, POSE, SEGMENT)  # the segment runs along +y
+    assert decision.action.vector.tolist() == pytest.approx([0.0, 0.02])
+    assert not decision.predicted_trap and decision.gain > 0.5
+    gains = []
+    for _ in range(100):
+        library = library.refined(key, 1, [0.0, 0.0, 0.0])
+        gains.append(c.decide(library, key, POSE, SEGMENT).gain)
+    assert library.find_control(key).refinements == (0, 100, 0)
+    assert (np.diff(gains) < 0).all()
+    assert c.decide(library, key, POSE, SEGMENT).predicted_trap
 
 
 # --- The context controller ------------------------------------------------------

@@ -25,6 +25,11 @@ as in free space. The all-free context uses the free-space table.
   ``.npz`` file, so rules learnt on one task serve the next.
 * :class:`ContextController` turns a rule into a push, and says when no
   action of the rule is predicted to make progress (a predicted trap).
+* :meth:`ContextRule.refined` (and :meth:`RuleLibrary.refined`) moves the
+  row of the push a rule chose towards the displacement that push was
+  observed to make, a running mean with the rule's trials counting as
+  prior observations; :func:`prediction_error` and :func:`learning_curve`
+  measure how far a row's prediction is from what a push did.
 
 Rules are learnt by trials in the simulated world
 (:mod:`drake_push.sim.trials`); this module is pure numpy and imports no
@@ -39,7 +44,7 @@ import json
 import os
 import zipfile
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -192,6 +197,12 @@ class ContextRule:
         learn_time_s: wall time of the trials.
         relearnt: how many times the context's rule has been learnt again
             (:class:`Relearning`): this rule replaced one of ``relearnt - 1``.
+        refinements: per action (row of ``table``), how many observed pushes
+            have refined its samples (:meth:`refined`); a tuple of ``A``
+            integers >= 0. Left empty, it is all zeros (a rule as learnt).
+
+    Raises:
+        ValueError: ``refinements`` is not one integer >= 0 per action.
     """
 
     key: ContextKey
@@ -201,9 +212,193 @@ class ContextRule:
     trials: int = 0
     learn_time_s: float = 0.0
     relearnt: int = 0
+    refinements: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        counts = self.refinements
+        if self.table is not None and len(counts) == 0:
+            counts = (0,) * len(self.table.actions)
+        counts = np.asarray(counts)
+        actions = None if self.table is None else len(self.table.actions)
+        if counts.ndim != 1 or (actions is not None and len(counts) != actions):
+            raise ValueError(f"rule of context {self.key}: refinements: shape {counts.shape}, "
+                             f"expected ({actions},) (one count per action)")  # fmt: skip
+        if len(counts) and (counts.dtype.kind not in "iu" or (counts < 0).any()):
+            raise ValueError(f"rule of context {self.key}: refinements: {counts.tolist()!r:.60}, "
+                             "expected integers >= 0")  # fmt: skip
+        # A tuple of ints: compared by value and hashable, as a frozen field should be.
+        object.__setattr__(self, "refinements", tuple(int(c) for c in counts))
 
     def __deepcopy__(self, memo: dict):
         return self  # immutable
+
+    @property
+    def refined_pushes(self) -> int:
+        """Observed pushes that have refined this rule, over all its actions."""
+        return sum(self.refinements)
+
+    def refined(self, action: int, observed, scale: float = 1.0) -> ContextRule:
+        """This rule with row ``action`` of its table moved towards an
+        observed push (a new rule; this one is unchanged).
+
+        The update is a running mean in which the row's ``S`` trial samples
+        count as ``S`` prior observations. The push was ``scale`` times as
+        long as the row's (the learned controller shortens pushes); as the
+        controller assumes (quasi-static motion is, to first order,
+        proportional to the push length), it stands for the full-length
+        displacement ``y = observed / scale``. With the row's mean ``m``
+        (:attr:`ForwardTable.mean`) and ``n`` its count of refinements so
+        far, every one of its samples moves by the same
+
+            ``(y - m) / (S + n + 1)``,
+
+        so the mean becomes ``m + (y - m) / (S + n + 1)`` and the count
+        ``n + 1``. After pushes ``y_1 .. y_n`` the row's mean is therefore
+
+            ``m_n = (S m_0 + y_1 + ... + y_n) / (S + n)``,
+
+        the mean of the trials and the observations, each weighing one: it
+        tends to the observations' mean as pushes accumulate, and for a
+        constant ``y`` its error ``|m_n - y| = S |m_0 - y| / (S + n)``
+        falls with every push. The spread of the samples about their mean
+        (:attr:`ForwardTable.spread`, which the controller penalises) is
+        left as the trials found it: it is the spread over the unknown
+        pressure distribution at the trial pose, which single pushes at
+        varying estimates do not measure (their scatter holds the
+        estimate's error too), and with ``S = 1`` there is no spread to
+        rescale. The other rows, and ``trials``, are unchanged; the update
+        is deterministic.
+
+        Args:
+            action: the row (index into ``table.actions``) of the push made.
+            observed: ``(dx, dy, dtheta)``, the part's displacement over the
+                push in the part frame at the push's start (the frame of
+                the table's samples); ``dtheta`` in radians, unwrapped.
+            scale: the push's length over the row's push length (> 0).
+
+        Returns:
+            The refined rule, its ``refinements[action]`` one higher.
+
+        Raises:
+            ValueError: ``action`` is not a row of the table, ``observed``
+                is not 3 finite numbers, or ``scale`` is not finite and > 0
+                (the message names which).
+        """
+        where = f"refining the rule of context {self.key}"
+        if self.table is None:
+            raise ValueError(f"{where}: the rule has no table")
+        row, full = _observed_push(self.table, action, observed, scale, where)
+        samples = np.array(self.table.samples, dtype=np.float64)  # a copy: this rule keeps its own
+        seen = self.refinements[row]
+        mean = samples[row].mean(axis=0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            samples[row] += (full - mean) / (samples.shape[1] + seen + 1)
+        if not np.isfinite(samples[row]).all():
+            raise ValueError(f"{where}: observed / scale = {full.tolist()} moves action {row}'s "
+                             "samples out of the finite numbers")  # fmt: skip
+        t = self.table
+        counts = list(self.refinements)
+        counts[row] += 1
+        return replace(self, table=ForwardTable(t.actions, samples, t.mu_contact, t.pusher_radius),
+                       refinements=tuple(counts))  # fmt: skip
+
+
+def _observed_push(table: ForwardTable, action, observed, scale, where: str):
+    """``(row, observed / scale)`` of an observed push, checked against ``table``."""
+    count = len(table.actions)
+    if not (isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_))
+            and 0 <= action < count):  # fmt: skip
+        rows = f"an integer in [0, {count - 1}]" if count else "none: the table has no actions"
+        raise ValueError(f"{where}: action: {_kind(action)}, expected {rows}")
+    try:
+        push = np.asarray(observed, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: observed: {_kind(observed)}, expected (dx, dy, dtheta), "
+                         "3 finite numbers") from None  # fmt: skip
+    if push.shape != (3,) or not np.isfinite(push).all():
+        raise ValueError(f"{where}: observed: {push.tolist()!r:.60} (shape {push.shape}), "
+                         "expected (dx, dy, dtheta), 3 finite numbers")  # fmt: skip
+    if not (_is_number(scale) or isinstance(scale, np.floating)) or not (
+        np.isfinite(scale) and scale > 0
+    ):
+        raise ValueError(f"{where}: scale: {_kind(scale)}, expected a finite number > 0 "
+                         "(the push's length over the row's)")  # fmt: skip
+    with np.errstate(over="ignore"):
+        full = push / float(scale)
+    if not np.isfinite(full).all():
+        raise ValueError(f"{where}: observed / scale = {full.tolist()} is not finite")
+    return int(action), full
+
+
+def prediction_error(rule_or_table: ContextRule | ForwardTable, action: int, observed,
+                     scale: float = 1.0, *, rotation_weight: float) -> float:  # fmt: skip
+    """How far row ``action``'s prediction was from an observed push, in
+    the planner's metric (:meth:`~drake_push.planning.types.Segment.length`,
+    as the monitor measures how far a part moved): with the residual
+    ``e = observed - scale * m`` (``m`` the row's mean; a push ``scale`` as
+    long is predicted to move the part ``scale * m``, as the learned
+    controller assumes),
+
+        ``error = hypot(e_x, e_y) + rotation_weight * |e_theta|``  (metres).
+
+    A learning curve plots this, push by push, before each push refines
+    the row (:func:`learning_curve`).
+
+    Args:
+        rule_or_table: a rule, or a forward table.
+        action: the row of the push made.
+        observed: ``(dx, dy, dtheta)`` it made, in the part frame at its start.
+        scale: its length over the row's push length (> 0).
+        rotation_weight: metres per radian (the scenario's
+            :meth:`~drake_push.scenario.Scenario.rotation_weight`).
+
+    Raises:
+        ValueError: as :meth:`ContextRule.refined`, or ``rotation_weight``
+            is not finite and >= 0.
+
+    >>> from drake_push.control.actions import ActionSet
+    >>> actions = ActionSet(np.zeros((1, 2)), np.array([[0.02, 0.0]]), np.zeros(1, int), np.zeros(1))
+    >>> table = ForwardTable(actions, np.array([[[0.01, 0.0, 0.1], [0.01, 0.0, 0.3]]]), 0.3, 0.005)
+    >>> round(prediction_error(table, 0, [0.005, 0.0, 0.0], 0.5, rotation_weight=0.05), 6)
+    0.005
+    """
+    table = rule_or_table.table if isinstance(rule_or_table, ContextRule) else rule_or_table
+    where = "prediction error"
+    if table is None:
+        raise ValueError(f"{where}: the rule has no table")
+    if not (_is_number(rotation_weight) or isinstance(rotation_weight, np.floating)) or not (
+        np.isfinite(rotation_weight) and rotation_weight >= 0
+    ):
+        raise ValueError(f"{where}: rotation_weight: {_kind(rotation_weight)}, "
+                         "expected a finite number >= 0 (m/rad)")  # fmt: skip
+    row, full = _observed_push(table, action, observed, scale, where)
+    residual = float(scale) * (full - table.samples[row].mean(axis=0))
+    return Segment((0.0, 0.0, 0.0), tuple(map(float, residual))).length(float(rotation_weight))
+
+
+def learning_curve(rule: ContextRule, pushes, *, rotation_weight: float
+                   ) -> tuple[np.ndarray, ContextRule]:  # fmt: skip
+    """A rule's prediction error against the pushes it has seen: each push
+    is predicted by the rule as refined by the pushes before it, then
+    refines it.
+
+    Args:
+        rule: the rule before the pushes.
+        pushes: ``(action, observed, scale)`` triples, in the order made
+            (as :meth:`ContextRule.refined` takes them).
+        rotation_weight: metres per radian (:func:`prediction_error`).
+
+    Returns:
+        ``(errors (N,), rule)``: error ``k`` is push ``k``'s
+        :func:`prediction_error` by the rule refined by pushes ``0 .. k - 1``,
+        and the rule refined by all of them.
+    """
+    errors = []
+    for action, observed, scale in pushes:
+        errors.append(prediction_error(rule, action, observed, scale,
+                                       rotation_weight=rotation_weight))  # fmt: skip
+        rule = rule.refined(action, observed, scale)
+    return np.array(errors, dtype=np.float64), rule
 
 
 @dataclass(frozen=True)
@@ -242,8 +437,25 @@ class RuleLibrary:
         """This library with ``rule`` added (replacing one for the same key)."""
         return RuleLibrary(tuple(r for r in self.rules if r.key != rule.key) + (rule,))
 
+    def refined(self, key: ContextKey, action: int, observed, scale: float = 1.0) -> RuleLibrary:
+        """This library with ``key``'s rule refined by an observed push
+        (:meth:`ContextRule.refined`, which states the update), in its place.
+
+        Raises:
+            KeyError: the library has no rule for ``key`` (the free context
+                has none: its table is the free-space controller's).
+            ValueError: as :meth:`ContextRule.refined`.
+        """
+        rule = self._index.get(key)
+        if rule is None:
+            raise KeyError(f"no rule for context {key} to refine")
+        new = rule.refined(action, observed, scale)
+        return RuleLibrary(tuple(new if r.key == key else r for r in self.rules))
+
     def merged(self, other: RuleLibrary) -> RuleLibrary:
-        """Rules of both (``other``'s win for the same key)."""
+        """Rules of both; for a key in both, ``other``'s, whatever either's
+        ``relearnt``, ``trials`` or refinements (an overlay; saves merge
+        with :meth:`merged_keeping_tried`)."""
         library = self
         for rule in other.rules:
             library = library.with_rule(rule)
@@ -782,6 +994,8 @@ __all__ = [
     "Relearning",
     "orientation_sector",
     "part_signature",
+    "learning_curve",
+    "prediction_error",
     "progress_gain",
     "subset_table",
 ]
