@@ -3,7 +3,8 @@ line naming the file (truncated, damaged, empty, a header of the wrong kind,
 fields of the wrong type, arrays of the wrong shape, dtype or with NaN),
 old files still load, saves merge under a lock so two runs at once keep
 both runs' rules, and ``drake-push rules`` fails in one line and exits
-quietly into a closed pipe."""
+quietly into a closed pipe. Rules refined by observed pushes (issue 14)
+keep their refined samples and counts through a file."""
 
 from __future__ import annotations
 
@@ -51,7 +52,18 @@ def make_rule(code: int, seed: int = 0, trials: int = 10, sector: int = 0, task:
     return ContextRule(key, table, (0.1, 0.2, 0.3), task, trials, 1.5, relearnt)
 
 
-GOOD = RuleLibrary((make_rule(5), make_rule(12, seed=1, sector=3, relearnt=2)))
+def refined_rule(rule: ContextRule, counts: tuple[int, ...]) -> ContextRule:
+    """``rule`` refined ``counts[a]`` times on action ``a`` by the same push."""
+    for action, count in enumerate(counts):
+        for _ in range(count):
+            rule = rule.refined(action, [0.01, -0.002, 0.05], scale=0.5)
+    return rule
+
+
+#: The second rule has been refined by three pushes (twice on action 3).
+GOOD = RuleLibrary((
+    make_rule(5), refined_rule(make_rule(12, seed=1, sector=3, relearnt=2), (1, 0, 0, 2, 0)),
+))  # fmt: skip
 
 
 @pytest.fixture
@@ -88,6 +100,7 @@ def same_rules(a: RuleLibrary, b: RuleLibrary) -> bool:
         np.array_equal(x.table.samples, y.table.samples)
         and np.array_equal(x.table.actions.points, y.table.actions.points)
         and (x.pose, x.trials, x.scenario, x.relearnt) == (y.pose, y.trials, y.scenario, y.relearnt)
+        and x.refinements == y.refinements
         for x, y in zip(a.rules, b.rules)
     )
 
@@ -115,6 +128,33 @@ def test_a_file_from_before_rules_were_learnt_again_loads_them_as_never_relearnt
         del rule["relearnt"]
     rewrite(good_file, header, arrays)
     assert [r.relearnt for r in RuleLibrary.load(good_file).rules] == [0, 0]
+
+
+def test_a_refined_rule_reads_back_with_its_samples_and_its_counts(good_file):
+    header, _ = contents(good_file)
+    assert [r["refinements"] for r in header["rules"]] == [[0] * ACTIONS, [1, 0, 0, 2, 0]]
+    loaded = RuleLibrary.load(good_file)
+    refined = loaded.rules[1]
+    assert refined.refinements == (1, 0, 0, 2, 0) and refined.refined_pushes == 3
+    learnt = make_rule(12, seed=1, sector=3).table.samples
+    np.testing.assert_array_equal(refined.table.samples, GOOD.rules[1].table.samples)
+    assert not np.allclose(refined.table.samples[[0, 3]], learnt[[0, 3]])  # moved
+    np.testing.assert_array_equal(refined.table.samples[[1, 2, 4]], learnt[[1, 2, 4]])
+    # And it learns on from where it was: a push more is counted with the rest.
+    again = loaded.refined(refined.key, 3, [0.0, 0.0, 0.0])
+    assert again.find_control(refined.key).refinements == (1, 0, 0, 3, 0)
+    mean = refined.table.mean[3]
+    np.testing.assert_allclose(again.find_control(refined.key).table.mean[3], mean - mean / 5)
+
+
+def test_a_file_from_before_rules_were_refined_loads_them_as_never_refined(good_file):
+    header, arrays = contents(good_file)
+    for rule in header["rules"]:
+        del rule["refinements"]
+    rewrite(good_file, header, arrays)
+    loaded = RuleLibrary.load(good_file)
+    assert [r.refinements for r in loaded.rules] == [(0,) * ACTIONS] * 2
+    np.testing.assert_array_equal(loaded.rules[1].table.samples, GOOD.rules[1].table.samples)
 
 
 @pytest.mark.parametrize("fraction", [0.0, 0.001, 0.01, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99])
@@ -261,6 +301,17 @@ NAN = float("nan")
         ("relearnt", -1, "relearnt: -1 (int), expected an integer >= 0"),
         ("relearnt", 1.5, "relearnt: 1.5 (float), expected an integer >= 0"),
         ("relearnt", "1", "relearnt: '1' (str)"),
+        ("refinements", [1, 0, 0, 2], "refinements: [1, 0, 0, 2] (list), expected a list of 5 "
+                                      "integers >= 0 (pushes that refined each action)"),
+        ("refinements", [1, 0, 0, 2, 0, 0], "refinements: [1, 0, 0, 2, 0, 0] (list), expected"),
+        ("refinements", [1, 0, -1, 2, 0], "refinements: [1, 0, -1, 2, 0] (list), expected"),
+        ("refinements", [1, 0, 0.5, 2, 0], "refinements: [1, 0, 0.5, 2, 0] (list), expected"),
+        ("refinements", [1, 0, 1.0, 2, 0], "refinements: [1, 0, 1.0, 2, 0] (list), expected"),
+        ("refinements", [1, 0, True, 2, 0], "refinements: [1, 0, True, 2, 0] (list), expected"),
+        ("refinements", [1, 0, "2", 2, 0], "refinements: [1, 0, '2', 2, 0] (list), expected"),
+        ("refinements", [1, 0, 2**63, 2, 0], "refinements: [1, 0, 9223372036854775808"),
+        ("refinements", 3, "refinements: 3 (int), expected a list of 5 integers"),
+        ("refinements", {"0": 1}, "refinements: {'0': 1} (dict), expected a list"),
         ("learn_time_s", "x", "learn_time_s: 'x' (str), expected a finite number >= 0"),
         ("learn_time_s", -1.0, "learn_time_s: -1.0 (float)"),
         ("mu_contact", float("inf"), "mu_contact: inf (float), expected a finite number >= 0"),

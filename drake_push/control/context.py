@@ -526,7 +526,7 @@ class RuleLibrary:
                 "code": int(rule.key.code), "sector": int(rule.key.sector),
                 "pose": list(map(float, rule.pose)), "scenario": rule.scenario,
                 "trials": int(rule.trials), "learn_time_s": float(rule.learn_time_s),
-                "relearnt": int(rule.relearnt),
+                "relearnt": int(rule.relearnt), "refinements": list(map(int, rule.refinements)),
                 "mu_contact": t.mu_contact, "pusher_radius": t.pusher_radius,
             })  # fmt: skip
         arrays["header"] = np.array(json.dumps(header))
@@ -551,7 +551,8 @@ class RuleLibrary:
         every field of every rule of its type and range), and every array
         (present, of its dtype and of the shape its rule's action set
         implies, all finite). Files of version 1 (no ``version`` field)
-        load as before.
+        load as before; so do files written before rules were refined (no
+        ``refinements`` field): their rules' counts are all zeros.
 
         Raises:
             RuleFileError: the file cannot be read or is not a valid rule
@@ -593,7 +594,14 @@ class RuleFileError(ValueError):
 
 
 #: Version of the library file layout (the ``version`` field of its header;
-#: files without it are version 1, the same layout).
+#: files without it are version 1, the same layout). A rule's
+#: ``refinements`` field (:attr:`ContextRule.refinements`, a list of one
+#: count per action) is optional and left the version as it was: a reader
+#: that predates it loads such a file, refined samples included, and only
+#: the counts go unread, whereas a new version would make it refuse every
+#: file written from now on. (The counts are in the header, not an array of
+#: their own, because an optional array whose name is damaged would go
+#: missing unnoticed; the header is one checked member.)
 LIBRARY_VERSION = 2
 #: Bound on a library's arrays, uncompressed, checked before reading them
 #: (a file's own sizes are not trusted with the machine's memory).
@@ -752,6 +760,12 @@ def _read_rule(i: int, meta, array, fail) -> ContextRule:
                    "S >= 1 (one row per action, one (dx, dy, dtheta) per sample)")  # fmt: skip
     if (arrays["edges"] < 0).any():
         raise fail(f"{where}: r{i}_edges: negative edge index")
+    # Absent in files written before rules were refined by pushes: zeros.
+    refinements = meta.get("refinements", [0] * n)
+    if not (isinstance(refinements, list) and len(refinements) == n
+            and all(_is_int(c) and 0 <= c < 1 << 63 for c in refinements)):  # fmt: skip
+        raise fail(f"{where}: refinements: {_kind(refinements)}, expected a list of {n} "
+                   "integers >= 0 (pushes that refined each action)")  # fmt: skip
     if n and not (np.linalg.norm(arrays["vectors"], axis=1) > 0).all():
         raise fail(f"{where}: r{i}_vectors: a push of length 0")
     table = ForwardTable(
@@ -760,7 +774,7 @@ def _read_rule(i: int, meta, array, fail) -> ContextRule:
     )  # fmt: skip
     return ContextRule(
         ContextKey(part, neighbourhood, code, sector), table, tuple(map(float, pose)), scenario,
-        trials, float(learn_time_s), int(relearnt),
+        trials, float(learn_time_s), int(relearnt), tuple(refinements),
     )  # fmt: skip
 
 
