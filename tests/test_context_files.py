@@ -442,6 +442,59 @@ def test_on_one_context_a_rule_learnt_again_wins_over_the_one_it_replaced(tmp_pa
     assert RuleLibrary.load(path).rules[0].scenario == "slot"  # the old one does not come back
 
 
+def evidence_rule(task: str, relearnt: int, trials: int, pushes: int, seed: int = 1):
+    """Context 5's rule, learnt as ``seed`` says and refined by ``pushes`` pushes."""
+    rule = make_rule(5, seed=seed, trials=trials, task=task, relearnt=relearnt)
+    return refined_rule(rule, (pushes, 0, 0, 0, 0))
+
+
+@pytest.mark.parametrize(
+    "file, new, kept",
+    [
+        ((0, 10, 0), (0, 10, 2), "new"),  # the same rule, refined since it was saved
+        ((0, 10, 2), (0, 10, 0), "file"),  # ... and never undone by its unrefined self
+        ((0, 10, 2), (0, 10, 2), "file"),  # a tie keeps the file's
+        ((0, 10, 5), (0, 20, 0), "new"),  # more trials, before refinements
+        ((0, 20, 0), (0, 10, 5), "file"),
+        ((1, 10, 0), (0, 10, 9), "file"),  # learnt again, before both
+        ((0, 10, 9), (1, 5, 0), "new"),
+    ],
+)  # fmt: skip
+def test_on_one_context_rules_rank_by_relearnt_then_trials_then_refining_pushes(
+    tmp_path, file, new, kept
+):
+    path = tmp_path / "r.npz"
+    RuleLibrary((evidence_rule("file", *file),)).save(path)
+    RuleLibrary((evidence_rule("new", *new, seed=2),)).save(path)
+    (rule,) = RuleLibrary.load(path).rules
+    winner = evidence_rule(kept, *(new if kept == "new" else file), seed=2 if kept == "new" else 1)
+    assert rule.scenario == kept and rule.refinements == winner.refinements
+    assert (rule.relearnt, rule.trials) == (winner.relearnt, winner.trials)
+    np.testing.assert_array_equal(rule.table.samples, winner.table.samples)
+    # In memory, the same order (this library's on a tie); merged() overlays.
+    mine, theirs = RuleLibrary((evidence_rule("file", *file),)), RuleLibrary((
+        evidence_rule("new", *new, seed=2),))  # fmt: skip
+    assert mine.merged_keeping_tried(theirs).rules[0].scenario == kept
+    assert mine.merged(theirs).rules[0].scenario == "new"
+
+
+def test_a_run_that_refines_a_loaded_rule_saves_it_over_the_rule_it_loaded(tmp_path):
+    path = tmp_path / "r.npz"
+    RuleLibrary((make_rule(5, seed=1, task="corner"), make_rule(9, seed=3))).save(path)
+    loaded = RuleLibrary.load(path)
+    key = loaded.rules[0].key
+    refined = loaded.refined(key, 2, [0.01, 0.0, 0.1]).refined(key, 2, [0.01, 0.0, 0.1])
+    refined.save(path)
+    again = RuleLibrary.load(path)
+    assert [r.key.code for r in again.rules] == [5, 9]
+    assert again.find_control(key).refinements == (0, 0, 2, 0, 0)
+    np.testing.assert_array_equal(again.find_control(key).table.samples,
+                                  refined.find_control(key).table.samples)  # fmt: skip
+    # Another run, still holding the rule as it was loaded, does not undo it.
+    loaded.save(path)
+    assert RuleLibrary.load(path).find_control(key).refinements == (0, 0, 2, 0, 0)
+
+
 def test_a_save_over_a_corrupt_file_refuses_and_leaves_it(good_file):
     good_file.write_bytes(b"PK damaged")
     with pytest.raises(RuleFileError, match="damaged or truncated"):

@@ -401,6 +401,11 @@ def learning_curve(rule: ContextRule, pushes, *, rotation_weight: float
     return np.array(errors, dtype=np.float64), rule
 
 
+def _evidence(rule: ContextRule) -> tuple[int, int, int]:
+    """What :meth:`RuleLibrary.merged_keeping_tried` ranks rules of one key by."""
+    return (rule.relearnt, rule.trials, rule.refined_pushes)
+
+
 @dataclass(frozen=True)
 class RuleLibrary:
     """Context rules by key (immutable: :meth:`with_rule` makes a new one).
@@ -468,18 +473,29 @@ class RuleLibrary:
         """Rules of both; for a key in both, the rule learnt again more
         often (:attr:`ContextRule.relearnt`: a rule that replaced a failing
         one is never undone by the one it replaced), then the one with more
-        trials, and on a tie this library's: merging is deterministic and a
-        rule learnt with more evidence is never replaced by one with less.
+        trials, then the one refined by more observed pushes
+        (:attr:`ContextRule.refined_pushes`: a rule refined in a run wins
+        over the same rule as it was loaded), and on a tie this library's:
+        merging is deterministic and a rule learnt with more evidence is
+        never replaced by one with less. Trials come before refinements: a
+        rule's trials say how it was learnt (every action, at its trial
+        pose), its refinements how it has been used since (the rows a
+        controller chose); between two learnings the larger one wins, and
+        refinements decide between copies of one learning.
 
         >>> a = ContextRule(ContextKey("p", "orthogonal", 1), None, trials=4)
         >>> b = ContextRule(ContextKey("p", "orthogonal", 1), None, trials=4, scenario="b")
         >>> RuleLibrary((a,)).merged_keeping_tried(RuleLibrary((b,))).rules[0].scenario
         ''
+        >>> c = ContextRule(ContextKey("p", "orthogonal", 1), None, trials=4, scenario="c",
+        ...                 refinements=(0, 1))
+        >>> RuleLibrary((a,)).merged_keeping_tried(RuleLibrary((c,))).rules[0].scenario
+        'c'
         """
         rules = {rule.key: rule for rule in self.rules}  # in order, this library's first
         for rule in other.rules:
             mine = rules.get(rule.key)
-            if mine is None or (rule.relearnt, rule.trials) > (mine.relearnt, mine.trials):
+            if mine is None or _evidence(rule) > _evidence(mine):
                 rules[rule.key] = rule  # a replaced rule keeps its place
         return RuleLibrary(tuple(rules.values()))
 
