@@ -3,7 +3,8 @@ line naming the file (truncated, damaged, empty, a header of the wrong kind,
 fields of the wrong type, arrays of the wrong shape, dtype or with NaN),
 old files still load, saves merge under a lock so two runs at once keep
 both runs' rules, and ``drake-push rules`` fails in one line and exits
-quietly into a closed pipe."""
+quietly into a closed pipe. Rules refined by observed pushes (issue 14)
+keep their refined samples and counts through a file."""
 
 from __future__ import annotations
 
@@ -51,7 +52,18 @@ def make_rule(code: int, seed: int = 0, trials: int = 10, sector: int = 0, task:
     return ContextRule(key, table, (0.1, 0.2, 0.3), task, trials, 1.5, relearnt)
 
 
-GOOD = RuleLibrary((make_rule(5), make_rule(12, seed=1, sector=3, relearnt=2)))
+def refined_rule(rule: ContextRule, counts: tuple[int, ...]) -> ContextRule:
+    """``rule`` refined ``counts[a]`` times on action ``a`` by the same push."""
+    for action, count in enumerate(counts):
+        for _ in range(count):
+            rule = rule.refined(action, [0.01, -0.002, 0.05], scale=0.5)
+    return rule
+
+
+#: The second rule has been refined by three pushes (twice on action 3).
+GOOD = RuleLibrary((
+    make_rule(5), refined_rule(make_rule(12, seed=1, sector=3, relearnt=2), (1, 0, 0, 2, 0)),
+))  # fmt: skip
 
 
 @pytest.fixture
@@ -88,6 +100,7 @@ def same_rules(a: RuleLibrary, b: RuleLibrary) -> bool:
         np.array_equal(x.table.samples, y.table.samples)
         and np.array_equal(x.table.actions.points, y.table.actions.points)
         and (x.pose, x.trials, x.scenario, x.relearnt) == (y.pose, y.trials, y.scenario, y.relearnt)
+        and x.refinements == y.refinements
         for x, y in zip(a.rules, b.rules)
     )
 
@@ -115,6 +128,33 @@ def test_a_file_from_before_rules_were_learnt_again_loads_them_as_never_relearnt
         del rule["relearnt"]
     rewrite(good_file, header, arrays)
     assert [r.relearnt for r in RuleLibrary.load(good_file).rules] == [0, 0]
+
+
+def test_a_refined_rule_reads_back_with_its_samples_and_its_counts(good_file):
+    header, _ = contents(good_file)
+    assert [r["refinements"] for r in header["rules"]] == [[0] * ACTIONS, [1, 0, 0, 2, 0]]
+    loaded = RuleLibrary.load(good_file)
+    refined = loaded.rules[1]
+    assert refined.refinements == (1, 0, 0, 2, 0) and refined.refined_pushes == 3
+    learnt = make_rule(12, seed=1, sector=3).table.samples
+    np.testing.assert_array_equal(refined.table.samples, GOOD.rules[1].table.samples)
+    assert not np.allclose(refined.table.samples[[0, 3]], learnt[[0, 3]])  # moved
+    np.testing.assert_array_equal(refined.table.samples[[1, 2, 4]], learnt[[1, 2, 4]])
+    # And it learns on from where it was: a push more is counted with the rest.
+    again = loaded.refined(refined.key, 3, [0.0, 0.0, 0.0])
+    assert again.find_control(refined.key).refinements == (1, 0, 0, 3, 0)
+    mean = refined.table.mean[3]
+    np.testing.assert_allclose(again.find_control(refined.key).table.mean[3], mean - mean / 5)
+
+
+def test_a_file_from_before_rules_were_refined_loads_them_as_never_refined(good_file):
+    header, arrays = contents(good_file)
+    for rule in header["rules"]:
+        del rule["refinements"]
+    rewrite(good_file, header, arrays)
+    loaded = RuleLibrary.load(good_file)
+    assert [r.refinements for r in loaded.rules] == [(0,) * ACTIONS] * 2
+    np.testing.assert_array_equal(loaded.rules[1].table.samples, GOOD.rules[1].table.samples)
 
 
 @pytest.mark.parametrize("fraction", [0.0, 0.001, 0.01, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99])
@@ -261,6 +301,17 @@ NAN = float("nan")
         ("relearnt", -1, "relearnt: -1 (int), expected an integer >= 0"),
         ("relearnt", 1.5, "relearnt: 1.5 (float), expected an integer >= 0"),
         ("relearnt", "1", "relearnt: '1' (str)"),
+        ("refinements", [1, 0, 0, 2], "refinements: [1, 0, 0, 2] (list), expected a list of 5 "
+                                      "integers >= 0 (pushes that refined each action)"),
+        ("refinements", [1, 0, 0, 2, 0, 0], "refinements: [1, 0, 0, 2, 0, 0] (list), expected"),
+        ("refinements", [1, 0, -1, 2, 0], "refinements: [1, 0, -1, 2, 0] (list), expected"),
+        ("refinements", [1, 0, 0.5, 2, 0], "refinements: [1, 0, 0.5, 2, 0] (list), expected"),
+        ("refinements", [1, 0, 1.0, 2, 0], "refinements: [1, 0, 1.0, 2, 0] (list), expected"),
+        ("refinements", [1, 0, True, 2, 0], "refinements: [1, 0, True, 2, 0] (list), expected"),
+        ("refinements", [1, 0, "2", 2, 0], "refinements: [1, 0, '2', 2, 0] (list), expected"),
+        ("refinements", [1, 0, 2**63, 2, 0], "refinements: [1, 0, 9223372036854775808"),
+        ("refinements", 3, "refinements: 3 (int), expected a list of 5 integers"),
+        ("refinements", {"0": 1}, "refinements: {'0': 1} (dict), expected a list"),
         ("learn_time_s", "x", "learn_time_s: 'x' (str), expected a finite number >= 0"),
         ("learn_time_s", -1.0, "learn_time_s: -1.0 (float)"),
         ("mu_contact", float("inf"), "mu_contact: inf (float), expected a finite number >= 0"),
@@ -389,6 +440,59 @@ def test_on_one_context_a_rule_learnt_again_wins_over_the_one_it_replaced(tmp_pa
     assert RuleLibrary.load(path).rules[0].scenario == "slot"  # fewer trials, but newer
     RuleLibrary((make_rule(5, seed=3, trials=90, task="corner"),)).save(path)
     assert RuleLibrary.load(path).rules[0].scenario == "slot"  # the old one does not come back
+
+
+def evidence_rule(task: str, relearnt: int, trials: int, pushes: int, seed: int = 1):
+    """Context 5's rule, learnt as ``seed`` says and refined by ``pushes`` pushes."""
+    rule = make_rule(5, seed=seed, trials=trials, task=task, relearnt=relearnt)
+    return refined_rule(rule, (pushes, 0, 0, 0, 0))
+
+
+@pytest.mark.parametrize(
+    "file, new, kept",
+    [
+        ((0, 10, 0), (0, 10, 2), "new"),  # the same rule, refined since it was saved
+        ((0, 10, 2), (0, 10, 0), "file"),  # ... and never undone by its unrefined self
+        ((0, 10, 2), (0, 10, 2), "file"),  # a tie keeps the file's
+        ((0, 10, 5), (0, 20, 0), "new"),  # more trials, before refinements
+        ((0, 20, 0), (0, 10, 5), "file"),
+        ((1, 10, 0), (0, 10, 9), "file"),  # learnt again, before both
+        ((0, 10, 9), (1, 5, 0), "new"),
+    ],
+)  # fmt: skip
+def test_on_one_context_rules_rank_by_relearnt_then_trials_then_refining_pushes(
+    tmp_path, file, new, kept
+):
+    path = tmp_path / "r.npz"
+    RuleLibrary((evidence_rule("file", *file),)).save(path)
+    RuleLibrary((evidence_rule("new", *new, seed=2),)).save(path)
+    (rule,) = RuleLibrary.load(path).rules
+    winner = evidence_rule(kept, *(new if kept == "new" else file), seed=2 if kept == "new" else 1)
+    assert rule.scenario == kept and rule.refinements == winner.refinements
+    assert (rule.relearnt, rule.trials) == (winner.relearnt, winner.trials)
+    np.testing.assert_array_equal(rule.table.samples, winner.table.samples)
+    # In memory, the same order (this library's on a tie); merged() overlays.
+    mine, theirs = RuleLibrary((evidence_rule("file", *file),)), RuleLibrary((
+        evidence_rule("new", *new, seed=2),))  # fmt: skip
+    assert mine.merged_keeping_tried(theirs).rules[0].scenario == kept
+    assert mine.merged(theirs).rules[0].scenario == "new"
+
+
+def test_a_run_that_refines_a_loaded_rule_saves_it_over_the_rule_it_loaded(tmp_path):
+    path = tmp_path / "r.npz"
+    RuleLibrary((make_rule(5, seed=1, task="corner"), make_rule(9, seed=3))).save(path)
+    loaded = RuleLibrary.load(path)
+    key = loaded.rules[0].key
+    refined = loaded.refined(key, 2, [0.01, 0.0, 0.1]).refined(key, 2, [0.01, 0.0, 0.1])
+    refined.save(path)
+    again = RuleLibrary.load(path)
+    assert [r.key.code for r in again.rules] == [5, 9]
+    assert again.find_control(key).refinements == (0, 0, 2, 0, 0)
+    np.testing.assert_array_equal(again.find_control(key).table.samples,
+                                  refined.find_control(key).table.samples)  # fmt: skip
+    # Another run, still holding the rule as it was loaded, does not undo it.
+    loaded.save(path)
+    assert RuleLibrary.load(path).find_control(key).refinements == (0, 0, 2, 0, 0)
 
 
 def test_a_save_over_a_corrupt_file_refuses_and_leaves_it(good_file):
