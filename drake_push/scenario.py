@@ -78,7 +78,12 @@ Optional keys added by this project (all with defaults):
     learnt in another task or farther than ``relearn_distance`` from the
     part, that rule is learnt again where the part is and replaces the old
     one (once per context and run; see
-    :class:`~drake_push.control.context.Relearning`).
+    :class:`~drake_push.control.context.Relearning`); ``refine`` (default
+    false): each push a rule chose refines that rule's table row with the
+    displacement the estimate saw (:meth:`ContextRule.refined
+    <drake_push.control.context.ContextRule.refined>`; meant for
+    ``estimation.method: filter``, whose estimate at rest is within a few
+    millimetres, where a raw reading's 1 cm would swamp a 2 cm push).
 
 ``actions``
     The learned controller's action set (also the context controller's,
@@ -505,6 +510,7 @@ class ContextSettings:
     trial_time_step: float = 0.01
     relearn: bool = True
     relearn_distance: float = 0.02
+    refine: bool = False
 
 
 @dataclass(frozen=True)

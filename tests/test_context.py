@@ -27,12 +27,14 @@ from drake_push.control.context import (
 )
 from drake_push.control.factory import learned_table, make_controller
 from drake_push.control.monitor import EpisodeLog, StuckState
-from drake_push.control.records import ExecutorState
+from drake_push.control.actions import Action
+from drake_push.control.controllers import predicted_outcomes
+from drake_push.control.records import ExecutorState, PushRecord
 from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
 from drake_push.scenario import scenario_from_dict
 from drake_push.shapes import shape
-from drake_push.sim.switching_controller import SwitchingController
+from drake_push.sim.switching_controller import LearningLog, SwitchingController
 
 PEG = shape("peg")
 SIGNATURE = part_signature(PEG, 0.3, 0.005)
@@ -682,6 +684,7 @@ def test_context_settings_default_and_read():
         ({"context": {"trial_samples": 0}}, r"context\.trial_samples"),
         ({"context": {"trial_time_step": -0.01}}, r"context\.trial_time_step"),
         ({"context": {"relearn": "yes"}}, r"context\.relearn: must be true or false"),
+        ({"context": {"refine": 1}}, r"context\.refine: must be true or false"),
         ({"context": {"relearn_distance": 0}}, r"context\.relearn_distance"),
         ({"context": {"relearn_distance": 100.0}}, r"context\.relearn_distance"),
         ({"context": {"cell": 0.01}}, r"context\.cell: unknown key \(did you mean 'cell_size'\?\)"),
@@ -699,3 +702,82 @@ def test_bad_context_settings_get_one_clear_error(extra, message):
 def test_the_trial_world_steps_at_its_own_time_step(trial_world):
     assert trial_world.scenario.physics.time_step == 0.01
     assert scenario_from_dict(WALL_PEG).physics.time_step == 0.005  # the episode's, untouched
+
+
+# --- Rules refined by the pushes they choose (context.refine) --------------------
+
+
+def refining_system(library):
+    system = SwitchingController(
+        {"learned": FREE}, "learned", 3, period=0.01, context_controller=controller(),
+        learner=CountingLearner(), library=library, refine=True,
+    )  # fmt: skip
+    return system
+
+
+def pushed(rule: str, row: int, scale: float, start, blocked: bool = False) -> ExecutorState:
+    """The executor as the controller sees it when the push is over (still
+    busy until its next update)."""
+    record = PushRecord(
+        time=0.0, action=Action(0.0, 0.0, 0.01, 0.0), controller="context", context=5,
+        pose_estimate=tuple(start), direction_error=0.0, contact_point=(0.0, 0.0),
+        direction=(1.0, 0.0), blocked=blocked, rule=rule, row=row, scale=scale,
+    )  # fmt: skip
+    return ExecutorState(((1.0, 0.0, 0.0, 0.0),), 0, True, (record,))
+
+
+def test_a_push_refines_the_rule_that_chose_it_by_what_the_estimate_saw():
+    key = ContextKey(SIGNATURE, "orthogonal", 5)
+    rule = ContextRule(key, FREE.table, tuple(POSE))
+    system = refining_system(RuleLibrary((rule,)))
+    start = np.array([0.20, 0.12, 0.5])
+    moved = np.array([0.008, 0.002, 0.04])  # in the part frame at the start
+    c, s = np.cos(start[2]), np.sin(start[2])
+    end = start + [c * moved[0] - s * moved[1], s * moved[0] + c * moved[1], moved[2]]
+    end[2] += 2 * np.pi  # the estimate's angle may come a turn away
+    library, log = system.refined(RuleLibrary((rule,)), LearningLog(), pushed("5", 3, 0.5, start), end)
+    refined = library.find_control(key)
+    assert refined.refinements[3] == 1 and refined.refined_pushes == 1
+    samples = FREE.table.samples.shape[1]
+    expected = rule.table.mean[3] + (moved / 0.5 - rule.table.mean[3]) / (samples + 1)
+    np.testing.assert_allclose(refined.table.mean[3], expected, atol=1e-12)
+    error = prediction_error(rule, 3, moved, 0.5, rotation_weight=FREE.rotation_weight)
+    assert log.judged == 1 and log.refinements == ((0, "5", 3, pytest.approx(error)),)
+    # The same push is not used twice.
+    again, log_again = system.refined(library, log, pushed("5", 3, 0.5, start), end)
+    assert again is library and log_again is log
+
+
+@pytest.mark.parametrize(
+    "rule, row, blocked",
+    [("5", 3, True), ("5", -1, False), ("", 3, False), ("9", 3, False)],
+    ids=["blocked", "free-space table", "no rule", "rule not in the library"],
+)
+def test_a_push_that_tells_nothing_of_a_rule_refines_nothing(rule, row, blocked):
+    key = ContextKey(SIGNATURE, "orthogonal", 5)
+    library = RuleLibrary((ContextRule(key, FREE.table, tuple(POSE)),))
+    system = refining_system(library)
+    start = np.array([0.20, 0.12, 0.0])
+    out, log = system.refined(library, LearningLog(), pushed(rule, row, 1.0, start, blocked),
+                              start + [0.01, 0.0, 0.0])  # fmt: skip
+    assert out is library and log.judged == 1 and log.refinements == ()
+
+
+def test_the_command_carries_the_row_its_prediction_and_scale():
+    key = ContextKey(SIGNATURE, "orthogonal", 5)
+    rule = ContextRule(key, FREE.table, tuple(POSE))
+    system = refining_system(RuleLibrary((rule,)))
+    context = system.CreateDefaultContext()
+    system.estimated_pose_input.FixValue(context, POSE)
+    system.segment_input.FixValue(context, SEGMENT)
+    system.context_input.FixValue(context, np.array([1, 0, 1, 0, 0, 0], float))
+    system.executor_state_input.FixValue(context, idle())
+    command = system.push_command_output.Eval(context)
+    assert command.rule == "5" and command.row >= 0 and 0 < command.scale <= 1
+    assert command.outcomes == predicted_outcomes(rule.table, command.row, command.scale)
+    np.testing.assert_allclose(command.action.vector,
+                               rule.table.actions.vectors[command.row] * command.scale)  # fmt: skip
+    # In the free context the free-space table chooses: nothing to refine.
+    system.context_input.FixValue(context, np.zeros(6))
+    free = system.push_command_output.Eval(context)
+    assert free.row == -1 and free.outcomes

@@ -239,3 +239,23 @@ def test_the_filter_estimates_a_resting_part_better_than_the_sensor(both_runs):
     filtered_median = float(np.median(rest_errors(filtered)))
     assert raw_median > 0.005  # the sensor is as noisy as stated
     assert filtered_median < 0.5 * raw_median, (filtered_median, raw_median)
+
+
+def test_a_filtered_context_run_refines_the_rules_it_uses(wall_slide):
+    """context.refine with the filter: the pushes that rules chose refine
+    them, the run's JSON lists each with the row's error before, and the
+    final library holds the counts (which a saved file keeps: see
+    test_context_files)."""
+    scenario = with_overrides(wall_slide, **{
+        "estimation.method": "filter", "context.refine": True,
+        "context.trial_samples": 1, "run.max_pushes": 10,
+    })  # fmt: skip
+    result = run_episode(scenario, "context", 0)
+    rules = result.context_rules
+    assert rules["refined_pushes"] >= 1
+    assert rules["refined_pushes"] == len(rules["prediction_errors"])
+    counts = {str(r.key): r.refined_pushes for r in result.rule_library.rules}
+    for push, rule, row, error in rules["prediction_errors"]:
+        assert 0 <= push < result.pushes and row >= 0 and 0.0 <= error < 0.1
+        assert counts[rule] >= 1
+    assert sum(counts.values()) == rules["refined_pushes"]

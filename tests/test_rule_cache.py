@@ -129,6 +129,8 @@ def test_another_part_or_other_physics_misses(change):
         lambda s: replaced(s, "object.shape", "something"),
         lambda s: replaced(s, "context.relearn", False),
         lambda s: replaced(s, "context.relearn_distance", 0.05),
+        lambda s: replaced(s, "context.refine", True),
+        lambda s: replaced(s, "estimation.method", "filter"),
     ],
 )  # fmt: skip
 def test_another_task_of_the_same_part_and_physics_hits(change):

@@ -814,8 +814,10 @@ class ContextDecision:
         gain: :func:`progress_gain`: the largest fraction of the wanted
             motion any available push is predicted to remove (1: all of it;
             0: none).
-        row: the row of the rule's table (of the free-space table, for the
-            free context or a rule with no action) that chose the push.
+        row: the row of the rule's table that chose the push (``-1``: the
+            free-space table chose it, in the free context or for a rule
+            with no action).
+        scale: the scale of that row's push.
         outcomes: that row's displacement samples for the push as made
             (:func:`~drake_push.control.controllers.predicted_outcomes`).
     """
@@ -826,6 +828,7 @@ class ContextDecision:
     gain: float
     row: int = -1
     outcomes: tuple = ()
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -891,7 +894,7 @@ class ContextController:
             # detection takes it from there) rather than wait for ever.
             row, alpha = self.free.choice(pose, segment)
             return ContextDecision(self.free.table.actions[row].scaled(alpha), key, True, 0.0,
-                                   row, predicted_outcomes(self.free.table, row, alpha))  # fmt: skip
+                                   -1, predicted_outcomes(self.free.table, row, alpha))  # fmt: skip
         step = controller.step or float(controller.table.actions.push_length.mean())
         wanted = wanted_motion(pose, segment, step, controller.rotation_weight)
         distance, alpha = controller.scores(wanted)
@@ -901,8 +904,9 @@ class ContextController:
             if not available.any():
                 best = int(np.argmin(distance))  # the executor will find it blocked
                 return ContextDecision(
-                    table.actions[best].scaled(float(alpha[best])), key, True, 0.0, best,
-                    predicted_outcomes(table, best, float(alpha[best])),
+                    table.actions[best].scaled(float(alpha[best])), key, True, 0.0,
+                    best if rule is not None else -1,
+                    predicted_outcomes(table, best, float(alpha[best])), float(alpha[best]),
                 )  # fmt: skip
             distance = np.where(available, distance, np.inf)
             table = subset_table(table, available)
@@ -910,7 +914,9 @@ class ContextController:
         gain = progress_gain(table, wanted, controller.rotation_weight)
         action = controller.table.actions[best].scaled(float(alpha[best]))
         outcomes = predicted_outcomes(controller.table, best, float(alpha[best]))
-        return ContextDecision(action, key, gain < TRAP_GAIN, gain, best, outcomes)
+        row = best if rule is not None else -1
+        return ContextDecision(action, key, gain < TRAP_GAIN, gain, row, outcomes,
+                               float(alpha[best]))  # fmt: skip
 
 
 @dataclass(frozen=True)

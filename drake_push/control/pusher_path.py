@@ -179,6 +179,8 @@ def plan_pusher_path(
         rule=command.rule,
         predicted_trap=command.predicted_trap,
         outcomes=command.outcomes,
+        row=command.row,
+        scale=command.scale,
         pose_estimate=tuple(map(float, estimate)),
         direction_error=float(error),
         contact_point=(float(p_WContact[0]), float(p_WContact[1])),

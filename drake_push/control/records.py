@@ -44,6 +44,10 @@ class PushCommand:
             samples times the controller's scale of the push); empty for a
             behaviour without a table (hand-coded, geometric). The pose
             estimator's motion model.
+        row, scale: the table row that chose the push and the scale of its
+            push (``-1``: no row of a context rule's table: a behaviour, the
+            free-space table, or a rule with no push). Refining the rule
+            (``context.refine``) reads them.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -57,6 +61,8 @@ class PushCommand:
     rule: str = ""
     predicted_trap: bool = False
     outcomes: tuple[tuple[float, float, float], ...] = ()
+    row: int = -1
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -87,6 +93,7 @@ class PushRecord:
             stretch (world frame), so a playback can draw it.
         outcomes: the command's predicted displacements
             (:attr:`PushCommand.outcomes`).
+        row, scale: the command's (:attr:`PushCommand.row`).
         pressing: ``(start, end)`` simulated times between which the pusher
             may move the part: from the slow close-in (push speed) to just
             after the push's end (the pusher then holds still, then
@@ -115,6 +122,8 @@ class PushRecord:
     skipped_path: tuple[tuple[float, float, float], ...] = ()
     outcomes: tuple[tuple[float, float, float], ...] = ()
     pressing: tuple[float, float] = (0.0, 0.0)
+    row: int = -1
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -37,8 +37,10 @@ that rules carry across tasks of one part as in the paper
 (:data:`EXCLUDED_FIELDS`): the task's ``name``, ``description`` and
 ``source``, its ``bounds``, ``obstacles``, ``start`` and ``goal``, its
 ``tolerance``, ``planner`` and ``run`` budget settings, the object's
-``shape`` name, and ``context.relearn`` and ``context.relearn_distance``
-(when a run learns a rule again, not what a trial does). The episode's seed is not in the key either: a rule is
+``shape`` name, and ``context.relearn``, ``context.relearn_distance`` and
+``context.refine`` (when a run learns a rule again or refines it, not what a
+trial does), and ``estimation`` (how the run estimates the pose; a trial
+places its part itself). The episode's seed is not in the key either: a rule is
 meant to serve every episode of its part.
 
 This module is pure Python and numpy; it imports no pydrake.
@@ -93,6 +95,10 @@ EXCLUDED_FIELDS = (
     # When a rule is learnt again is the run's business, not the trial's.
     "context.relearn",
     "context.relearn_distance",
+    # Refining rules by the run's pushes is the run's business too.
+    "context.refine",
+    # How the run estimates the pose: a trial places the part itself.
+    "estimation",
 )
 
 #: Hex digits of the physics key (a folder name).

@@ -367,6 +367,7 @@ def make_diagram(
             availability=(
                 PushAvailability(executor.settings) if scenario.run.only_available_pushes else None
             ),
+            refine=local_context and settings.refine,
         ),
     )
     monitor = builder.AddNamedSystem(

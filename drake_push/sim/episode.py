@@ -262,6 +262,8 @@ def _context_rules(handles: PushingDiagram, context, made) -> tuple[RuleLibrary 
         "learnt_rules": [str(r.key) for r in learnt],
         "relearnt_rules": [str(key) for key in log.relearnt],
         "pushes_per_rule": used,
+        "refined_pushes": len(log.refinements),
+        "prediction_errors": [list(entry) for entry in log.refinements],
     }
 
 

@@ -20,6 +20,7 @@ from drake_push.control.context import (
     ContextRule,
     Relearning,
     RuleLibrary,
+    prediction_error,
 )
 from drake_push.control.controllers import Controller, LearnedController, predicted_outcomes
 from drake_push.control.factory import CONTEXT_CONTROLLER as CONTEXT
@@ -39,12 +40,20 @@ class LearningLog:
         relearnt: the contexts whose rule was learnt again, in order.
         trials: pushes tried for every rule learnt (new or again).
         learn_time_s: wall time of those trials.
+        judged: pushes whose outcome has been looked at for refinement.
+        refinements: per push that refined a rule (``context.refine``):
+            ``(push, rule, row, error)``, the push's index, its rule and
+            table row, and the row's :func:`prediction_error
+            <drake_push.control.context.prediction_error>` (m) before the
+            push refined it.
     """
 
     stuck_seen: int = 0
     relearnt: tuple[ContextKey, ...] = ()
     trials: int = 0
     learn_time_s: float = 0.0
+    judged: int = 0
+    refinements: tuple[tuple[int, str, int, float], ...] = ()
 
     def learnt(self, rule: ContextRule) -> LearningLog:
         """This log with ``rule``'s trials counted."""
@@ -118,8 +127,10 @@ class SwitchingController(LeafSystem):
         library: RuleLibrary | None = None,
         relearning: Relearning | None = None,
         availability: Callable[[ActionSet, np.ndarray], np.ndarray] | None = None,
+        refine: bool = False,
     ):
         super().__init__()
+        self._refine = bool(refine)
         self._relearning = relearning
         self._availability = availability
         self._context_controller = context_controller
@@ -228,7 +239,8 @@ class SwitchingController(LeafSystem):
                 library, key, pose, segment, self._availability
             )
             return PushCommand(decision.action, tuple(map(float, pose)), CONTEXT, code,
-                               str(key), decision.predicted_trap, decision.outcomes)  # fmt: skip
+                               str(key), decision.predicted_trap, decision.outcomes,
+                               decision.row, decision.scale)  # fmt: skip
         name = self.choose(context_bits)
         rng = stream_rng(self._seed, Stream.CONTROLLER, int(round(time / self._period)))
         controller = self._controllers[name]
@@ -258,6 +270,40 @@ class SwitchingController(LeafSystem):
         state.get_mutable_abstract_state(self._library_state).set_value(self._initial_library)
         state.get_mutable_abstract_state(self._learning_state).set_value(LearningLog())
 
+    def refined(self, library: RuleLibrary, log: LearningLog, executor: ExecutorState,
+                estimate: np.ndarray) -> tuple[RuleLibrary, LearningLog]:  # fmt: skip
+        """The library and log once the push just over has refined its rule.
+
+        Called when no push is under way, so the executor's last push
+        (busy until its next update) is over and ``estimate`` (at rest) is
+        where it left the part. Its observed displacement is the estimate's
+        move from the pose the push was chosen for, in the part frame there
+        (angles aligned); it refines the rule's row
+        (:meth:`RuleLibrary.refined`). Pushes of the free-space table, of a
+        behaviour, blocked ones, and any earlier push not judged in time
+        are not used.
+        """
+        done = executor.pushes + (1 if executor.busy else 0)
+        if done <= log.judged:
+            return library, log
+        log = dataclasses.replace(log, judged=done)
+        record = executor.log[done - 1]
+        if record.blocked or record.row < 0 or not record.rule:
+            return library, log
+        rule = next((r for r in library.rules if str(r.key) == record.rule), None)
+        if rule is None or record.row >= len(rule.table.actions):
+            return library, log
+        before = np.asarray(record.pose_estimate, dtype=np.float64)
+        after = align_angle(estimate, before[2])
+        c, s = np.cos(before[2]), np.sin(before[2])
+        d = after[:2] - before[:2]
+        observed = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], after[2] - before[2]])
+        weight = self._context_controller.free.rotation_weight
+        error = prediction_error(rule, record.row, observed, record.scale, rotation_weight=weight)
+        library = library.refined(rule.key, record.row, observed, record.scale)
+        entry = (done - 1, record.rule, int(record.row), float(error))
+        return library, dataclasses.replace(log, refinements=log.refinements + (entry,))
+
     def _learn(self, context, state) -> None:
         """``learn_rule`` for the sensed context if it has no rule, or if
         its rule is to be learnt again (a stuck state just met, the rule
@@ -269,6 +315,10 @@ class SwitchingController(LeafSystem):
         key = self.context_key(estimate, self.context_input.Eval(context))
         library = self.library(context)
         log = self.learning_log(context)
+        if self._refine:
+            library, log = self.refined(library, log, executor, estimate)
+            state.get_mutable_abstract_state(self._library_state).set_value(library)
+            state.get_mutable_abstract_state(self._learning_state).set_value(log)
         if self._context_controller.needs_rule(library, key):
             rule = self._learner(key, estimate)
             state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
