@@ -219,6 +219,7 @@ RANGES: dict[str, Range] = {
     "noise.angle": Range(0.0, math.pi / 2, "rad", "orientation errors up to 90 degrees"),
     "run.max_pushes": Range(1, 1_000_000, "", "pushes in one episode"),
     "run.max_sim_time": Range(1e-3, 86_400.0, "s", "up to a simulated day"),
+    "run.tilt_guard": Range(0.0, math.pi / 2, "rad", "0 (off) to 90 degrees off the table"),
     "run.max_traps": Range(1, 10_000, "", "stuck states re-planned around"),
     "run.simulator.max_step_size": Range(1e-6, 1.0, "s", "the integrator's step"),
     "run.simulator.accuracy": Range(1e-12, 1.0, "", "the integrator's relative accuracy"),
@@ -487,6 +488,9 @@ class RunSettings:
     context) choose only among the pushes the executor can make from the
     estimate (``drake_push.control.pusher_path.available_pushes``); ``false``
     chooses from the whole table, as the paper's controllers did.
+    ``tilt_guard`` (rad): a push stops, and the pusher backs off, as soon
+    as the part tilts further than this off the table (a part jammed against
+    a wall rides up it; a narrow part tips over its feet); 0 turns it off.
     """
 
     max_pushes: int = 300
@@ -494,6 +498,7 @@ class RunSettings:
     max_traps: int = 5
     skip_transit: bool = True
     only_available_pushes: bool = True
+    tilt_guard: float = math.radians(10.0)
     #: ``SimulatorConfig`` fields the scenario sets, ``(name, value)`` pairs.
     simulator: tuple[tuple[str, Any], ...] = ()
 
@@ -883,8 +888,11 @@ def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bo
 
 def _run_settings(r: _Reader, value: Any) -> RunSettings:
     r.mapping("run", value, {f: False for f in RunSettings.__dataclass_fields__})
-    flat = {k: v for k, v in value.items() if k != "simulator"}
+    flat = {k: v for k, v in value.items() if k not in ("simulator", "tilt_guard")}
     run = _dataclass_from(r, "run", flat, RunSettings)
+    if "tilt_guard" in value:  # 0 turns the guard off
+        guard = _nonnegative(r, "run.tilt_guard", value["tilt_guard"])
+        run = dataclasses.replace(run, tilt_guard=guard)
     raw = r.mapping(
         "run.simulator", value.get("simulator") or {}, dict.fromkeys(SIMULATOR_CONFIG_FIELDS, False)
     )

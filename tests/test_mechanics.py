@@ -24,10 +24,13 @@ from drake_push.mechanics import (
 )
 from drake_push.mechanics.supports import (
     FOOT_MIN_AREA_FRACTION,
+    FOOT_MIN_EDGE_DISTANCE,
     FOOT_MIN_LOAD_SHARE,
     MIN_AREA_FRACTION,
     MIN_LOAD_SHARE,
     barycentric,
+    foot_edge_distance,
+    least_width,
     sample_feet,
 )
 from drake_push.polygon import Polygon
@@ -164,6 +167,41 @@ def test_three_point_supports_are_seeded():
     np.testing.assert_allclose(a.loads.sum(axis=1), 2.0)
 
 
+def edge_distances(feet) -> np.ndarray:
+    """The centre of mass's distance to each side of the feet's triangle
+    (it is the loads' balance point)."""
+    points, loads = feet.points.reshape(3, 2), feet.loads.reshape(3)
+    com = loads @ points
+    out = []
+    for i in range(3):
+        a, b = points[(i + 1) % 3], points[(i + 2) % 3]
+        edge = b - a
+        out.append(abs(edge[0] * (com - a)[1] - edge[1] * (com - a)[0]) / np.hypot(*edge))
+    return np.array(out)
+
+
+def test_feet_keep_the_centre_of_mass_clear_of_their_sides():
+    """A 14 x 4 cm bar: the stability rule turns away the thin triangles a
+    part tips over (a side 2 mm from the centre of mass tipped the bar
+    under ordinary pushes), and a part too narrow for 5 mm gets a fifth of
+    its width."""
+    bar = shape("bar")
+    assert least_width(bar) == pytest.approx(0.04)
+    assert foot_edge_distance(bar) == FOOT_MIN_EDGE_DISTANCE
+    thin = [edge_distances(sample_feet(bar, seed)).min() for seed in range(40)]
+    assert min(thin) >= FOOT_MIN_EDGE_DISTANCE
+    loose = [
+        edge_distances(sample_three_point_supports(
+            bar, 1, np.random.default_rng([seed, 1]), min_load_share=FOOT_MIN_LOAD_SHARE,
+            min_area_fraction=FOOT_MIN_AREA_FRACTION)).min()
+        for seed in range(40)
+    ]  # fmt: skip
+    assert min(loose) < 0.8 * FOOT_MIN_EDGE_DISTANCE  # the rule has something to turn away
+    narrow = Polygon([[0.0, 0.0], [0.1, 0.0], [0.1, 0.01], [0.0, 0.01]])
+    assert foot_edge_distance(narrow) == pytest.approx(0.002)
+    assert edge_distances(sample_feet(narrow, 0)).min() >= 0.002 - 1e-12
+
+
 @pytest.mark.parametrize("name", SHAPES)
 def test_feet_are_one_strict_draw_from_their_own_stream(name):
     polygon = shape(name)
@@ -174,11 +212,13 @@ def test_feet_are_one_strict_draw_from_their_own_stream(name):
         words = [seed, stream] + ([index] if index else [])
         d = sample_three_point_supports(polygon, 1, np.random.default_rng(words),
                                         min_load_share=FOOT_MIN_LOAD_SHARE,
-                                        min_area_fraction=FOOT_MIN_AREA_FRACTION)  # fmt: skip
+                                        min_area_fraction=FOOT_MIN_AREA_FRACTION,
+                                        min_edge_distance=foot_edge_distance(polygon))  # fmt: skip
         np.testing.assert_array_equal(feet.points, d.points[0])
         np.testing.assert_array_equal(feet.loads, d.loads[0])
         assert feet.points.shape == (3, 2) and feet.loads.sum() == pytest.approx(1.0)
         assert feet.loads.min() >= FOOT_MIN_LOAD_SHARE and polygon.contains(feet.points).all()
+        assert edge_distances(feet).min() >= foot_edge_distance(polygon) - 1e-12
     assert not np.array_equal(sample_feet(polygon, 4, 0, stream=6).points,
                               sample_feet(polygon, 4, 1, stream=6).points)  # fmt: skip
 

@@ -17,7 +17,7 @@ from drake_push.angles import align_angle, wrap_angle
 from drake_push.control.actions import Action, generate_actions
 from drake_push.control.factory import make_controller
 from drake_push.control.pusher_path import APPROACH, MAX_APPROACH, PusherPathSettings, interpolate
-from drake_push.control.records import PlanState, PushCommand
+from drake_push.control.records import ExecutorState, PlanState, PushCommand
 from drake_push.planning.cspace import Grid
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
@@ -716,3 +716,64 @@ def test_push_executor_holds_still_without_an_action():
         executor.pusher_desired_state_output.Eval(context),
         [ESTIMATE[0], ESTIMATE[1], LIFT_HEIGHT, 0, 0, 0],
     )
+
+
+# --- The tilt guard ------------------------------------------------------------
+
+
+def guarded_executor(guard: float = np.radians(10.0)) -> PushExecutor:
+    base = make_executor()
+    return PushExecutor(base.settings, 3, np.array([ESTIMATE[0], ESTIMATE[1], LIFT_HEIGHT]),
+                        tilt_guard=guard, part_body_index=0)  # fmt: skip
+
+
+def pushing(executor: PushExecutor):
+    """The executor's state with one push planned from t = 1 s, and a time
+    inside its pressing window."""
+    here = np.array([ESTIMATE[0], ESTIMATE[1], LIFT_HEIGHT])
+    waypoints, record = executor.plan_push(command(SOME_ACTIONS[2]), 0, here, 1.0)
+    state = ExecutorState(waypoints, 0, True, (record,))
+    return state, 0.5 * (record.pressing[0] + record.pressing[1]), record
+
+
+def tilted_by(degrees: float) -> list[RigidTransform]:
+    return [RigidTransform(RollPitchYaw(np.radians(degrees), 0.0, 0.0), [0.25, 0.22, 0.0])]
+
+
+def test_a_push_that_tilts_the_part_past_the_guard_is_cut_short():
+    executor = guarded_executor()
+    context = executor.CreateDefaultContext()
+    state, time, record = pushing(executor)
+    executor.body_poses_input.FixValue(context, tilted_by(15.0))
+    assert executor.guard_trips(context, state, time)
+    cut = executor.cut_short(state, time)
+    stopped = cut.log[-1]
+    assert stopped.tilt_stopped and stopped.outcomes == () and stopped.row == -1
+    (t0, *here), (t1, *back) = cut.waypoints
+    assert t0 == time and t1 > time and cut.end_time < state.end_time
+    np.testing.assert_allclose(here, interpolate(state.waypoints, time)[:3])
+    moved = np.subtract(back, here)
+    np.testing.assert_allclose(moved[:2], -executor.retract_distance * np.array(record.direction))
+    assert moved[2] == 0.0 and stopped.pressing[1] > t1  # the part falls back after
+    # Once cut, it is not cut again; below the guard, or before the pusher
+    # presses, or with the guard off, nothing is cut.
+    assert not executor.guard_trips(context, cut, time + 0.01)
+    executor.body_poses_input.FixValue(context, tilted_by(5.0))
+    assert not executor.guard_trips(context, state, time)
+    executor.body_poses_input.FixValue(context, tilted_by(15.0))
+    assert not executor.guard_trips(context, state, record.pressing[0] - 0.01)
+    assert make_executor().body_poses_input is None
+
+
+def test_the_tilt_guard_is_a_run_setting_zero_turning_it_off():
+    from drake_push.scenario import ScenarioError, with_overrides
+
+    scenario = load_scenario(ROOT / "scenarios" / "l_shape_free_a.yaml")
+    assert scenario.run.tilt_guard == pytest.approx(np.radians(10.0))
+    assert with_overrides(scenario, **{"run.tilt_guard": 0}).run.tilt_guard == 0.0
+    with pytest.raises(ScenarioError, match=r"run\.tilt_guard"):
+        with_overrides(scenario, **{"run.tilt_guard": -0.1})
+    with pytest.raises(ScenarioError, match=r"run\.tilt_guard"):
+        with_overrides(scenario, **{"run.tilt_guard": 2.0})
+    with pytest.raises(ValueError, match="body index"):
+        PushExecutor(make_executor().settings, 0, np.zeros(3), tilt_guard=0.1)

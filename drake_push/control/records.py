@@ -94,6 +94,10 @@ class PushRecord:
         outcomes: the command's predicted displacements
             (:attr:`PushCommand.outcomes`).
         row, scale: the command's (:attr:`PushCommand.row`).
+        tilt_stopped: the part tilted past ``run.tilt_guard`` during the
+            push, which was cut short there (the pusher backed off; its
+            outcome is then not the table's: ``outcomes`` empty, ``row``
+            -1).
         pressing: ``(start, end)`` simulated times between which the pusher
             may move the part: from the slow close-in (push speed) to just
             after the push's end (the pusher then holds still, then
@@ -124,6 +128,7 @@ class PushRecord:
     pressing: tuple[float, float] = (0.0, 0.0)
     row: int = -1
     scale: float = 1.0
+    tilt_stopped: bool = False
 
 
 @dataclass(frozen=True)

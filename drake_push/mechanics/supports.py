@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from drake_push.polygon import Polygon
+from drake_push.polygon import Polygon, convex_hull
 from drake_push.streams import Stream
 
 #: Rejection rule for degenerate triangles: a sample is kept only if every
@@ -36,6 +36,15 @@ MIN_AREA_FRACTION = 0.02
 #: do not unload a foot (at 0.12, feet lifted and parts rocked by 1-6 deg).
 FOOT_MIN_LOAD_SHARE = 0.2
 FOOT_MIN_AREA_FRACTION = 0.15
+#: The centre of mass lies at least this far (m) inside every side of the
+#: feet's triangle, or a fifth of the footprint's least width if that is
+#: less (:func:`foot_edge_distance`). A horizontal push ``F`` at height
+#: ``h`` above the feet tips the part over a side ``d`` from the centre of
+#: mass once ``F h > m g d``; the pusher touches about ``h = 8 mm`` up, so
+#: at ``d = 5 mm`` it takes twice the force that slides the part at mu 0.3.
+#: A thin triangle (``d`` of 2 mm on a 3 cm bar) tipped the part under
+#: ordinary pushes.
+FOOT_MIN_EDGE_DISTANCE = 0.005
 
 
 @dataclass(frozen=True)
@@ -100,6 +109,7 @@ def sample_three_point_supports(
     centre_of_mass: npt.ArrayLike | None = None,
     min_load_share: float = MIN_LOAD_SHARE,
     min_area_fraction: float = MIN_AREA_FRACTION,
+    min_edge_distance: float = 0.0,
 ) -> SupportDistribution:
     """Random balanced three-point pressure distributions.
 
@@ -108,9 +118,11 @@ def sample_three_point_supports(
     their triangle, so the loads are positive, sum to the weight and balance
     about the centre of mass. Samples whose triangle does not contain the
     centre of mass with every barycentric weight at least ``min_load_share``,
-    or whose area is under ``min_area_fraction`` of the footprint, are
+    or whose area is under ``min_area_fraction`` of the footprint, or whose
+    sides pass closer than ``min_edge_distance`` to the centre of mass, are
     rejected and redrawn (degenerate, nearly collinear supports make the
-    motion indeterminate).
+    motion indeterminate; a side near the centre of mass lets the part tip
+    over it).
 
     Args:
         polygon: the part's footprint, part frame.
@@ -120,6 +132,8 @@ def sample_three_point_supports(
         centre_of_mass: defaults to the polygon's area centroid.
         min_load_share: rejection threshold on the smallest load share.
         min_area_fraction: rejection threshold on the triangle's area.
+        min_edge_distance: rejection threshold on the centre of mass's
+            distance to the triangle's sides (m).
 
     Returns:
         ``points (count, 3, 2)`` and ``loads (count, 3)``.
@@ -150,6 +164,12 @@ def sample_three_point_supports(
         e2 = trial[:, 2] - trial[:, 0]
         area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         ok = np.all(lam >= min_load_share, axis=1) & (area >= min_area_fraction * polygon.area)
+        if min_edge_distance > 0:
+            # The distance to the side opposite foot i is lam_i times that
+            # foot's altitude, 2 area / |opposite side|.
+            opposite = np.linalg.norm(trial[:, [2, 0, 1]] - trial[:, [1, 2, 0]], axis=2)
+            distance = lam * (2.0 * area)[:, None] / np.maximum(opposite, 1e-300)
+            ok &= np.all(distance >= min_edge_distance, axis=1)
         points = np.concatenate([points, trial[ok]])
         loads = np.concatenate([loads, weight * lam[ok]])
     return SupportDistribution(points[:count], loads[:count])
@@ -183,8 +203,31 @@ def sample_feet(
         weight=1.0,
         min_load_share=FOOT_MIN_LOAD_SHARE,
         min_area_fraction=FOOT_MIN_AREA_FRACTION,
+        min_edge_distance=foot_edge_distance(polygon),
     )
     return SupportDistribution(d.points[0], d.loads[0])
+
+
+def least_width(polygon: Polygon) -> float:
+    """The footprint's least width (m): the smallest distance between two
+    parallel lines enclosing it, attained with one of them along a side of
+    its convex hull."""
+    points = convex_hull(polygon.vertices)
+    widths = []
+    for a, b in zip(points, np.roll(points, -1, axis=0)):
+        edge = b - a
+        length = float(np.hypot(*edge))
+        if length > 0:
+            normal = np.array([-edge[1], edge[0]]) / length
+            widths.append(float(np.ptp((points - a) @ normal)))
+    return min(widths)
+
+
+def foot_edge_distance(polygon: Polygon) -> float:
+    """How far inside the feet's triangle the centre of mass must lie (m):
+    :data:`FOOT_MIN_EDGE_DISTANCE`, or a fifth of the footprint's least
+    width for a part too narrow for that."""
+    return min(FOOT_MIN_EDGE_DISTANCE, 0.2 * least_width(polygon))
 
 
 def uniform_supports(

@@ -327,6 +327,8 @@ def make_diagram(
             seed=seed,
             initial_position=np.array([start[0], start[1], lift]),
             period=EXECUTOR_PERIOD,
+            tilt_guard=scenario.run.tilt_guard,
+            part_body_index=int(world.part_body.index()),
         ),
     )
     context_controller = learner = None
@@ -381,6 +383,8 @@ def make_diagram(
     if local_context:
         builder.Connect(executor.executor_state_output, switching.executor_state_input)
     builder.Connect(plant.get_body_poses_output_port(), sensor.body_poses_input)
+    if executor.body_poses_input is not None:
+        builder.Connect(plant.get_body_poses_output_port(), executor.body_poses_input)
     pose, context_bits = sensor.estimated_pose_output, sensor.context_output
     if filtering:
         estimator = builder.AddNamedSystem(

@@ -89,6 +89,8 @@ class EpisodeResult:
     #: than integrated (``run.skip_transit``), and how many such skips.
     skipped_time_s: float = 0.0
     skips: int = 0
+    #: Pushes cut short because the part tilted past ``run.tilt_guard``.
+    tilt_stops: int = 0
     #: Simulated time per push (s): integrated time over pushes made.
     sim_time_per_push_s: float = 0.0
     #: Why the run ended, in words, when it went physically wrong
@@ -179,6 +181,7 @@ class EpisodeResult:
             final_plan=plan_state.path.tolist(),
             blocked_pushes=sum(r.blocked for r in made),
             lifted_pushes=sum(r.lifted for r in made),
+            tilt_stops=sum(r.tilt_stopped for r in made),
             real_time_factor=float(real_time_factor),
             support_changes=[list(c) for c in support_changes],
             max_tilt_deg=math.degrees(log.max_tilt),

@@ -6,10 +6,16 @@ import dataclasses
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_push.control.pusher_path import PusherPathSettings, interpolate, plan_pusher_path
 from drake_push.control.records import ExecutorState, PushCommand, PushRecord, Waypoint
+from drake_push.sim.world import tilt
+
+#: After a push cut short by the tilt guard the part is taken to rest this
+#: long after the pusher has backed off (s): a tilted part falls back flat.
+FALL_BACK = 0.1
 
 
 class PushExecutor(LeafSystem):
@@ -30,9 +36,18 @@ class PushExecutor(LeafSystem):
     the lifted way costs almost no simulated time, while a low way round
     the part passes within the sensing margin of it and must be simulated.
 
+    With a ``tilt_guard`` (rad), a push during which the part tilts further
+    than that off the table is cut short: the pusher backs off along the
+    push at once, by the retract distance, and the push is over (its record
+    says ``tilt_stopped``). A part jammed against a wall rides up it, and a
+    narrow one tips over its feet, under a push that carries on; backing
+    off lets it fall back flat. The guard reads the part's pose, as a
+    sensor that sees its top face would.
+
     Ports:
         input ``push_command``: a :class:`PushCommand` (abstract), read when
             the previous push is done.
+        input ``body_poses``: the plant's body poses (with a tilt guard).
         output ``pusher_desired_state``: ``[x, y, z, vx, vy, vz]`` for the
             pusher's joints (the plant's PD follows it).
         output ``executor_state``: the :class:`ExecutorState` (abstract).
@@ -47,6 +62,8 @@ class PushExecutor(LeafSystem):
         seed: int,
         initial_position: np.ndarray,
         period: float = 0.01,
+        tilt_guard: float = 0.0,
+        part_body_index: int | None = None,
     ):
         """
         Args:
@@ -54,8 +71,16 @@ class PushExecutor(LeafSystem):
             seed: the episode's seed (the push-direction errors).
             initial_position: the pusher's ``(x, y, z)`` at the start.
             period: how often a finished push is followed by the next (s).
+            tilt_guard: cut a push short when the part tilts further than
+                this (rad); 0: never.
+            part_body_index: the part's body (``body_poses`` index), needed
+                with a tilt guard.
         """
         super().__init__()
+        if tilt_guard > 0 and part_body_index is None:
+            raise ValueError("a tilt guard needs the part's body index")
+        self._tilt_guard = float(tilt_guard)
+        self._body = part_body_index
         self._settings = settings
         self._seed = int(seed)
         p_WPusher = np.asarray(initial_position, dtype=np.float64)
@@ -64,6 +89,11 @@ class PushExecutor(LeafSystem):
         self.push_command_input = self.DeclareAbstractInputPort(
             "push_command", AbstractValue.Make(PushCommand(None, (0.0, 0.0, 0.0)))
         )
+        self.body_poses_input = None
+        if self._tilt_guard > 0:
+            self.body_poses_input = self.DeclareAbstractInputPort(
+                "body_poses", AbstractValue.Make([RigidTransform()])
+            )
         self._state = self.DeclareAbstractState(AbstractValue.Make(self._initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
@@ -121,6 +151,10 @@ class PushExecutor(LeafSystem):
         current: ExecutorState = context.get_abstract_state(self._state).get_value()
         time = context.get_time()
         if time < current.end_time - 1e-9:
+            if self.guard_trips(context, current, time):
+                state.get_mutable_abstract_state(self._state).set_value(
+                    self.cut_short(current, time)
+                )
             return
         pushes = current.pushes + (1 if current.busy else 0)
         command: PushCommand = self.push_command_input.Eval(context)
@@ -131,6 +165,31 @@ class PushExecutor(LeafSystem):
             waypoints, record = self.plan_push(command, pushes, p_WPusher, time)
             new = ExecutorState(waypoints, pushes, True, current.log + (record,))
         state.get_mutable_abstract_state(self._state).set_value(new)
+
+    def guard_trips(self, context, current: ExecutorState, time: float) -> bool:
+        """Whether the push under way is to be cut short by the guard."""
+        if self._tilt_guard <= 0 or not current.busy or not current.log:
+            return False
+        record = current.log[-1]
+        if record.blocked or record.tilt_stopped or time < record.pressing[0]:
+            return False
+        X_WP = self.body_poses_input.Eval(context)[self._body]
+        return tilt(X_WP) > self._tilt_guard
+
+    def cut_short(self, current: ExecutorState, time: float) -> ExecutorState:
+        """The push under way, ended at ``time``: the pusher backs off along
+        it by the retract distance, at travel speed."""
+        record = current.log[-1]
+        here = interpolate(current.waypoints, time)[:3]
+        u = np.array([record.direction[0], record.direction[1], 0.0])
+        back = here - self._settings.retract_distance * u
+        done = time + max(self._settings.retract_distance / self._settings.travel_speed, 0.02)
+        waypoints = ((time, *map(float, here)), (done, *map(float, back)))
+        record = dataclasses.replace(
+            record, tilt_stopped=True, outcomes=(), row=-1,
+            pressing=(record.pressing[0], done + FALL_BACK),
+        )  # fmt: skip
+        return dataclasses.replace(current, waypoints=waypoints, log=current.log[:-1] + (record,))
 
     def plan_push(
         self, command: PushCommand, index: int, here: np.ndarray, time: float

@@ -1,0 +1,96 @@
+"""Rules that learn from every push: repeated tasks, refined against not.
+
+A task is run ``--repeats`` times (seeds 0, 1, ...) with the context
+controller and the pose filter, the rule library carried from each run to
+the next (as a user repeating a task would keep it), in two arms side by
+side: ``context.refine: false`` (rules as the trials learnt them, the
+paper's) and ``true`` (each push a rule chose refines its row,
+:meth:`~drake_push.control.context.ContextRule.refined`). Printed:
+
+- per repetition and arm: success, pushes, rules known, pushes that refined;
+- the learning curve: the refined arm's prediction error (m, rotation
+  weighted) of each push, by how many pushes its table row had seen before
+  (0: as the trials learnt it).
+
+    python benchmarks/bench_refinement.py                       # wall_slide, 6 repeats
+    python benchmarks/bench_refinement.py --task peg_in_hole --repeats 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+from drake_push.control.context import RuleLibrary
+from drake_push.scenario import load_scenario, with_overrides
+from drake_push.sim.episode import run_episode
+
+ROOT = Path(__file__).resolve().parent.parent
+#: Bins of "pushes the row had seen before" for the learning curve.
+BINS = ((0, 0), (1, 1), (2, 2), (3, 5), (6, 10), (11, 10**9))
+
+
+def arm(task: str, repeats: int, refine: bool) -> tuple[list[dict], list[tuple[int, float]]]:
+    """The repetitions of one arm, and ``(seen, error)`` per refining push."""
+    scenario = with_overrides(
+        load_scenario(ROOT / "scenarios" / f"{task}.yaml"),
+        **{"estimation.method": "filter", "context.refine": refine},
+    )
+    library = RuleLibrary()
+    rows, curve = [], []
+    for seed in range(repeats):
+        counts = {str(r.key): list(r.refinements) for r in library.rules}
+        result = run_episode(scenario, "context", seed, library=library)
+        library = result.rule_library
+        for _, rule, row, error in result.context_rules.get("prediction_errors", []):
+            seen = counts.setdefault(rule, [0] * (row + 1))
+            seen.extend([0] * (row + 1 - len(seen)))
+            curve.append((seen[row], error))
+            seen[row] += 1
+        rows.append({
+            "seed": seed, "refine": refine, "success": result.success,
+            "stop_reason": result.stop_reason, "pushes": result.pushes,
+            "rules": len(library), "refined_pushes": result.context_rules["refined_pushes"],
+            "learnt": result.context_rules["learnt"], "wall_time_s": result.wall_time_s,
+        })  # fmt: skip
+        r = rows[-1]
+        print(f"  {'refined' if refine else 'as learnt'} seed {seed}: {r['stop_reason']}, "
+              f"{r['pushes']} pushes, {r['rules']} rules ({r['learnt']} new), "
+              f"{r['refined_pushes']} refining pushes, {r['wall_time_s']:.0f} s",
+              flush=True)  # fmt: skip
+    return rows, curve
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", default="wall_slide")
+    parser.add_argument("--repeats", type=int, default=6)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    print(f"{args.task}: {args.repeats} repetitions per arm, the library carried over")
+    plain, _ = arm(args.task, args.repeats, refine=False)
+    refined, curve = arm(args.task, args.repeats, refine=True)
+    print("\n| repetition | pushes (as learnt) | pushes (refined) | success (as learnt) "
+          "| success (refined) |\n| --- | --- | --- | --- | --- |")  # fmt: skip
+    for a, b in zip(plain, refined):
+        print(f"| {a['seed'] + 1} | {a['pushes']} | {b['pushes']} | {a['success']} | {b['success']} |")
+    print(f"\nmean pushes: as learnt {statistics.mean(r['pushes'] for r in plain):.1f}, "
+          f"refined {statistics.mean(r['pushes'] for r in refined):.1f}; after the first run: "
+          f"{statistics.mean(r['pushes'] for r in plain[1:]):.1f} against "
+          f"{statistics.mean(r['pushes'] for r in refined[1:]):.1f}")  # fmt: skip
+    print("\n| pushes the row had seen | refining pushes | prediction error, median (mm) "
+          "| mean (mm) |\n| --- | --- | --- | --- |")  # fmt: skip
+    for low, high in BINS:
+        errors = [e for seen, e in curve if low <= seen <= high]
+        if errors:
+            label = str(low) if low == high else (f"{low}-{high}" if high < 10**9 else f"{low}+")
+            print(f"| {label} | {len(errors)} | {1000 * statistics.median(errors):.2f} | "
+                  f"{1000 * statistics.mean(errors):.2f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"plain": plain, "refined": refined, "curve": curve}))
+
+
+if __name__ == "__main__":
+    main()
