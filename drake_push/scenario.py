@@ -95,6 +95,42 @@ Optional keys added by this project (all with defaults):
     (d, m, default 0.02): the paper's k = 4, l = 5, d = 2 cm. ``drake-push
     tune`` measures other sets (see ``docs/benchmarks.md``).
 
+``changes``
+    Obstacles that change during the run (default none): a list of
+    scheduled changes, each one trigger and one action::
+
+        changes:
+          - after_pushes: 6                  # once push 6 is over
+            add: {name: plug, polygon: [[0.41, 0.0], [0.45, 0.0], [0.45, 0.20], [0.41, 0.20]]}
+          - at: 12.5                         # s of simulated time since the episode began
+            move: door
+            by: [-0.14, 0.0, 0.0]            # dx, dy (m), dtheta (rad) about its area centroid
+          - at: 30.0
+            move: door
+            to: [[0.06, 0.37], [0.20, 0.37], [0.20, 0.40], [0.06, 0.40]]  # its new polygon
+          - after_pushes: 20
+            remove: plug
+
+    The trigger is ``at`` (seconds, >= 0) or ``after_pushes`` (completed
+    pushes, >= 0), exactly one. The action is exactly one of ``move: NAME``
+    with ``to:`` a polygon (world frame; it may change the shape) or
+    ``by: [dx, dy, dtheta]`` (a rigid motion of the obstacle about its area
+    centroid); ``add: {name, polygon}``; ``remove: NAME``. The changes of
+    each trigger kind form a queue, in the order given, which must be the
+    order they happen (``at`` and ``after_pushes`` values each
+    non-decreasing; equal ones apply together, in order). The two queues run
+    side by side: their relative order is only known during the run, so all
+    the changes of one obstacle (its ``add``, ``move`` and ``remove``) must
+    be of one trigger kind, and the world after any set of triggers is the
+    same whatever came first. With changes the obstacles' names must be
+    unique; an added name must not be one in use, a moved or removed one
+    must be in use at that point of its queue (a name removed may be added
+    again later). Every obstacle a change adds or moves must stay on the
+    table (not entirely outside the bounds) and clear of the goal pose (the
+    task must stay possible in every world); one added or moved at the start
+    (``at: 0`` or ``after_pushes: 0``) must also be clear of the start pose.
+    When each change applies: :mod:`drake_push.world_changes`.
+
 Every numeric setting is checked against :data:`RANGES`, one table of
 physically meaningful bounds for a table-top pushing task (with the unit
 and the reason of each); a value outside is refused with the key, the
@@ -123,7 +159,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from drake_push.polygon import Polygon, PolygonError, convex_separation, transform_points
+from drake_push.polygon import (
+    Polygon,
+    PolygonError,
+    convex_separation,
+    rotation,
+    transform_points,
+)
 from drake_push.registry import NEIGHBOURHOOD_NAMES
 from drake_push.shapes import SHAPES
 
@@ -230,6 +272,10 @@ RANGES: dict[str, Range] = {
     "context.trial_samples": Range(1, 100, "", "trials per action when a rule is learnt"),
     "context.trial_time_step": Range(1e-4, 0.02, "s", "as physics.plant.time_step"),
     "context.relearn_distance": Range(1e-3, 10.0, "m", "1 mm to 10 m from where a rule was learnt"),
+    "changes.at": Range(0.0, 86_400.0, "s", "simulated time since the episode began: up to a day"),
+    "changes.after_pushes": Range(0, 1_000_000, "", "completed pushes, as run.max_pushes"),
+    "changes.by.xy": Range(-20.0, 20.0, "m", "a move across a table of up to 20 m"),
+    "changes.by.theta": Range(-2 * math.pi, 2 * math.pi, "rad", "up to a full turn either way"),
 }
 
 
@@ -243,10 +289,17 @@ _POSE_RANGES = (
 
 def _range_key(key: str) -> str:
     """The :data:`RANGES` key of a dotted key: ``planner.levels[1][0]`` is
-    a ``planner.cell_size``, ``obstacles[2].polygon[0][1]`` a coordinate."""
+    a ``planner.cell_size``, ``obstacles[2].polygon[0][1]`` a coordinate,
+    ``changes[3].at`` a ``changes.at``, ``changes[0].by[2]`` a
+    ``changes.by.theta`` (and ``by[0]``, ``by[1]`` are ``changes.by.xy``)."""
     level = re.fullmatch(r"planner\.levels\[\d+\]\[([01])\]", key)
     if level:
         return ("planner.cell_size", "planner.theta_slices")[int(level.group(1))]
+    change = re.fullmatch(r"changes\[\d+\]\.(at|after_pushes|by\[([012])\])", key)
+    if change:
+        if change.group(2) is None:
+            return f"changes.{change.group(1)}"
+        return "changes.by.theta" if change.group(2) == "2" else "changes.by.xy"
     return key
 
 
@@ -269,6 +322,121 @@ class Obstacle:
 
     name: str
     polygon: Polygon
+
+
+#: The triggers of a scheduled change (``changes:``): simulated time in
+#: seconds since the episode began, or a number of completed pushes.
+CHANGE_TRIGGERS = ("at", "after_pushes")
+#: What a scheduled change does to one obstacle.
+CHANGE_ACTIONS = ("move", "add", "remove")
+
+
+@dataclass(frozen=True)
+class ObstacleChange:
+    """One scheduled change of the obstacles (a ``changes:`` entry).
+
+    When it applies is :mod:`drake_push.world_changes`' business; what it
+    does is :meth:`apply`.
+
+    >>> from drake_push.polygon import Polygon
+    >>> box = Obstacle("box", Polygon([[0, 0], [0.1, 0], [0.1, 0.1], [0, 0.1]]))
+    >>> change = ObstacleChange("after_pushes", 3, "move", "box", by=(0.2, 0.0, 0.0))
+    >>> change.describe()
+    "after 3 pushes: move 'box' by [0.2, 0.0, 0.0]"
+    >>> change.apply((box,))[0].polygon.vertices.min(axis=0).tolist()
+    [0.2, 0.0]
+
+    Attributes:
+        trigger: ``"at"`` (simulated time) or ``"after_pushes"``.
+        when: seconds since the episode began (``at``) or completed pushes
+            (``after_pushes``, an integer).
+        action: ``"move"``, ``"add"`` or ``"remove"``.
+        name: the obstacle moved, added or removed.
+        polygon: the obstacle's polygon after the change (world frame): an
+            added obstacle's, or a move's ``to``; ``None`` for a move ``by``
+            and a removal.
+        by: a move's rigid motion ``(dx, dy, dtheta)`` (m, m, rad): the
+            obstacle turned by ``dtheta`` about its area centroid and shifted
+            by ``(dx, dy)``; ``None`` otherwise.
+    """
+
+    trigger: str
+    when: float
+    action: str
+    name: str
+    polygon: Polygon | None = None
+    by: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.trigger not in CHANGE_TRIGGERS:
+            raise ValueError(
+                f"trigger must be one of {', '.join(CHANGE_TRIGGERS)}, got {self.trigger!r}"
+            )
+        if self.action not in CHANGE_ACTIONS:
+            raise ValueError(
+                f"action must be one of {', '.join(CHANGE_ACTIONS)}, got {self.action!r}"
+            )
+        if not (math.isfinite(self.when) and self.when >= 0):
+            raise ValueError(f"when must be finite and >= 0, got {self.when!r}")
+        if self.trigger == "after_pushes" and self.when != int(self.when):
+            raise ValueError(f"after_pushes must be a whole number of pushes, got {self.when!r}")
+        if self.action == "move":
+            if (self.polygon is None) == (self.by is None):
+                raise ValueError("a move has exactly one of polygon (to) and by")
+            if self.by is not None and len(self.by) != 3:
+                raise ValueError(f"by must be (dx, dy, dtheta), got {self.by!r}")
+        elif self.by is not None:
+            raise ValueError(f"by goes with a move, not with {self.action}")
+        elif (self.polygon is None) != (self.action == "remove"):
+            raise ValueError(
+                "an add needs a polygon" if self.action == "add" else "a remove takes no polygon"
+            )
+
+    def describe(self) -> str:
+        """The change in words, for messages: ``at 12 s: remove 'door'``."""
+        when = (
+            f"at {self.when:g} s"
+            if self.trigger == "at"
+            else f"after {int(self.when)} push{'es' if self.when != 1 else ''}"
+        )
+        what = f"{self.action} {self.name!r}"
+        if self.by is not None:
+            what += f" by {[float(v) for v in self.by]}"
+        elif self.action == "move":
+            what += " to a new polygon"
+        return f"{when}: {what}"
+
+    def apply(self, obstacles: tuple[Obstacle, ...]) -> tuple[Obstacle, ...]:
+        """``obstacles`` after this change: an added obstacle goes last, a
+        moved one keeps its place.
+
+        Raises:
+            KeyError: a moved or removed name is not among ``obstacles``, or
+                an added one is (a schedule the loader accepted never does).
+        """
+        names = [o.name for o in obstacles]
+        if self.action == "add":
+            if self.name in names:
+                raise KeyError(f"{self.describe()}: an obstacle {self.name!r} is there already")
+            return (*obstacles, Obstacle(self.name, self.polygon))
+        if self.name not in names:
+            raise KeyError(f"{self.describe()}: there is no obstacle {self.name!r}")
+        if self.action == "remove":
+            return tuple(o for o in obstacles if o.name != self.name)
+        return tuple(
+            Obstacle(o.name, self.moved(o.polygon)) if o.name == self.name else o for o in obstacles
+        )
+
+    def moved(self, polygon: Polygon) -> Polygon:
+        """Where a move puts an obstacle whose polygon is ``polygon``."""
+        if self.action != "move":
+            raise ValueError(f"{self.describe()} is not a move")
+        if self.by is None:
+            return self.polygon
+        dx, dy, dtheta = self.by
+        centroid = polygon.centroid
+        turned = (polygon.vertices - centroid) @ rotation(dtheta).T
+        return Polygon(turned + centroid + np.array([dx, dy]))
 
 
 @dataclass(frozen=True)
@@ -523,6 +691,9 @@ class Scenario:
     start: np.ndarray
     goal: np.ndarray
     obstacles: tuple[Obstacle, ...] = ()
+    #: Scheduled changes of the obstacles, in the file's order
+    #: (:mod:`drake_push.world_changes`); ``obstacles`` is the world before any.
+    changes: tuple[ObstacleChange, ...] = ()
     tolerance: Tolerance = field(default_factory=Tolerance)
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     physics: PhysicsSettings = field(default_factory=PhysicsSettings)
@@ -553,6 +724,7 @@ _TOP_KEYS = {
     "goal": True,
     "description": False,
     "obstacles": False,
+    "changes": False,
     "tolerance": False,
     "planner": False,
     "physics": False,
@@ -788,7 +960,202 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
         problem = pose_problem(scenario, getattr(scenario, key))
         if problem:
             r.fail(key, problem)
-    return scenario
+    changes = _changes(r, data.get("changes"), scenario)
+    return dataclasses.replace(scenario, changes=changes) if changes else scenario
+
+
+#: A trigger kind in words, for messages.
+_TRIGGER_WORDS = {"at": "at a time", "after_pushes": "after pushes"}
+#: The keys of a ``changes:`` entry.
+_CHANGE_KEYS = (*CHANGE_TRIGGERS, "move", "to", "by", "add", "remove")
+
+
+def _changes(r: _Reader, raw: Any, scenario: Scenario) -> tuple[ObstacleChange, ...]:
+    """The ``changes:`` list, checked entry by entry and then replayed, each
+    trigger kind's queue in its order, against the obstacles of the time."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list):
+        r.fail(
+            "changes",
+            "must be a list of changes, each a mapping of one trigger (at or after_pushes) "
+            f"and one action (move, add or remove), got {type(raw).__name__}",
+        )
+    if not raw:
+        return ()
+    origin: dict[str, str] = {}  # name -> where it comes from, for messages
+    for j, obstacle in enumerate(scenario.obstacles):
+        if obstacle.name in origin:
+            r.fail(
+                f"obstacles[{j}].name",
+                f"{obstacle.name!r} is also {origin[obstacle.name]}'s name: with changes, every "
+                "obstacle needs a name of its own (a change names the obstacle it moves or removes)",
+            )
+        origin[obstacle.name] = f"obstacles[{j}]"
+
+    changes: list[ObstacleChange] = []
+    latest: dict[str, tuple[int, float]] = {}  # trigger -> (index, when) of its latest change
+    kind_of: dict[str, tuple[str, int]] = {}  # name -> (trigger, index) of its first change
+    for i, entry in enumerate(raw):
+        change = _change(r, f"changes[{i}]", entry)
+        trigger, when = change.trigger, change.when
+        if trigger in latest and when < latest[trigger][1]:
+            j, before = latest[trigger]
+            r.fail(
+                f"changes[{i}].{trigger}",
+                f"{when:g} comes before changes[{j}].{trigger}: {before:g}; the changes of each "
+                "trigger kind (at, after_pushes) must be listed in the order they happen",
+            )
+        latest[trigger] = (i, when)
+        first_trigger, j = kind_of.setdefault(change.name, (trigger, i))
+        if first_trigger != trigger:
+            r.fail(
+                f"changes[{i}].{trigger}",
+                f"obstacle {change.name!r} is changed here {_TRIGGER_WORDS[trigger]} but by "
+                f"changes[{j}] {_TRIGGER_WORDS[first_trigger]}: all the changes of one obstacle "
+                "must have one trigger kind (at or after_pushes), since which of a time and a push "
+                "count comes first is only known during the run",
+            )
+        changes.append(change)
+
+    # Each queue replayed on the file's obstacles. The queues change disjoint
+    # sets of obstacles (checked above), so the world is the same whatever
+    # order the run interleaves them in, and each obstacle's history is its
+    # queue's.
+    for trigger in CHANGE_TRIGGERS:
+        world = {o.name: o.polygon for o in scenario.obstacles}
+        where = dict(origin)
+        for i, change in enumerate(changes):
+            if change.trigger != trigger:
+                continue
+            name, key = change.name, f"changes[{i}]"
+            if change.action == "add":
+                if name in world:
+                    r.fail(
+                        f"{key}.add.name",
+                        f"obstacle {name!r} (from {where[name]}) is still there at this point of "
+                        "the schedule: an added obstacle needs a name not in use",
+                    )
+            elif name not in world:
+                gone = f" ({where[name]} removed it)" if name in where else ""
+                r.fail(
+                    f"{key}.{change.action}",
+                    f"no obstacle {name!r} at this point of the schedule{gone}; "
+                    f"obstacles then: {', '.join(world) or 'none'}",
+                )
+            if change.action == "remove":
+                del world[name]
+                where[name] = key
+                continue
+            if change.action == "add":
+                polygon, field_key = change.polygon, f"{key}.add.polygon"
+            else:
+                polygon = change.moved(world[name])
+                field_key = f"{key}.{'by' if change.by is not None else 'to'}"
+            _check_placed(r, field_key, scenario, change, polygon)
+            world[name] = polygon
+            where[name] = key
+    return tuple(changes)
+
+
+def _change(r: _Reader, key: str, entry: Any) -> ObstacleChange:
+    """One ``changes:`` entry, its keys and values checked (not yet against
+    the obstacles)."""
+    r.mapping(key, entry, dict.fromkeys(_CHANGE_KEYS, False))
+    triggers = [k for k in CHANGE_TRIGGERS if k in entry]
+    if len(triggers) != 1:
+        r.fail(
+            key,
+            "give one trigger, not both: 'at' (s) or 'after_pushes' (completed pushes)"
+            if triggers
+            else "give its trigger: 'at' (s of simulated time) or 'after_pushes' (completed pushes)",
+        )
+    (trigger,) = triggers
+    if trigger == "at":
+        when: float = r.number(f"{key}.at", entry["at"])
+    else:
+        when = r.integer(f"{key}.after_pushes", entry["after_pushes"], 0)
+    actions = [k for k in CHANGE_ACTIONS if k in entry]
+    if len(actions) != 1:
+        r.fail(
+            key,
+            f"give one action, not {' and '.join(actions)}: 'move', 'add' or 'remove'"
+            if actions
+            else "give its action: 'move' (with 'to' or 'by'), 'add' or 'remove'",
+        )
+    (action,) = actions
+    for extra in ("to", "by"):
+        if extra in entry and action != "move":
+            r.fail(f"{key}.{extra}", f"'{extra}' goes with 'move', not with '{action}'")
+    polygon = by = None
+    if action == "add":
+        added = r.mapping(f"{key}.add", entry["add"], {"name": True, "polygon": True})
+        name = _obstacle_name(r, f"{key}.add.name", added["name"])
+        polygon = r.polygon(f"{key}.add.polygon", added["polygon"])
+    else:
+        name = _obstacle_name(r, f"{key}.{action}", entry[action])
+    if action == "move":
+        if ("to" in entry) == ("by" in entry):
+            r.fail(
+                f"{key}.move",
+                "give one of 'to' (the obstacle's new polygon) and 'by' ([dx, dy, dtheta]), "
+                + ("not both" if "to" in entry else "with the move"),
+            )
+        if "to" in entry:
+            polygon = r.polygon(f"{key}.to", entry["to"])
+        else:
+            dx, dy, dtheta = r.vector(f"{key}.by", entry["by"], 3)
+            by = (float(dx), float(dy), float(dtheta))
+    return ObstacleChange(trigger, when, action, name, polygon, by)
+
+
+def _obstacle_name(r: _Reader, key: str, value: Any) -> str:
+    if not isinstance(value, str) or not value:
+        r.fail(key, f"must be an obstacle's name (text), got {_shown(value)}")
+    return value
+
+
+def _check_placed(
+    r: _Reader, key: str, scenario: Scenario, change: ObstacleChange, polygon: Polygon
+) -> None:
+    """Refuses an obstacle a change adds or moves that is entirely off the
+    table, over the goal, or over the start when the change is at the start."""
+    what = f"{change.describe()} puts obstacle {change.name!r}"
+    if not _on_table(polygon, scenario.bounds):
+        r.fail(
+            key,
+            f"{what} entirely off the table (bounds {list(scenario.bounds)}): "
+            "an obstacle must keep some of itself on the table",
+        )
+    if _overlaps_part(scenario, scenario.goal, polygon):
+        r.fail(
+            key,
+            f"{what} over the goal pose {np.round(scenario.goal, 6).tolist()}: every world "
+            "state must leave the goal free, or the task is impossible",
+        )
+    if change.when == 0 and _overlaps_part(scenario, scenario.start, polygon):
+        r.fail(
+            key,
+            f"{what} over the start pose {np.round(scenario.start, 6).tolist()}, and the change "
+            f"is made at the start ({change.trigger}: 0)",
+        )
+
+
+def _on_table(polygon: Polygon, bounds: tuple[float, float, float, float]) -> bool:
+    """Whether some of ``polygon``'s interior is on the table."""
+    xmin, ymin, xmax, ymax = bounds
+    table = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]])
+    return any(convex_separation(piece, table) < -1e-9 for piece in polygon.convex_pieces)
+
+
+def _overlaps_part(scenario: Scenario, pose: np.ndarray, polygon: Polygon) -> bool:
+    """Whether the part at ``pose`` overlaps ``polygon`` (touching is not)."""
+    for part_piece in scenario.part.convex_pieces:
+        placed = transform_points(part_piece, pose)
+        for piece in polygon.convex_pieces:
+            if convex_separation(placed, piece) < -1e-9:
+                return True
+    return False
 
 
 def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
@@ -988,12 +1355,9 @@ def pose_problem(scenario: Scenario, pose: np.ndarray) -> str | None:
             f"pose {np.round(pose, 6).tolist()} puts the object off the table: its vertex {i} "
             f"lands at {np.round(placed[i], 6).tolist()}, outside bounds {list(scenario.bounds)}"
         )
-    pieces = [transform_points(p, pose) for p in scenario.part.convex_pieces]
     for obstacle in scenario.obstacles:
-        for piece in obstacle.polygon.convex_pieces:
-            for part_piece in pieces:
-                if convex_separation(part_piece, piece) < -tol:
-                    return f"pose {np.round(pose, 6).tolist()} puts the object in collision with obstacle {obstacle.name!r}"
+        if _overlaps_part(scenario, pose, obstacle.polygon):
+            return f"pose {np.round(pose, 6).tolist()} puts the object in collision with obstacle {obstacle.name!r}"
     return None
 
 
@@ -1166,6 +1530,21 @@ def scenario_data(scenario: Scenario) -> dict[str, Any]:
     def polygon(value: Polygon) -> list[list[float]]:
         return np.asarray(value.vertices, dtype=float).tolist()
 
+    def change(value: ObstacleChange) -> dict[str, Any]:
+        when = value.when if value.trigger == "at" else int(value.when)
+        data: dict[str, Any] = {value.trigger: when}
+        if value.action == "add":
+            data["add"] = {"name": value.name, "polygon": polygon(value.polygon)}
+        elif value.action == "remove":
+            data["remove"] = value.name
+        else:
+            data["move"] = value.name
+            if value.by is not None:
+                data["by"] = list(value.by)
+            else:
+                data["to"] = polygon(value.polygon)
+        return data
+
     pushed = scenario.object
     shape = (
         pushed.shape
@@ -1196,6 +1575,8 @@ def scenario_data(scenario: Scenario) -> dict[str, Any]:
             "mass": pushed.mass,
         },
         "obstacles": [{"name": o.name, "polygon": polygon(o.polygon)} for o in scenario.obstacles],
+        # Only when there are any: a scenario without changes reads as before.
+        **({"changes": [change(c) for c in scenario.changes]} if scenario.changes else {}),
         "start": np.asarray(scenario.start, dtype=float).tolist(),
         "goal": np.asarray(scenario.goal, dtype=float).tolist(),
         "tolerance": settings(scenario.tolerance),
