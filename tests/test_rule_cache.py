@@ -33,6 +33,7 @@ from drake_push.scenario import (
     Friction,
     HydroelasticModuli,
     Obstacle,
+    ObstacleChange,
     Scenario,
     load_scenario,
     scenario_from_dict,
@@ -120,6 +121,7 @@ def test_another_part_or_other_physics_misses(change):
     [
         lambda s: replaced(s, "obstacles", (Obstacle("box", shape("square")),)),
         lambda s: replaced(s, "obstacles", ()),
+        lambda s: replaced(s, "changes", (ObstacleChange("at", 5.0, "remove", s.obstacles[0].name),)),
         lambda s: replaced(s, "start", np.array([0.2, 0.15, 0.0])),
         lambda s: replaced(s, "goal", np.array([0.3, 0.2, 1.0])),
         lambda s: replaced(s, "name", "another_task"),

@@ -35,9 +35,9 @@ here (the action set over the other parameters of
 the installed Drake version; and :data:`TRIAL_MODEL_VERSION`. Excluded, so
 that rules carry across tasks of one part as in the paper
 (:data:`EXCLUDED_FIELDS`): the task's ``name``, ``description`` and
-``source``, its ``bounds``, ``obstacles``, ``start`` and ``goal``, its
-``tolerance``, ``planner`` and ``run`` budget settings, the object's
-``shape`` name, and ``context.relearn``, ``context.relearn_distance`` and
+``source``, its ``bounds``, ``obstacles`` and their scheduled ``changes``,
+``start`` and ``goal``, its ``tolerance``, ``planner`` and ``run`` budget
+settings, the object's ``shape`` name, and ``context.relearn``, ``context.relearn_distance`` and
 ``context.refine`` (when a run learns a rule again or refines it, not what a
 trial does), and ``estimation`` (how the run estimates the pose; a trial
 places its part itself). The episode's seed is not in the key either: a rule is
@@ -86,6 +86,8 @@ EXCLUDED_FIELDS = (
     "source",
     "bounds",
     "obstacles",
+    # Obstacles scheduled to move, come or go: layout, as ``obstacles`` is.
+    "changes",
     "start",
     "goal",
     "tolerance",
