@@ -6,8 +6,8 @@ every module of the package, at module level or inside a function, so a
 local import cannot hide a cycle). The layers, bottom to top:
 
 1. **geometry**: polygons, shapes, angles, random streams, the names of
-   controllers and neighbourhoods, file writing, and the scenario schema
-   they describe;
+   controllers and neighbourhoods, file writing, the scenario schema they
+   describe, and its obstacles over time;
 2. **planning and mechanics**: C-space, search, planners; quasi-static
    pushing and its supports;
 3. **control**: actions, controllers, local context, the episode's rules;
@@ -34,7 +34,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "drake_push"
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("geometry", ("drake_push.polygon", "drake_push.shapes", "drake_push.angles",
                   "drake_push.streams", "drake_push.registry", "drake_push.files",
-                  "drake_push.scenario")),
+                  "drake_push.scenario", "drake_push.world_changes")),
     ("planning and mechanics", ("drake_push.planning", "drake_push.mechanics")),
     ("control", ("drake_push.control",)),
     ("sim", ("drake_push.sim",)),

@@ -1,6 +1,7 @@
 """A world that changes (issue 14): scheduled obstacle changes are read and
 checked by the scenario loader, with one clear error for each bad schedule,
-and read back the same."""
+and read back the same; the obstacles in force at each time and push count
+(``drake_push.world_changes``)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,19 @@ from drake_push.scenario import (
     scenario_data,
     scenario_from_dict,
     with_overrides,
+)
+from drake_push.world_changes import (
+    Applied,
+    applied_at,
+    apply_changes,
+    due_changes,
+    obstacle_versions,
+    obstacles_after,
+    obstacles_at,
+    push_changes,
+    timed_changes,
+    with_obstacles,
+    world_states,
 )
 
 #: A 5 cm square part going from the south-west to the north-east of a
@@ -329,3 +343,165 @@ def test_an_obstacle_change_built_in_code_is_checked():
         ObstacleChange("at", 1.0, "add", "door")
     with pytest.raises(ValueError, match="by goes with a move"):
         ObstacleChange("at", 1.0, "remove", "door", by=(0.0, 0.0, 0.0))
+
+
+# --- The world over time ------------------------------------------------------------
+
+#: Time and push triggers side by side: the door moves at 2 s and goes at
+#: 6 s; a plug comes after 3 pushes, goes after 5 and comes back elsewhere,
+#: together with a second block, after 8.
+PLUG_BACK = [[0.5, 0.15], [0.55, 0.15], [0.55, 0.25], [0.5, 0.25]]
+SCHEDULE = [
+    {"at": 2.0, "move": "door", "by": [0.0, 0.05, 0.0]},
+    {"after_pushes": 3, "add": {"name": "plug", "polygon": PLUG}},
+    {"after_pushes": 5, "remove": "plug"},
+    {"at": 6.0, "remove": "door"},
+    {"after_pushes": 8, "add": {"name": "plug", "polygon": PLUG_BACK}},
+    {"after_pushes": 8, "add": {"name": "block", "polygon": OVER_START}},
+]
+SCHEDULED = scenario_from_dict(with_changes(SCHEDULE), "schedule.yaml")
+
+
+def names(obstacles) -> list[str]:
+    return [o.name for o in obstacles]
+
+
+def test_the_queues_are_the_changes_of_each_trigger_kind_in_order():
+    timed, pushed = timed_changes(SCHEDULED), push_changes(SCHEDULED)
+    assert [c.when for c in timed] == [2.0, 6.0]
+    assert [(c.when, c.action) for c in pushed] == [
+        (3, "add"), (5, "remove"), (8, "add"), (8, "add")
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "time, pushes, applied, world",
+    [
+        (0.0, 0, Applied(0, 0), ["door", "wall"]),
+        (1.999, 2, Applied(0, 0), ["door", "wall"]),
+        (2.0, 2, Applied(1, 0), ["door", "wall"]),  # at 2 s: from 2 s on
+        (2.0, 3, Applied(1, 1), ["door", "wall", "plug"]),  # after 3 pushes: once push 3 is over
+        (5.9, 4, Applied(1, 1), ["door", "wall", "plug"]),
+        (6.0, 4, Applied(2, 1), ["wall", "plug"]),
+        (1.0, 5, Applied(0, 2), ["door", "wall"]),  # pushes may come before a time
+        (100.0, 7, Applied(2, 2), ["wall"]),
+        (100.0, 8, Applied(2, 4), ["wall", "plug", "block"]),  # removed, then added again
+        (100.0, 10**6, Applied(2, 4), ["wall", "plug", "block"]),
+    ],
+)
+def test_the_obstacles_at_a_time_and_push_count(time, pushes, applied, world):
+    assert applied_at(SCHEDULED, time, pushes) == applied
+    obstacles = obstacles_at(SCHEDULED, time, pushes)
+    assert names(obstacles) == world
+    assert obstacles == obstacles_after(SCHEDULED, applied)
+
+
+def test_a_moved_obstacle_keeps_its_place_and_takes_its_new_polygon():
+    before, after = obstacles_at(SCHEDULED, 1.0, 0), obstacles_at(SCHEDULED, 2.0, 0)
+    assert after[1] == before[1]  # the wall untouched
+    np.testing.assert_allclose(after[0].polygon.centroid, [0.25, 0.30], atol=1e-12)
+    np.testing.assert_allclose(before[0].polygon.centroid, [0.25, 0.25], atol=1e-12)
+    added_again = obstacles_at(SCHEDULED, 0.0, 8)
+    assert added_again[names(added_again).index("plug")].polygon == Polygon(PLUG_BACK)
+
+
+def test_due_changes_are_those_past_what_was_applied_whose_trigger_has_passed():
+    assert due_changes(SCHEDULED, Applied(), 0.0, 0) == ()
+    assert due_changes(SCHEDULED, Applied(), 1.0, 2) == ()
+    due = due_changes(SCHEDULED, Applied(), 2.5, 3)
+    assert [c.describe() for c in due] == [
+        "at 2 s: move 'door' by [0.0, 0.05, 0.0]",
+        "after 3 pushes: add 'plug'",
+    ]
+    assert due_changes(SCHEDULED, Applied(1, 1), 2.5, 3) == ()
+    # Changes with equal triggers come together, in the file's order.
+    due = due_changes(SCHEDULED, Applied(1, 2), 3.0, 9)
+    assert [(c.action, c.name) for c in due] == [("add", "plug"), ("add", "block")]
+    # Applying what is due, step by step, gives the world obstacles_at gives.
+    world, applied = SCHEDULED.obstacles, Applied()
+    for time, pushes in [(0.5, 1), (2.2, 3), (2.9, 5), (7.0, 5), (7.5, 8), (9.0, 9)]:
+        world = apply_changes(world, due_changes(SCHEDULED, applied, time, pushes))
+        applied = applied_at(SCHEDULED, time, pushes)
+        assert world == obstacles_at(SCHEDULED, time, pushes)
+    assert names(world) == ["wall", "plug", "block"]
+
+
+def test_due_changes_refuses_time_going_back():
+    with pytest.raises(ValueError, match="time and pushes only go forward"):
+        due_changes(SCHEDULED, Applied(2, 0), 3.0, 0)
+
+
+def test_the_world_does_not_depend_on_the_order_of_time_and_push_triggers():
+    """Pushes first, then times, or the other way: the same obstacles."""
+    pushes_first = apply_changes(
+        apply_changes(SCHEDULED.obstacles, push_changes(SCHEDULED)[:2]),
+        timed_changes(SCHEDULED)[:1],
+    )
+    times_first = obstacles_after(SCHEDULED, Applied(1, 2))
+    assert set(pushes_first) == set(times_first) and len(times_first) == 2
+
+
+def test_apply_refuses_what_the_loader_would():
+    with pytest.raises(KeyError, match="there is no obstacle 'ghost'"):
+        ObstacleChange("at", 1.0, "remove", "ghost").apply(SCHEDULED.obstacles)
+    with pytest.raises(KeyError, match="an obstacle 'wall' is there already"):
+        ObstacleChange("at", 1.0, "add", "wall", Polygon(PLUG)).apply(SCHEDULED.obstacles)
+    with pytest.raises(ValueError, match="is not a position"):
+        obstacles_after(SCHEDULED, Applied(3, 0))
+
+
+def test_world_states_are_every_world_a_run_can_meet():
+    states = world_states(SCHEDULED)
+    # Positions in the time queue 0, 1, 2; in the push queue 0, 1, 2, 4 (the
+    # two changes after 8 pushes come together): 3 x 4 worlds.
+    assert [(s.applied.timed, s.applied.pushed) for s in states] == [
+        (i, j) for i in (0, 1, 2) for j in (0, 1, 2, 4)
+    ]
+    for state in states:
+        assert state.obstacles == obstacles_after(SCHEDULED, state.applied)
+    assert states[0].describe() == "at the start"
+    assert states[-1].describe() == "at 6 s and after 8 pushes"
+    assert names(states[3].obstacles) == ["door", "wall", "plug", "block"]
+
+
+def test_the_start_changes_make_the_first_world_and_one_kind_makes_a_chain():
+    scenario = scenario_from_dict(
+        with_changes(
+            [
+                {"after_pushes": 0, "add": {"name": "plug", "polygon": PLUG}},
+                {"after_pushes": 4, "move": "plug", "by": [0.0, 0.1, 0.0]},
+                {"after_pushes": 9, "remove": "wall"},
+            ]
+        )
+    )
+    states = world_states(scenario)
+    assert [s.applied for s in states] == [Applied(0, 1), Applied(0, 2), Applied(0, 3)]
+    assert [names(s.obstacles) for s in states] == [
+        ["door", "wall", "plug"], ["door", "wall", "plug"], ["door", "plug"]
+    ]  # fmt: skip
+    assert [s.describe() for s in states] == ["at the start", "after 4 pushes", "after 9 pushes"]
+    assert names(obstacles_at(scenario, 0.0, 0)) == ["door", "wall", "plug"]
+
+
+def test_a_scenario_without_changes_has_one_world_its_own():
+    scenario = scenario_from_dict(copy.deepcopy(BASE))
+    (state,) = world_states(scenario)
+    assert state.obstacles == scenario.obstacles and state.changes == ()
+    assert obstacles_at(scenario, 1e3, 10**4) == scenario.obstacles
+    assert due_changes(scenario, Applied(), 1e3, 10**4) == ()
+
+
+def test_obstacle_versions_are_every_polygon_ever_in_force():
+    versions = obstacle_versions(SCHEDULED)
+    assert names(versions) == ["door", "wall", "door", "plug", "plug", "block"]
+    assert versions[3].polygon == Polygon(PLUG) and versions[4].polygon == Polygon(PLUG_BACK)
+    assert len(set(versions)) == len(versions)
+    every = {o for state in world_states(SCHEDULED) for o in state.obstacles}
+    assert every == set(versions)
+
+
+def test_with_obstacles_is_one_world_as_a_fixed_task():
+    state = world_states(SCHEDULED)[-1]
+    fixed = with_obstacles(SCHEDULED, state.obstacles)
+    assert fixed.changes == () and fixed.obstacles == state.obstacles
+    assert fixed.part == SCHEDULED.part and SCHEDULED.changes  # the scenario is not changed
