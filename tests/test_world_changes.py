@@ -11,6 +11,8 @@ import math
 import numpy as np
 import pytest
 
+from drake_push.planning.collision import CollisionChecker, densify
+from drake_push.planning.planner import Planner
 from drake_push.polygon import Polygon
 from drake_push.scenario import (
     RANGES,
@@ -34,6 +36,8 @@ from drake_push.world_changes import (
     with_obstacles,
     world_states,
 )
+
+from .conftest import ROOT
 
 #: A 5 cm square part going from the south-west to the north-east of a
 #: 60 cm table, past a door in the middle.
@@ -505,3 +509,84 @@ def test_with_obstacles_is_one_world_as_a_fixed_task():
     fixed = with_obstacles(SCHEDULED, state.obstacles)
     assert fixed.changes == () and fixed.obstacles == state.obstacles
     assert fixed.part == SCHEDULED.part and SCHEDULED.changes  # the scenario is not changed
+
+
+# --- The shipped scenarios ------------------------------------------------------------
+
+CHANGING = sorted((ROOT / "scenarios" / "changing").glob("*.yaml"))
+
+
+def test_the_changing_scenarios_are_shipped():
+    assert {p.stem for p in CHANGING} == {"blocked_corridor", "door_closes", "door_opens"}
+
+
+@pytest.mark.parametrize("path", CHANGING, ids=[p.stem for p in CHANGING])
+def test_each_changing_scenario_keeps_start_and_goal_free_in_every_world(path):
+    scenario = load_scenario(path)
+    assert scenario.name == path.stem and scenario.changes
+    states = world_states(scenario)
+    assert len(states) == 2 and states[0].obstacles != states[1].obstacles
+    for state in states:
+        checker = CollisionChecker(
+            scenario.part, [o.polygon for o in state.obstacles], scenario.bounds
+        )
+        clearance = checker.clearance([scenario.start, scenario.goal])
+        assert (clearance >= 0.01).all(), f"{state.describe()}: clearance {clearance}"
+
+
+def plans(path):
+    """The scenario, its two worlds, and the first plan in each."""
+    scenario = load_scenario(path)
+    states = world_states(scenario)
+    results = [Planner(with_obstacles(scenario, s.obstacles)).first_plan() for s in states]
+    assert all(r.feasible for r in results), [r.message for r in results]
+    return scenario, states, results
+
+
+def sweeps(scenario, path, polygon) -> bool:
+    """Whether the part, moved along ``path``, passes over ``polygon``."""
+    dense = densify(path, scenario.part.bounding_radius, 0.002)
+    return bool(
+        (CollisionChecker(scenario.part, [polygon], scenario.bounds).clearance(dense) < 0).any()
+    )
+
+
+def named(obstacles, name):
+    (obstacle,) = (o for o in obstacles if o.name == name)
+    return obstacle.polygon
+
+
+@pytest.mark.parametrize(
+    "stem, name, detour",
+    [
+        ("blocked_corridor", "plug", lambda path: path[:, 1].max() > 0.42),  # over the block
+        ("door_closes", "door", lambda path: path[:, 0].max() > 0.44),  # by the far gap
+    ],
+)
+def test_the_way_planned_first_is_blocked_and_another_way_remains(stem, name, detour):
+    scenario, (before, after), (first, then) = plans(
+        ROOT / "scenarios" / "changing" / f"{stem}.yaml"
+    )
+    blocker = named(after.obstacles, name)
+    assert sweeps(scenario, first.path, blocker)  # the first way runs where it comes
+    assert not sweeps(scenario, then.path, blocker) and detour(then.path)
+    assert then.length > first.length * 1.2
+
+
+def test_the_door_that_opens_gives_a_shorter_way_taken_from_part_way_along_the_long_one():
+    path = ROOT / "scenarios" / "changing" / "door_opens.yaml"
+    scenario, (closed, opened), (first, then) = plans(path)
+    door = named(closed.obstacles, "door")
+    assert (
+        not sweeps(scenario, first.path, door) and first.path[:, 1].max() > 0.44
+    )  # round the north
+    assert sweeps(scenario, then.path, door)  # through the gap the door left
+    assert then.length < first.length * 0.75
+    # From 10 cm along the long way (where a part may be when the door goes,
+    # a few pushes in), the way through the gap is still the shorter.
+    dense = densify(first.path, scenario.part.bounding_radius, 0.002)
+    travelled = np.r_[0.0, np.cumsum(np.hypot(*np.diff(dense[:, :2], axis=0).T))]
+    k = int(np.searchsorted(travelled, 0.10))
+    replan = Planner(with_obstacles(scenario, opened.obstacles)).first_plan(start=dense[k])
+    assert replan.feasible and sweeps(scenario, replan.path, door)
+    assert replan.translation < travelled[-1] - travelled[k] - 0.1
