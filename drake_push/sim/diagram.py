@@ -34,7 +34,7 @@ from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import CSpace, describe_grid, make_grid
 from drake_push.planning.memory import check_memory, cspace_bytes
 from drake_push.planning.planner import Planner, PlanResult
-from drake_push.scenario import Scenario
+from drake_push.scenario import Scenario, ScenarioError
 from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
 from drake_push.sim.episode_monitor import EpisodeMonitor
 from drake_push.sim.planner_system import PlannerSystem
@@ -242,6 +242,13 @@ def make_diagram(
         ValueError: for an unknown controller name.
         TypeError: for a keyword that is not a field of :class:`DiagramOptions`.
     """
+    if scenario.changes:
+        # Validated, planned per world (drake_push.world_changes), but not
+        # yet simulated: a run that ignored them would be a wrong answer.
+        raise ScenarioError(
+            f"{scenario.source}: changes: scheduled obstacle changes are not simulated yet "
+            "(issue 14); drake-push plan plans the world before them"
+        )
     options = dataclasses.replace(options or DiagramOptions(), **changes)
     controller, seed = options.controller, options.seed
     controllers = options.controllers
