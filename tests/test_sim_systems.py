@@ -93,6 +93,9 @@ def test_the_diagram_is_wired_as_its_docstring_draws(corridor):
         ("plant", "body_poses", "episode_monitor", "body_poses"),
         ("push_executor", "executor_state", "episode_monitor", "executor_state"),
         ("episode_monitor", "avoid_cells", "planner", "avoid_cells"),
+        # The tilt guard reads the part's pose; the monitor records the estimate.
+        ("plant", "body_poses", "push_executor", "body_poses"),
+        ("context_sensor", "estimated_pose", "episode_monitor", "estimated_pose"),
     }
     # The desired-state port is the pusher instance's, not the part's.
     assert desired.startswith("pusher")

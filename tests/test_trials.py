@@ -1,9 +1,13 @@
-"""Cheaper trials (issue 10): the same outcomes as 9415d43's trials, made
-faster (a C++ pusher source, a context per feet set, worker processes).
+"""Cheaper trials (issue 10): the same outcomes as the old computation's,
+made faster (a C++ pusher source, a context per feet set, worker processes).
 
-``tests/data/trials_9415d43.json`` holds the outcomes 9415d43 computed for
-six pushes, both samples, at a pose in contact on three scenarios (recorded
-before the trials changed).
+``tests/data/trials_9415d43.json`` holds six pushes at a pose in contact on
+three scenarios, with the outcomes 9415d43 computed (recorded before the
+trials changed; ``benchmarks/bench_trials.py`` compares with that commit).
+``tests/data/trials_recorded.json`` holds the same pushes' outcomes under
+today's physics (recorded at 6dcb62b with the old computation, both levers
+off: the pusher's force limit and the stable feet moved them from
+9415d43's by up to 2.7 mm and 0.07 rad).
 """
 
 from __future__ import annotations
@@ -20,8 +24,9 @@ from drake_push import load_scenario  # noqa: E402
 from drake_push.control.actions import generate_actions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORDED = json.loads((ROOT / "tests" / "data" / "trials_9415d43.json").read_text())
-#: Outcomes agree with 9415d43's to round-off (measured: 5e-14 m, 1.2e-12 rad).
+RECORDED = json.loads((ROOT / "tests" / "data" / "trials_recorded.json").read_text())
+#: The faster computation agrees with the old one to round-off (measured
+#: against 9415d43: 5e-14 m, 1.2e-12 rad).
 TOLERANCE_M, TOLERANCE_RAD = 1e-9, 1e-8
 
 
@@ -43,7 +48,7 @@ def assert_close_to_recorded(name: str, samples: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(RECORDED))
-def test_trials_in_contact_match_9415d43(name):
+def test_trials_in_contact_match_the_recorded_ones(name):
     world, actions, mask = world_and_mask(name, workers=0)
     record = RECORDED[name]
     result = world.run(np.array(record["pose"]), actions, mask, key=record["key"])
@@ -60,7 +65,7 @@ def wall_slide():
 
 def test_the_old_computation_is_kept_and_still_agrees(wall_slide):
     """With both levers off (the Python pusher, the whole context and the
-    feet roles reset at every trial) the trials are 9415d43's exactly."""
+    feet roles reset at every trial) the trials are the recorded ones exactly."""
     from drake_push.sim.trials import TrialPusher
 
     old, actions, mask = world_and_mask("wall_slide", workers=0, cpp_pusher=False,

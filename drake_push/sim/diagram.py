@@ -6,11 +6,17 @@ Data flow::
     plant --body_poses--> context_sensor --estimated_pose--> planner --segment--+
       |                      |  `--context-----------------------------------+  |
       |                      `--estimated_pose--> switching_controller <-----+--+
-      |                                                 |              ^
+      |                      `--estimated_pose--> episode_monitor  |       ^
       |                               push_command      v              |
       |                       plant <--desired state-- push_executor   | avoid_cells
-      |                                                 | executor_state
+      |--body_poses (tilt guard)----------------------> |  | executor_state
       `--body_poses--------------------------------> episode_monitor --+--> planner
+
+With ``estimation.method: filter`` a ``pose_estimator`` sits between the
+sensor's ``estimated_pose`` (its reading) and every reader of it, and gives
+the ``context`` too; it reads the executor's state. With
+``controller="context"`` the switching controller also reads the executor's
+state and the monitor's ``episode_log``.
 """
 
 from __future__ import annotations
