@@ -29,6 +29,8 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
+from drake_push.angles import wrap_angle
+
 #: An (N, 2) float array of points or polygon vertices.
 Points = npt.NDArray[np.float64]
 
@@ -253,6 +255,22 @@ def rotation(theta: float) -> np.ndarray:
     """2x2 rotation matrix R(theta), counter-clockwise."""
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c, -s], [s, c]])
+
+
+def displacement_in_frame(start: Sequence[float], end: Sequence[float]) -> np.ndarray:
+    """``(dx, dy, dtheta)``: how a part moved from pose ``start`` to pose
+    ``end`` (world ``[x, y, theta]``), in its frame at ``start`` (the
+    forward tables' and the trials' displacement); ``dtheta`` wrapped to
+    ``[-pi, pi)``.
+
+    >>> displacement_in_frame([1.0, 0.0, np.pi / 2], [1.0, 0.5, np.pi / 2]).round(12).tolist()
+    [0.5, 0.0, 0.0]
+    """
+    start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+    world_delta = end - start
+    world_delta[2] = wrap_angle(world_delta[2])
+    delta_P = rotation(start[2]).T @ world_delta[:2]
+    return np.array([delta_P[0], delta_P[1], world_delta[2]])
 
 
 def transform_points(points: Points, pose: Sequence[float]) -> Points:

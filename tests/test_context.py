@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_push.control.actions import ActionSet, ForwardTable
+from drake_push.control.actions import Action, ActionSet, ForwardTable
 from drake_push.control.context import (
     FREE_CONTEXT,
     NEIGHBOURHOODS,
@@ -25,10 +25,9 @@ from drake_push.control.context import (
     prediction_error,
     subset_table,
 )
+from drake_push.control.controllers import predicted_outcomes
 from drake_push.control.factory import learned_table, make_controller
 from drake_push.control.monitor import EpisodeLog, StuckState
-from drake_push.control.actions import Action
-from drake_push.control.controllers import predicted_outcomes
 from drake_push.control.records import ExecutorState, PushRecord
 from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment

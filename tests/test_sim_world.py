@@ -41,9 +41,9 @@ from drake_push.scenario import (
 from drake_push.sim.config import apply_simulator_config, plant_config
 from drake_push.sim.diagram import make_diagram
 from drake_push.sim.world import (
+    PUSHER_LIFT_EFFORT_LIMIT,
     START_CLEARANCE,
     add_world,
-    PUSHER_LIFT_EFFORT_LIMIT,
     part_pose_transform,
     planar_pose,
     prism_inertia,

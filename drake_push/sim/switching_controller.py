@@ -27,6 +27,7 @@ from drake_push.control.factory import CONTEXT_CONTROLLER as CONTEXT
 from drake_push.control.monitor import EpisodeLog
 from drake_push.control.records import ExecutorState, PushCommand
 from drake_push.planning.types import Segment
+from drake_push.polygon import displacement_in_frame
 from drake_push.sim.context_sensor import context_code
 from drake_push.streams import Stream, stream_rng
 
@@ -293,11 +294,7 @@ class SwitchingController(LeafSystem):
         rule = next((r for r in library.rules if str(r.key) == record.rule), None)
         if rule is None or record.row >= len(rule.table.actions):
             return library, log
-        before = np.asarray(record.pose_estimate, dtype=np.float64)
-        after = align_angle(estimate, before[2])
-        c, s = np.cos(before[2]), np.sin(before[2])
-        d = after[:2] - before[:2]
-        observed = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], after[2] - before[2]])
+        observed = displacement_in_frame(record.pose_estimate, estimate)
         weight = self._context_controller.free.rotation_weight
         error = prediction_error(rule, record.row, observed, record.scale, rotation_weight=weight)
         library = library.refined(rule.key, record.row, observed, record.scale)

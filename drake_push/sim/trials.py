@@ -60,7 +60,6 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_push.angles import wrap_angle
 from drake_push.control.actions import ActionSet, ForwardTable
 from drake_push.control.context import (
     NEIGHBOURHOODS,
@@ -74,7 +73,7 @@ from drake_push.control.records import PushCommand
 from drake_push.mechanics.pusher import pusher_start
 from drake_push.mechanics.supports import sample_feet
 from drake_push.planning.collision import CollisionChecker
-from drake_push.polygon import rotation
+from drake_push.polygon import displacement_in_frame, rotation
 from drake_push.scenario import Scenario
 from drake_push.sim.world import World, add_world, planar_pose
 from drake_push.streams import Stream, stream_rng
@@ -466,11 +465,7 @@ class TrialWorld:
         simulator.Initialize()
         simulator.AdvanceTo(duration + TRIAL_SETTLE)
         X_WP_after = plant.EvalBodyPoseInWorld(plant_context, world.part_body)
-        after = planar_pose(X_WP_after)
-        world_delta = after - pose
-        world_delta[2] = wrap_angle(world_delta[2])
-        delta_P = R_WP.T @ world_delta[:2]  # in the starting part frame
-        return np.array([delta_P[0], delta_P[1], world_delta[2]])
+        return displacement_in_frame(pose, planar_pose(X_WP_after))
 
     def _outcomes(self, pose, actions: ActionSet, jobs: list, vectors: list) -> dict:
         """Outcome of each job ``(action, sample)`` by index, shared with
