@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_push.scenario import load_scenario, with_overrides
-from drake_push.sim.episode import run_episode
+from drake_push.sim.episode import errors_at_rest, run_episode
 
 ROOT = Path(__file__).resolve().parent.parent
 #: (scenario, controller): contact tasks, and the issue's peg-in-hole target.
@@ -42,23 +42,13 @@ TASKS = (
 ARMS = ("raw", "filter")
 
 
-def rest_errors(result) -> np.ndarray:
-    """Position errors of the estimate at the trajectory rows where the part
-    rests (it moved under 0.1 mm since the row before and until the next)."""
-    true = np.asarray(result.trajectory)
-    estimate = np.asarray(result.estimate_trajectory)
-    step = np.linalg.norm(np.diff(true[:, 1:3], axis=0), axis=1) > 1e-4
-    moving = np.r_[True, step] | np.r_[step, True]
-    return np.hypot(*(estimate[~moving, 1:3] - true[~moving, 1:3]).T)
-
-
 def episode(name: str, controller: str, seed: int, arm: str) -> dict:
     scenario = with_overrides(
         load_scenario(ROOT / "scenarios" / f"{name}.yaml"), **{"estimation.method": arm}
     )
     start = time.perf_counter()
     result = run_episode(scenario, controller, seed)
-    rest = rest_errors(result)
+    rest = errors_at_rest(result.trajectory, result.estimate_trajectory)
     return {
         "scenario": name, "controller": controller, "seed": seed, "arm": arm,
         "success": result.success, "stop_reason": result.stop_reason, "pushes": result.pushes,

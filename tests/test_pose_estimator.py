@@ -14,7 +14,7 @@ from drake_push.control.records import ExecutorState, PushRecord
 from drake_push.planning.collision import CollisionChecker
 from drake_push.scenario import ScenarioError, load_scenario, with_overrides
 from drake_push.sim.diagram import make_diagram
-from drake_push.sim.episode import run_episode
+from drake_push.sim.episode import errors_at_rest, run_episode
 from drake_push.sim.pose_estimator import EstimatorState, PoseEstimator, resting_at
 
 from .conftest import ROOT
@@ -209,15 +209,10 @@ def both_runs(wall_slide):
 
 
 def rest_errors(result) -> np.ndarray:
-    """Position errors of the estimate at the trajectory rows where the part
-    rests (it moved less than 0.1 mm since the row before and until the row
-    after)."""
-    true = np.array(result.trajectory)
-    estimate = np.array(result.estimate_trajectory)
+    """:func:`errors_at_rest` of a run, whose two trajectories share times."""
+    true, estimate = np.array(result.trajectory), np.array(result.estimate_trajectory)
     assert np.array_equal(true[:, 0], estimate[:, 0])  # the same sampling
-    step = np.linalg.norm(np.diff(true[:, 1:3], axis=0), axis=1) > 1e-4
-    moving = np.r_[True, step] | np.r_[step, True]
-    return np.hypot(*(estimate[~moving, 1:3] - true[~moving, 1:3]).T)
+    return errors_at_rest(result.trajectory, result.estimate_trajectory)
 
 
 def test_the_run_records_the_estimate_beside_the_true_pose(both_runs):

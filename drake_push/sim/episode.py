@@ -210,6 +210,19 @@ def _estimate_trajectory(handles: PushingDiagram, context, log: EpisodeLog,
     return rows
 
 
+def errors_at_rest(trajectory: Sequence, estimates: Sequence) -> np.ndarray:
+    """Position errors (m) of the estimate rows at the rows where the part
+    rests: it moved under 0.1 mm since the row before and until the next
+    (the estimate the controllers decide a push on). Both row lists are an
+    :class:`EpisodeResult`'s ``trajectory`` and ``estimate_trajectory``
+    (the same times)."""
+    true = np.asarray(trajectory, dtype=np.float64)
+    estimate = np.asarray(estimates, dtype=np.float64)
+    step = np.linalg.norm(np.diff(true[:, 1:3], axis=0), axis=1) > 1e-4
+    moving = np.r_[True, step] | np.r_[step, True]
+    return np.hypot(*(estimate[~moving, 1:3] - true[~moving, 1:3]).T)
+
+
 def _estimate_error(trajectory: Sequence, estimates: Sequence) -> dict[str, float]:
     """Position error of the estimate rows against the true rows at the
     same times (rows whose times differ are left out)."""
