@@ -70,6 +70,7 @@ def test_the_diagram_has_the_named_subsystems(corridor):
         "switching_controller",
         "push_executor",
         "episode_monitor",
+        "world_schedule",
     }
     assert corridor.planner_system.get_name() == "planner"
     assert corridor.context_sensor.get_name() == "context_sensor"
@@ -96,6 +97,12 @@ def test_the_diagram_is_wired_as_its_docstring_draws(corridor):
         # The tilt guard reads the part's pose; the monitor records the estimate.
         ("plant", "body_poses", "push_executor", "body_poses"),
         ("context_sensor", "estimated_pose", "episode_monitor", "estimated_pose"),
+        # Which world the run is in (one here: the scenario has no changes).
+        *(
+            ("world_schedule", "world", name, "world")
+            for name in ("context_sensor", "planner", "push_executor", "switching_controller",
+                         "episode_monitor")
+        ),
     }
     # The desired-state port is the pusher instance's, not the part's.
     assert desired.startswith("pusher")

@@ -590,16 +590,3 @@ def test_the_door_that_opens_gives_a_shorter_way_taken_from_part_way_along_the_l
     replan = Planner(with_obstacles(scenario, opened.obstacles)).first_plan(start=dense[k])
     assert replan.feasible and sweeps(scenario, replan.path, door)
     assert replan.translation < travelled[-1] - travelled[k] - 0.1
-
-
-def test_a_run_of_a_changing_world_is_refused_until_changes_are_simulated(capsys):
-    """The schedule is not simulated yet: running it in the world as it
-    starts would be a wrong answer, so it is one clear error, exit 2."""
-    from drake_push.cli import main
-
-    path = ROOT / "scenarios" / "changing" / "door_opens.yaml"
-    assert main(["run", str(path), "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert "changes: scheduled obstacle changes are not simulated yet" in err
-    assert len(err.strip().splitlines()) == 1
-    assert main(["plan", str(path)]) == 0  # the world before the changes

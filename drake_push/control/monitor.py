@@ -328,6 +328,8 @@ class EpisodeLog:
         recovered: the last push met a stuck state that the run re-plans
             around (the cells are :attr:`avoid`).
         error: ``(distance, angle)`` to the goal after the last push.
+        world: the world (of a run whose obstacles change) the cells and
+            distances since :attr:`window_start` are of.
     """
 
     trajectory: Rows = field(default_factory=Rows)
@@ -346,6 +348,7 @@ class EpisodeLog:
     reason: str = ""
     recovered: bool = False
     error: tuple[float, float] = (math.inf, math.inf)
+    world: int = 0
 
     def __deepcopy__(self, memo: dict):
         return self  # immutable: Drake copies abstract state on every update
@@ -365,6 +368,14 @@ class EpisodeLog:
     @property
     def limit_cycle(self) -> bool:
         return any(s.kind == "limit_cycle" for s in self.stuck)
+
+    def in_world(self, world: int) -> EpisodeLog:
+        """This log once the run is in world ``world``: stuck states are
+        looked for in a fresh window (the pushes before the change went
+        round another world's cells, towards another distance to the goal)."""
+        if world == self.world:
+            return self
+        return dataclasses.replace(self, world=int(world), window_start=len(self.cells))
 
     def due(self, time: float) -> bool:
         """Whether a trajectory row is due at ``time``."""

@@ -170,6 +170,8 @@ class PlanState:
             re-plans treat as blocked (regions where the run got stuck).
         recoveries: how many of the planner's ``avoid_cells`` input's
             stuck states have been re-planned around.
+        world: the world (of a run whose obstacles change) the path was
+            planned in.
     """
 
     def __deepcopy__(self, memo: dict):
@@ -182,6 +184,7 @@ class PlanState:
     failed_replans: int = 0
     avoided: frozenset = frozenset()
     recoveries: int = 0
+    world: int = 0
 
     @property
     def segment(self) -> Segment | None:

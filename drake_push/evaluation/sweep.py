@@ -105,6 +105,7 @@ TIMING_FIELDS = (
     "build_time_s",
     "real_time_factor",
     "context_rules.learning_time_s",
+    "world_changes.change_wall_s",
 )
 
 

@@ -16,6 +16,7 @@ from drake_push.control.context import (  # the context's pure math, re-exported
 )
 from drake_push.planning.cspace import Grid
 from drake_push.sim.world import planar_pose, tilt
+from drake_push.sim.worlds import Worlds, declare_world_input, world_index
 from drake_push.streams import Stream, stream_rng
 
 __all__ = [
@@ -44,6 +45,9 @@ class ContextSensor(LeafSystem):
         output ``true_pose``: ``(x, y, theta)`` of the part, 3-vector (for
             monitoring and plots; the controllers do not read it).
         output ``context``: ``K`` values, 1 where a neighbour is blocked.
+        input ``world``: which world the run is in (a
+            :class:`~drake_push.sim.worlds.WorldLog`); optional: with
+            ``worlds``, the context is read on that world's C-space.
 
     State: discrete ``[x, y, theta, samples]`` (the last estimate and how many
     have been drawn), updated every ``period``; an initialization event draws
@@ -60,11 +64,13 @@ class ContextSensor(LeafSystem):
         angle_noise: float = 0.0,
         period: float = 0.05,
         neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS,
+        worlds: Worlds | None = None,
     ):
         super().__init__()
         self._body = int(part_body_index)
         self._free = free
         self._grid = grid
+        self._worlds = worlds
         self._seed = int(seed)
         self._position_noise = float(position_noise)
         self._angle_noise = float(angle_noise)
@@ -72,6 +78,7 @@ class ContextSensor(LeafSystem):
         self.body_poses_input = self.DeclareAbstractInputPort(
             "body_poses", AbstractValue.Make([RigidTransform()])
         )
+        self.world_input = declare_world_input(self)
         self._state = self.DeclareDiscreteState(4)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
@@ -90,7 +97,9 @@ class ContextSensor(LeafSystem):
             "context",
             BasicVector(len(self._neighbours)),
             self._calc_context,
-            prerequisites_of_calc={self.xd_ticket()},
+            prerequisites_of_calc={
+                self.xd_ticket(), self.input_port_ticket(self.world_input.get_index())
+            },
         )
 
     def true_pose(self, context) -> np.ndarray:
@@ -130,4 +139,9 @@ class ContextSensor(LeafSystem):
 
     def _calc_context(self, context, out) -> None:
         estimate = context.get_discrete_state(self._state).value()[:3]
-        out.SetFromVector(local_context(self._free, self._grid, estimate, self._neighbours))
+        free, grid = self._free, self._grid
+        world = world_index(self.world_input, context)
+        if world and self._worlds is not None:
+            cspace = self._worlds.context_cspace(world)
+            free, grid = cspace.free, cspace.grid
+        out.SetFromVector(local_context(free, grid, estimate, self._neighbours))

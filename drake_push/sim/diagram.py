@@ -12,6 +12,12 @@ Data flow::
       |--body_poses (tilt guard)----------------------> |  | executor_state
       `--body_poses--------------------------------> episode_monitor --+--> planner
 
+A ``world_schedule`` says which world the run is in (one, unless the
+scenario schedules ``changes:``) on its ``world`` output, read by the
+sensor, planner, executor, switching controller, monitor and estimator;
+only the runner moves it, when it makes a change
+(:mod:`drake_push.sim.worlds`).
+
 With ``estimation.method: filter`` a ``pose_estimator`` sits between the
 sensor's ``estimated_pose`` (its reading) and every reader of it, and gives
 the ``context`` too; it reads the executor's state. With
@@ -36,11 +42,10 @@ from drake_push.control.factory import CONTEXT_CONTROLLER, check_controller, mak
 from drake_push.control.monitor import EpisodeSettings
 from drake_push.control.pusher_path import DWELL, PushAvailability, PusherPathSettings
 from drake_push.mechanics import supports
-from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import CSpace, describe_grid, make_grid
 from drake_push.planning.memory import check_memory, cspace_bytes
 from drake_push.planning.planner import Planner, PlanResult
-from drake_push.scenario import Scenario, ScenarioError
+from drake_push.scenario import Scenario
 from drake_push.sim.context_sensor import NEIGHBOURHOODS, ContextSensor
 from drake_push.sim.episode_monitor import EpisodeMonitor
 from drake_push.sim.planner_system import PlannerSystem
@@ -53,6 +58,7 @@ from drake_push.sim.world import (
     World,
     add_world,
 )
+from drake_push.sim.worlds import WorldLog, Worlds, WorldSchedule
 
 #: How high the pusher's bottom rides when pushing (m above the table).
 PUSH_HEIGHT = 0.002
@@ -143,7 +149,7 @@ class PushingDiagram:
     Attributes:
         diagram: the ``Diagram``; subsystems ``plant``, ``scene_graph``,
             ``planner``, ``context_sensor``, ``switching_controller``,
-            ``push_executor``, ``episode_monitor`` (and
+            ``push_executor``, ``episode_monitor``, ``world_schedule`` (and
             ``meshcat_visualizer`` with Meshcat, ``pose_estimator`` with
             ``estimation.method: filter``).
         world: the plant's handles.
@@ -154,6 +160,9 @@ class PushingDiagram:
         visualizer: the ``MeshcatVisualizer``, or ``None``.
         context_cspace: the C-space the local context is read on.
         learner: the rule learner (``controller="context"`` only).
+        worlds: the run's worlds (one, unless the scenario schedules
+            ``changes:``); the ``world_schedule`` subsystem says which one
+            the run is in.
     """
 
     diagram: Diagram
@@ -167,9 +176,14 @@ class PushingDiagram:
     meshcat: Meshcat | None
     context_cspace: CSpace | None = None
     learner: TrialLearner | None = None
+    worlds: Worlds | None = None
 
     def subsystem(self, name: str):
         return self.diagram.GetSubsystemByName(name)
+
+    @property
+    def world_schedule(self) -> WorldSchedule:
+        return self.subsystem("world_schedule")
 
     @property
     def planner_system(self) -> PlannerSystem:
@@ -248,13 +262,6 @@ def make_diagram(
         ValueError: for an unknown controller name.
         TypeError: for a keyword that is not a field of :class:`DiagramOptions`.
     """
-    if scenario.changes:
-        # Validated, planned per world (drake_push.world_changes), but not
-        # yet simulated: a run that ignored them would be a wrong answer.
-        raise ScenarioError(
-            f"{scenario.source}: changes: scheduled obstacle changes are not simulated yet "
-            "(issue 14); drake-push plan plans the world before them"
-        )
     options = dataclasses.replace(options or DiagramOptions(), **changes)
     controller, seed = options.controller, options.seed
     controllers = options.controllers
@@ -272,15 +279,24 @@ def make_diagram(
                 scenario.actions,
             )
         }
-    check_context_grid(scenario)  # before planning: a refused run ends at once
+    worlds = Worlds(scenario, build_context_cspace)
+    for index in range(len(worlds.states)):
+        # Before planning: a refused run ends at once.
+        check_context_grid(worlds.parts(index).scenario)
+    first_world = worlds.parts(0).scenario  # the scenario itself, without changes
     planner, first_plan = options.planner, options.first_plan
-    if planner is None or first_plan is None:
-        planner = Planner(scenario)
+    if (
+        planner is None
+        or first_plan is None
+        or tuple(planner.scenario.obstacles) != worlds.obstacles(0)
+    ):
+        planner = Planner(first_world)
         first_plan = planner.first_plan()
     if first_plan.feasible:
         # Re-plans must be pure functions of the estimate: finish the
         # navigation function now (milliseconds on coarse grids).
         planner.active.complete()
+    worlds.parts(0).planner = planner
 
     builder = DiagramBuilder()
     physics = scenario.physics
@@ -291,7 +307,8 @@ def make_diagram(
     world = add_world(builder, scenario, feet)
     plant = world.plant
     settings = scenario.context
-    context_cspace = build_context_cspace(scenario)
+    context_cspace = worlds.context_cspace(0)
+    schedule = builder.AddNamedSystem("world_schedule", WorldSchedule(first_world_log(worlds)))
     sensor = builder.AddNamedSystem(
         "context_sensor",
         ContextSensor(
@@ -303,6 +320,7 @@ def make_diagram(
             angle_noise=scenario.noise.angle,
             period=SENSOR_PERIOD,
             neighbours=NEIGHBOURHOODS[settings.neighbourhood],
+            worlds=worlds,
         ),
     )
     planner_system = builder.AddNamedSystem(
@@ -313,6 +331,7 @@ def make_diagram(
             PLANNER_PERIOD,
             tolerance=scenario.tolerance.position,
             replan=scenario.planner.replan if options.replan is None else options.replan,
+            worlds=worlds,
         ),
     )
     start = scenario.start
@@ -323,7 +342,7 @@ def make_diagram(
         PushExecutor(
             settings=PusherPathSettings(
                 part=scenario.part,
-                obstacles=[o.polygon for o in scenario.obstacles],
+                obstacles=[o.polygon for o in worlds.obstacles(0)],
                 bounds=scenario.bounds,
                 pusher_radius=scenario.pusher.radius,
                 push_height=PUSH_HEIGHT,
@@ -342,6 +361,7 @@ def make_diagram(
             period=EXECUTOR_PERIOD,
             tilt_guard=scenario.run.tilt_guard,
             part_body_index=int(world.part_body.index()),
+            worlds=worlds,
         ),
     )
     context_controller = learner = None
@@ -355,13 +375,16 @@ def make_diagram(
             sectors=settings.orientation_sectors,
         )
         learner = TrialLearner(
-            TrialWorld(scenario, settings.trial_samples, seed, PUSH_HEIGHT),
+            TrialWorld(first_world, settings.trial_samples, seed, PUSH_HEIGHT),
             actions=free.table.actions,
             pusher_path=executor.settings,
             seed=seed,
             mu_contact=mu,
             pusher_radius=radius,
         )
+    in_world = None
+    if worlds.changing:
+        in_world = _parts_in_world(worlds, executor, learner, scenario, seed)
     switching = builder.AddNamedSystem(
         "switching_controller",
         SwitchingController(
@@ -383,6 +406,7 @@ def make_diagram(
                 PushAvailability(executor.settings) if scenario.run.only_available_pushes else None
             ),
             refine=local_context and settings.refine,
+            in_world=in_world,
         ),
     )
     monitor = builder.AddNamedSystem(
@@ -391,6 +415,7 @@ def make_diagram(
             part_body_index=int(world.part_body.index()),
             planner=planner.active,
             settings=episode_settings(scenario, planner.rotation_weight),
+            worlds=worlds,
         ),
     )
     if local_context:
@@ -403,7 +428,7 @@ def make_diagram(
         estimator = builder.AddNamedSystem(
             "pose_estimator",
             PoseEstimator(
-                CollisionChecker.from_scenario(scenario),
+                worlds.checker(0),
                 filter_settings(scenario),
                 seed,
                 context_cspace.free,
@@ -411,11 +436,15 @@ def make_diagram(
                 period=SENSOR_PERIOD,
                 offset=SENSOR_PERIOD / 2,
                 neighbours=NEIGHBOURHOODS[settings.neighbourhood],
+                worlds=worlds,
             ),
         )
+        builder.Connect(schedule.world_output, estimator.world_input)
         builder.Connect(sensor.estimated_pose_output, estimator.reading_input)
         builder.Connect(executor.executor_state_output, estimator.executor_state_input)
         pose, context_bits = estimator.estimated_pose_output, estimator.context_output
+    for system in (sensor, planner_system, executor, switching, monitor):
+        builder.Connect(schedule.world_output, system.world_input)
     builder.Connect(pose, planner_system.estimated_pose_input)
     builder.Connect(pose, switching.estimated_pose_input)
     builder.Connect(pose, monitor.estimated_pose_input)
@@ -443,5 +472,35 @@ def make_diagram(
     diagram.set_name("drake_push")
     return PushingDiagram(
         diagram, world, scenario, first_plan, planner, seed, controller, visualizer, meshcat,
-        context_cspace, learner,
+        context_cspace, learner, worlds,
     )  # fmt: skip
+
+
+def first_world_log(worlds: Worlds) -> WorldLog:
+    """Where a run starts in the schedule: after the changes due at the
+    start (recorded as made at time 0, before any push)."""
+    first = worlds.states[0]
+    return WorldLog(0, first.applied, tuple((0.0, 0, c.describe()) for c in first.changes))
+
+
+def _parts_in_world(worlds: Worlds, executor: PushExecutor, learner: TrialLearner | None,
+                    scenario: Scenario, seed: int):  # fmt: skip
+    """``in_world(index) -> (availability, learner)`` for the switching
+    controller: each world's, made when the run first needs it (a trial
+    world is a plant of its own)."""
+    only_available = scenario.run.only_available_pushes
+
+    def make(index: int, parts) -> tuple:
+        settings = executor.settings_in(index)
+        availability = PushAvailability(settings) if only_available else None
+        world_learner = None
+        if learner is not None:
+            world_learner = TrialLearner(
+                TrialWorld(parts.scenario, learner.world.samples, seed, PUSH_HEIGHT),
+                actions=learner.actions, pusher_path=settings, seed=seed,
+                mu_contact=learner.mu_contact, pusher_radius=learner.pusher_radius,
+                progress=learner.progress,
+            )  # fmt: skip
+        return availability, world_learner
+
+    return lambda index: worlds.extra("control", index, lambda parts: make(index, parts))

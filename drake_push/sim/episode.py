@@ -10,6 +10,7 @@ The controllers see only the sensor's noisy estimate.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -33,7 +34,16 @@ from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.config import apply_simulator_config
 from drake_push.sim.diagram import PushingDiagram, make_diagram
 from drake_push.sim.transit import Skip, TransitShortcut
+from drake_push.sim.world import planar_pose
+from drake_push.sim.worlds import WorldLog, arriving_obstacles, describe, lands_on
 from drake_push.streams import Stream, stream_rng
+from drake_push.world_changes import (
+    Applied,
+    applied_at,
+    due_changes,
+    push_changes,
+    timed_changes,
+)
 
 
 @dataclass
@@ -105,6 +115,15 @@ class EpisodeResult:
     #: Position error (m) of that pose against the true one: at the end, and
     #: the median and mean over the trajectory's rows.
     estimate_error: dict[str, float] = field(default_factory=dict)
+    #: A world that changes (``changes:``): ``made``, per change made,
+    #: ``[time, pushes, description]`` (the simulated time and pushes over
+    #: when it was made); ``deferred``, per change made late because its
+    #: obstacle would have landed on the part or the pusher, ``[due time,
+    #: made time, description]``; ``pending``, the changes due but never
+    #: made (still in the way when the run ended); ``change_wall_s``, per
+    #: change made, the wall time (s) of making it, the new world's first
+    #: plan included (a timing field). Empty without changes.
+    world_changes: dict = field(default_factory=dict)
     #: The rule library at the end (not in the JSON; ``--rules`` saves it).
     rule_library: RuleLibrary | None = field(default=None, repr=False)
     #: The episode monitor's log at the end: per push, the cell, the
@@ -121,7 +140,8 @@ class EpisodeResult:
     def from_context(cls, handles: PushingDiagram, context, *, skips: Sequence[Skip] = (),
                      support_changes: Sequence[Sequence[int]] = (), build_time_s: float = 0.0,
                      wall_time_s: float = 0.0, real_time_factor: float = 0.0,
-                     failure: str = "") -> EpisodeResult:  # fmt: skip
+                     failure: str = "", pending_changes: Sequence[str] = (),
+                     change_wall_s: Sequence[float] = ()) -> EpisodeResult:  # fmt: skip
         """What the episode simulated in ``context`` did, read from its
         systems' states: the episode monitor's log, the executor's pushes,
         the planner's path and the switching controller's rules. The
@@ -192,7 +212,23 @@ class EpisodeResult:
             estimation=scenario.estimation.method,
             estimate_trajectory=estimates,
             estimate_error=_estimate_error(trajectory, estimates),
+            world_changes=_world_changes(handles, context, pending_changes, change_wall_s),
         )
+
+
+def _world_changes(handles: PushingDiagram, context, pending: Sequence[str],
+                   wall_s: Sequence[float]) -> dict:  # fmt: skip
+    """The result's ``world_changes`` (empty for a world that does not change)."""
+    if not handles.scenario.changes:
+        return {}
+    schedule = handles.world_schedule
+    log = schedule.world(schedule.GetMyContextFromRoot(context))
+    return {
+        "made": [list(c) for c in log.changes],
+        "deferred": [list(d) for d in log.deferred],
+        "pending": list(pending),
+        "change_wall_s": [float(w) for w in wall_s],
+    }
 
 
 def _estimate_trajectory(handles: PushingDiagram, context, log: EpisodeLog,
@@ -448,6 +484,7 @@ def run_episode(
         handles.visualizer.PublishRecording()
     result = EpisodeResult.from_context(
         handles, context, skips=runner.skips, support_changes=runner.support_changes,
+        pending_changes=runner.pending_changes(), change_wall_s=runner.change_wall_s,
         build_time_s=build_time, wall_time_s=time.perf_counter() - wall_start,
         real_time_factor=context.get_time() / sim_wall if sim_wall > 0 else 0.0,
         failure=failure,
@@ -462,8 +499,8 @@ def run_episode(
 def _simulate(simulator: Simulator, context, runner: _Runner, max_sim_time: float,
               meshcat: Meshcat | None, recording: bool) -> None:  # fmt: skip
     """Advances ``simulator`` until the episode monitor names a stop reason
-    or the time budget is spent, making the runner's skips and support
-    changes on the way."""
+    or the time budget is spent, making the runner's skips, world changes
+    and support changes on the way."""
     simulator.Initialize()
     while True:
         simulator.AdvanceTo(max_sim_time)
@@ -480,17 +517,22 @@ def _simulate(simulator: Simulator, context, runner: _Runner, max_sim_time: floa
             if not runner.log().reason:
                 runner.skip_now(until, meshcat, recording)
             continue
+        if runner.change_due:
+            runner.change_world()
+            continue
         if not runner.resample_due:
             break
         runner.resample()
 
 
 class _Runner:
-    """The simulator monitor of an episode, and the runner's two jobs.
+    """The simulator monitor of an episode, and the runner's three jobs.
 
     At the end of every step it reads the ``episode_monitor``'s log: a stop
     reason ends the run; a push after which the support feet are due to be
-    re-sampled stops it so that :meth:`resample` can swap their roles; an
+    re-sampled stops it so that :meth:`resample` can swap their roles; a
+    scheduled change of the obstacles that is due (and clear of the part
+    and the pusher) stops it so that :meth:`change_world` can make it; an
     idle pusher move the shortcut may skip stops it so that
     :meth:`skip_now` can place the pusher.
     """
@@ -517,6 +559,15 @@ class _Runner:
         self.active_feet = 0
         self.support_changes: list[list[int]] = []
         self.last_report = time.perf_counter()
+        self.worlds = handles.worlds if scenario.changes else None
+        self.change_due = False
+        self.waiting_since: dict[str, float] = {}  # per queue that waits, since when
+        self.change_wall_s: list[float] = []  # per change made, the runner's wall time
+        if self.worlds is not None:
+            self.schedule = handles.world_schedule
+            self.schedule_context = self.schedule.GetMyMutableContextFromRoot(context)
+            self.executor = handles.push_executor
+            self.executor_context = self.executor.GetMyContextFromRoot(context)
 
     def log(self) -> EpisodeLog:
         return self.episode_monitor.episode_log(self.monitor_context)
@@ -534,6 +585,9 @@ class _Runner:
                 self.resample_due = True
                 return EventStatus.ReachedTermination(diagram, "re-sample the supports")
             self.report(root_context.get_time(), log)
+        if self.worlds is not None and self.world_change_ready(root_context):
+            self.change_due = True
+            return EventStatus.ReachedTermination(diagram, "change the world")
         if self.shortcut is not None:
             window = self.shortcut.check(root_context)
             if window is not None:
@@ -556,6 +610,111 @@ class _Runner:
         if skip is not None:
             self.skips.append(skip)
             draw_skip(meshcat, skip, self.skips[-2] if len(self.skips) > 1 else None, recording)
+
+    def pushes_over(self, root_context) -> int:
+        """Pushes over at this step: those the executor has counted, and
+        the one under way once its time is up (the executor counts it, and
+        reads the next command, at its next tick, after this stop)."""
+        state = self.executor.executor_state(self.executor_context)
+        over = root_context.get_time() >= state.end_time - 1e-9
+        return state.pushes + (1 if state.busy and over else 0)
+
+    def ready(self, root_context) -> tuple[Applied, tuple, tuple]:
+        """The scheduled changes that can be made now.
+
+        Each queue (``at``, ``after_pushes``) moves on to every change due
+        in it, unless one of the obstacles those changes bring would land
+        on the part or the pusher: then the whole queue waits until they
+        would land clear (a door does not close on a part in the doorway).
+        The queues change disjoint obstacles, so one may go on while the
+        other waits.
+
+        Returns:
+            The schedule's position once the changes that can be made are,
+            those changes (canonical order), and per queue that waits, its
+            name and what is in the way (``"the part"``, ``"the pusher"``).
+        """
+        scenario, world = self.handles.scenario, self.handles.world
+        position = self.schedule.world(self.schedule_context).applied
+        target = applied_at(scenario, root_context.get_time(), self.pushes_over(root_context))
+        if target == position:
+            return position, (), ()
+        plant = world.plant
+        plant_context = plant.GetMyContextFromRoot(root_context)
+        part_pose = planar_pose(plant.EvalBodyPoseInWorld(plant_context, world.part_body))
+        pusher = plant.GetPositions(plant_context, world.pusher)
+        made, waiting = (), ()
+        queues = {"timed": timed_changes(scenario), "pushed": push_changes(scenario)}
+        for queue, changes in queues.items():
+            step = dataclasses.replace(position, **{queue: getattr(target, queue)})
+            if step == position:
+                continue
+            blocker = lands_on(
+                arriving_obstacles(scenario, position, step), scenario.part, part_pose,
+                scenario.pusher.radius, pusher, scenario.physics.obstacle_height,
+            )  # fmt: skip
+            if blocker is None:
+                made += changes[getattr(position, queue) : getattr(step, queue)]
+                position = step
+            else:
+                waiting += ((queue, blocker),)
+        return position, made, waiting
+
+    def world_change_ready(self, root_context) -> bool:
+        """Whether a scheduled change can be made now (:meth:`ready`); a
+        queue that starts waiting is noted, and said."""
+        _, made, waiting = self.ready(root_context)
+        t = root_context.get_time()
+        for queue, blocker in waiting:
+            if queue not in self.waiting_since:
+                self.waiting_since[queue] = t
+                if self.progress is not None:
+                    self.progress(f"t = {t:.2f} s: a change waits: its obstacle would land on {blocker}")
+        return bool(made)
+
+    def change_world(self) -> None:
+        """Makes the scheduled changes that can be made now: the obstacles'
+        roles in the scene graph, the new world's planner made ready from
+        the estimate, the transit shortcut's obstacles, and the schedule's
+        state (which every system reads on its ``world`` input, the planner
+        re-planning at once)."""
+        self.change_due = False
+        started = time.perf_counter()
+        context, handles = self.context, self.handles
+        world = self.schedule.world(self.schedule_context)
+        applied, made, _ = self.ready(context)
+        if not made:
+            return
+        t, pushes = context.get_time(), self.pushes_over(context)
+        index = self.worlds.index(applied)
+        handles.world.set_obstacles(context, self.worlds.obstacles(world.index),
+                                    self.worlds.obstacles(index))  # fmt: skip
+        planner = handles.planner_system
+        estimate = planner.estimated_pose_input.Eval(planner.GetMyContextFromRoot(context))
+        self.worlds.prepare(index, estimate)
+        if self.shortcut is not None:
+            self.shortcut.set_obstacles([o.polygon for o in self.worlds.obstacles(index)])
+        deferred = world.deferred
+        for queue, trigger in (("timed", "at"), ("pushed", "after_pushes")):
+            if queue in self.waiting_since and getattr(applied, queue) != getattr(world.applied, queue):
+                words = describe([c for c in made if c.trigger == trigger])
+                deferred += ((float(self.waiting_since.pop(queue)), float(t), words),)
+        words = describe(made)
+        self.schedule.set_world(self.schedule_context, WorldLog(
+            index, applied, world.changes + ((float(t), int(pushes), words),), deferred,
+        ))  # fmt: skip
+        self.change_wall_s.append(time.perf_counter() - started)
+        if self.progress is not None:
+            self.progress(f"t = {t:.2f} s, after {pushes} pushes: {words}; re-planning")
+
+    def pending_changes(self) -> list[str]:
+        """The changes due but not made (waiting for the way to clear)
+        when the run ended."""
+        if self.worlds is None:
+            return []
+        world = self.schedule.world(self.schedule_context)
+        t, pushes = self.context.get_time(), self.pushes_over(self.context)
+        return [c.describe() for c in due_changes(self.handles.scenario, world.applied, t, pushes)]
 
     def resample(self) -> None:
         """Moves the part onto another of its feet sets (a context change

@@ -14,6 +14,7 @@ from drake_push.control.monitor import EpisodeLog, EpisodeSettings
 from drake_push.control.records import ExecutorState
 from drake_push.planning.planner import GridPlanner
 from drake_push.sim.world import planar_pose, tilt
+from drake_push.sim.worlds import Worlds, declare_world_input, world_index
 
 
 class EpisodeMonitor(LeafSystem):
@@ -34,6 +35,9 @@ class EpisodeMonitor(LeafSystem):
         input ``estimated_pose``: the pose the controllers are given (the
             estimate, or the raw reading), recorded beside the true pose;
             optional.
+        input ``world``: which world the run is in (optional; with
+            ``worlds``, cells and distances are that world's planner's, and
+            a change starts a fresh window for stuck states).
         output ``episode_log``: the :class:`EpisodeLog`, with what the
             current inputs add (so a simulator monitor reading it at the end
             of a step sees the push just completed, as the next step's
@@ -48,10 +52,12 @@ class EpisodeMonitor(LeafSystem):
     every 50 ms and a push may end at any executor tick).
     """
 
-    def __init__(self, part_body_index: int, planner: GridPlanner, settings: EpisodeSettings):
+    def __init__(self, part_body_index: int, planner: GridPlanner, settings: EpisodeSettings,
+                 worlds: Worlds | None = None):  # fmt: skip
         super().__init__()
         self._body = int(part_body_index)
         self._planner = planner
+        self._worlds = worlds
         # A parameter, not setup: a run may change its budget (run_episode's
         # max_pushes) without rebuilding the diagram.
         self._settings = self.DeclareAbstractParameter(AbstractValue.Make(settings))
@@ -62,6 +68,7 @@ class EpisodeMonitor(LeafSystem):
             "executor_state", AbstractValue.Make(ExecutorState(((0.0, 0.0, 0.0, 0.0),)))
         )
         self.estimated_pose_input = self.DeclareVectorInputPort("estimated_pose", 3)
+        self.world_input = declare_world_input(self)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EpisodeLog()))
         self.DeclarePerStepUnrestrictedUpdateEvent(self._update)
         self.episode_log_output = self.DeclareAbstractOutputPort(
@@ -91,6 +98,9 @@ class EpisodeMonitor(LeafSystem):
         time = context.get_time()
         executor: ExecutorState = self.executor_state_input.Eval(context)
         sample = log.due(time)
+        world = world_index(self.world_input, context)
+        if world != log.world and not log.reason:
+            log = log.in_world(world)
         if log.reason or not (sample or executor.pushes != log.pushes):
             output.set_value(log)  # nothing to record or decide at this step
             return
@@ -109,8 +119,11 @@ class EpisodeMonitor(LeafSystem):
                 output.set_value(log)
                 return
         if executor.pushes != log.pushes:
-            cell = self._planner.grid.cell_of(pose)
-            distance = self._planner.distance_to_goal(pose) if cell is not None else np.inf
+            planner = self._planner
+            if world and self._worlds is not None:
+                planner = self._worlds.planner(world).active
+            cell = planner.grid.cell_of(pose)
+            distance = planner.distance_to_goal(pose) if cell is not None else np.inf
             pushes = executor.pushes
             log = log.pushed(pushes, executor.log[:pushes], pose, cell, distance, settings)
         output.set_value(log)

@@ -15,6 +15,7 @@ from drake_push.control.records import PlanState
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
 from drake_push.scenario import REPLAN_MODES, PlannerSettings, Tolerance
+from drake_push.sim.worlds import Worlds, declare_world_input, world_index
 
 
 def distance_to_segment(pose: np.ndarray, segment: Segment, rotation_weight: float) -> float:
@@ -50,8 +51,14 @@ class PlannerSystem(LeafSystem):
     the system is built, so that every re-plan is a pure function of the
     estimate (the search's memo never changes an answer).
 
+    In a run whose obstacles change (``worlds``), when the ``world`` input
+    names another world than the plan's, the path is re-planned from the
+    estimate at once on that world's planner (the avoided cells, of the old
+    world's grid, are dropped).
+
     Ports:
         input ``estimated_pose``: ``(x, y, theta)``.
+        input ``world``: which world the run is in (optional).
         output ``segment``: the current :class:`Segment` (abstract).
         output ``plan_state``: the whole :class:`PlanState` (abstract).
         output ``distance_to_goal``: planner distance from the estimate
@@ -69,17 +76,21 @@ class PlannerSystem(LeafSystem):
         tube: float = 0.03,
         tolerance: float = Tolerance.position,
         replan: str = PlannerSettings.replan,
+        worlds: Worlds | None = None,
     ):
         super().__init__()
         if replan not in REPLAN_MODES:
             raise ValueError(f"replan must be one of {REPLAN_MODES}, got {replan!r}")
         self._continual = replan == "continual"
         self._planner = planner
-        # Levels whose navigation function is complete (a memo: completing
-        # a level never changes an answer that a complete level gives).
-        self._completed = {planner.active_index}
-        # Active-level planners with stuck cells blocked, by the set (a memo).
-        self._avoiding: dict[frozenset, object] = {}
+        self._worlds = worlds
+        # Levels whose navigation function is complete, per planner (a memo:
+        # completing a level never changes an answer that a complete level
+        # gives); the planners of later worlds come completed on their
+        # active level (Worlds.prepare).
+        self._completed = {(id(planner), planner.active_index)}
+        # Active-level planners with stuck cells blocked, by world and set (a memo).
+        self._avoiding: dict[tuple[int, frozenset], object] = {}
         self._weight = planner.rotation_weight
         self._tube = float(tube)
         self._tolerance = float(tolerance)
@@ -88,6 +99,7 @@ class PlannerSystem(LeafSystem):
         self.avoid_cells_input = self.DeclareAbstractInputPort(
             "avoid_cells", AbstractValue.Make(())
         )
+        self.world_input = declare_world_input(self)
         self._state = self.DeclareAbstractState(AbstractValue.Make(self._initial))
         # The recovery must act at the very step a stuck state is declared,
         # before any system reads the segment; the periodic update then
@@ -128,11 +140,27 @@ class PlannerSystem(LeafSystem):
             requests = self.avoid_cells_input.Eval(context)
         except RuntimeError:  # not connected: a planner system on its own
             requests = ()
+        world = world_index(self.world_input, context)
+        if world != plan.world:
+            plan = self.changed_world(plan, self.estimated_pose_input.Eval(context), world)
         if len(requests) > plan.recoveries:
             estimate = self.estimated_pose_input.Eval(context)
             for cells in requests[plan.recoveries :]:
                 plan = self.avoiding(plan, estimate, cells)
         output.set_value(plan)
+
+    def changed_world(self, plan: PlanState, estimate: np.ndarray, world: int) -> PlanState:
+        """The plan once the run is in world ``world``: a path from
+        ``estimate`` on its planner; if there is none, the old path is kept
+        (a failed re-plan), to be re-planned at the next departure."""
+        reference = plan.segment.start[2] if plan.segments else float(estimate[2])
+        pose = align_angle(estimate, reference)
+        result = self._plan_from(pose, frozenset(), world)
+        if result.feasible and result.segments:
+            return PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans,
+                             frozenset(), plan.recoveries, world)  # fmt: skip
+        return PlanState(plan.segments, plan.index, plan.replans, plan.failed_replans + 1,
+                         frozenset(), plan.recoveries, world)  # fmt: skip
 
     def _recover(self, context, state) -> None:
         plan = self.plan_state_output.Eval(context)
@@ -157,10 +185,10 @@ class PlannerSystem(LeafSystem):
         segments = plan.segments
         if self._continual:
             pose = align_angle(estimate, segments[index].start[2])
-            result = self._plan_from(pose, plan.avoided)
+            result = self._plan_from(pose, plan.avoided, plan.world)
             if not (result.feasible and result.segments):
                 return PlanState(segments, index, plan.replans, plan.failed_replans + 1,
-                                 plan.avoided)  # fmt: skip
+                                 plan.avoided, world=plan.world)  # fmt: skip
             new_segments = result.segments
             w = np.array([1.0, 1.0, self._weight])
             while (
@@ -171,17 +199,18 @@ class PlannerSystem(LeafSystem):
             result = dataclasses.replace(result, segments=new_segments)
             route_changed = not np.allclose(result.segments[0].end, segments[index].end, atol=1e-9)
             return PlanState(result.segments, 0, plan.replans + int(route_changed),
-                             plan.failed_replans, plan.avoided)  # fmt: skip
+                             plan.failed_replans, plan.avoided, world=plan.world)  # fmt: skip
         index, pose = advance_segment(estimate, segments, index, self._weight, self._tolerance)
         if distance_to_segment(pose, segments[index], self._weight) > self._tube:
-            result = self._plan_from(pose, plan.avoided)
+            result = self._plan_from(pose, plan.avoided, plan.world)
             if result.feasible and result.segments:
-                return PlanState(
-                    result.segments, 0, plan.replans + 1, plan.failed_replans, plan.avoided
-                )
-            return PlanState(segments, index, plan.replans, plan.failed_replans + 1, plan.avoided)
+                return PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans,
+                                 plan.avoided, world=plan.world)  # fmt: skip
+            return PlanState(segments, index, plan.replans, plan.failed_replans + 1, plan.avoided,
+                             world=plan.world)  # fmt: skip
         if index != plan.index:
-            return PlanState(segments, index, plan.replans, plan.failed_replans, plan.avoided)
+            return PlanState(segments, index, plan.replans, plan.failed_replans, plan.avoided,
+                             world=plan.world)  # fmt: skip
         return plan
 
     def avoiding(self, plan: PlanState, estimate: np.ndarray, cells) -> PlanState:
@@ -193,44 +222,52 @@ class PlannerSystem(LeafSystem):
         recoveries = plan.recoveries + 1
         reference = plan.segment.start[2] if plan.segments else 0.0
         pose = align_angle(estimate, reference)
-        result = self._plan_from(pose, avoided)
+        result = self._plan_from(pose, avoided, plan.world)
         found = result.feasible and bool(result.segments)
         if not found:
             avoided = frozenset()
-            result = self._plan_from(pose, avoided)
+            result = self._plan_from(pose, avoided, plan.world)
         if result.feasible and result.segments:
             return PlanState(result.segments, 0, plan.replans + 1, plan.failed_replans, avoided,
-                             recoveries)  # fmt: skip
+                             recoveries, plan.world)  # fmt: skip
         return PlanState(plan.segments, plan.index, plan.replans, plan.failed_replans + 1,
-                         avoided, recoveries)  # fmt: skip
+                         avoided, recoveries, plan.world)  # fmt: skip
 
-    def _plan_from(self, pose: np.ndarray, avoided: frozenset = frozenset()):
+    def planner_in(self, world: int) -> Planner:
+        """The planner of world ``world`` (the one built with for the first)."""
+        if not world or self._worlds is None:
+            return self._planner
+        return self._worlds.planner(world)
+
+    def _plan_from(self, pose: np.ndarray, avoided: frozenset = frozenset(), world: int = 0):
         """``Planner.plan_from`` as a pure function of ``pose``: a grid level
         is searched to completion before it first answers (on the active
         level that was done at construction), so the answer never depends on
         which earlier queries advanced the search (ties between equal paths
         would otherwise depend on the search's history). With ``avoided``
         cells, on the active level with those cells blocked (built and
-        completed once per set)."""
+        completed once per set). On world ``world``'s planner."""
+        planner = self.planner_in(world)
         if avoided:
-            planner = self._avoiding.get(avoided)
-            if planner is None:
-                planner = self._planner.active.avoiding(sorted(avoided))
-                planner.complete()
-                self._avoiding[avoided] = planner
-            return planner.plan_from(pose)
-        result = self._planner.plan_from(pose)
+            key = (id(planner), avoided)
+            avoiding = self._avoiding.get(key)
+            if avoiding is None:
+                avoiding = planner.active.avoiding(sorted(avoided))
+                avoiding.complete()
+                self._avoiding[key] = avoiding
+            return avoiding.plan_from(pose)
+        result = planner.plan_from(pose)
         if not result.feasible:
             return result
         level = next(
             i
-            for i, (cell, slices) in enumerate(self._planner.levels)
+            for i, (cell, slices) in enumerate(planner.levels)
             if slices == result.theta_slices and abs(cell - result.cell_size) <= 1e-12
         )
-        if level not in self._completed:
-            self._planner.level(level).complete()
-            self._completed.add(level)
-            result = self._planner.plan_from(pose)
+        if (id(planner), level) not in self._completed:
+            planner.level(level).complete()
+            self._completed.add((id(planner), level))
+            result = planner.plan_from(pose)
         return result
 
     def _calc_segment(self, context, output) -> None:

@@ -46,6 +46,7 @@ from drake_push.control.estimation import FilterSettings, PoseBelief
 from drake_push.control.records import ExecutorState, PushRecord
 from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import Grid
+from drake_push.sim.worlds import Worlds, declare_world_input, world_index
 from drake_push.streams import Stream, stream_rng
 
 
@@ -88,6 +89,8 @@ class PoseEstimator(LeafSystem):
         input ``reading``: the context sensor's ``estimated_pose`` (3).
         input ``executor_state``: the push executor's
             :class:`~drake_push.control.records.ExecutorState`.
+        input ``world``: which world the run is in (optional; see
+            ``worlds``).
         output ``estimated_pose``: the estimate ``(x, y, theta)`` (the
             reading itself until the first update).
         output ``context``: the local context at the estimate (K bits).
@@ -108,6 +111,7 @@ class PoseEstimator(LeafSystem):
         period: float = 0.05,
         offset: float = 0.025,
         neighbours: np.ndarray = ORTHOGONAL_NEIGHBOURS,
+        worlds: Worlds | None = None,
     ):
         """
         Args:
@@ -117,6 +121,9 @@ class PoseEstimator(LeafSystem):
             free, grid, neighbours: the context C-space, as the sensor's.
             period: the sensor's period (s).
             offset: how long after each reading the update comes (s).
+            worlds: the run's worlds, when its obstacles change: the
+                checker and the context C-space are then those of the world
+                the ``world`` input names.
         """
         super().__init__()
         if not 0.0 < offset < period:
@@ -126,12 +133,14 @@ class PoseEstimator(LeafSystem):
         self._seed = int(seed)
         self._free = free
         self._grid = grid
+        self._worlds = worlds
         self._offset = float(offset)
         self._neighbours = np.asarray(neighbours, dtype=np.int64)
         self.reading_input = self.DeclareVectorInputPort("reading", 3)
         self.executor_state_input = self.DeclareAbstractInputPort(
             "executor_state", AbstractValue.Make(ExecutorState(((0.0, 0.0, 0.0, 0.0),)))
         )
+        self.world_input = declare_world_input(self)
         self._state = self.DeclareAbstractState(AbstractValue.Make(EstimatorState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, offset, self._update)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
@@ -142,7 +151,10 @@ class PoseEstimator(LeafSystem):
         )  # fmt: skip
         self.context_output = self.DeclareVectorOutputPort(
             "context", BasicVector(len(self._neighbours)), self._calc_context,
-            prerequisites_of_calc={self.estimated_pose_output.cache_entry().ticket()},
+            prerequisites_of_calc={
+                self.estimated_pose_output.cache_entry().ticket(),
+                self.input_port_ticket(self.world_input.get_index()),
+            },
         )  # fmt: skip
         self.belief_output = self.DeclareStateOutputPort("belief", self._state)
 
@@ -156,10 +168,18 @@ class PoseEstimator(LeafSystem):
     def estimate(self, context) -> np.ndarray:
         return np.array(self.estimated_pose_output.Eval(context))
 
+    def _checker_at(self, context) -> CollisionChecker:
+        world = world_index(self.world_input, context)
+        if world and self._worlds is not None:
+            return self._worlds.checker(world)
+        return self._checker
+
     def step(self, state: EstimatorState, reading: np.ndarray, executor: ExecutorState,
-             time: float) -> EstimatorState:  # fmt: skip
+             time: float, checker: CollisionChecker | None = None) -> EstimatorState:  # fmt: skip
         """The state after an update at ``time`` with the sensor's
-        ``reading`` (taken ``offset`` earlier) and the executor's state."""
+        ``reading`` (taken ``offset`` earlier) and the executor's state;
+        ``checker``: the world's obstacles (default: those it was built with)."""
+        checker = self._checker if checker is None else checker
         rng = stream_rng(self._seed, Stream.ESTIMATOR, state.updates)
         taken = time - self._offset
         belief, predicted, lost = state.belief, state.predicted, state.lost
@@ -170,9 +190,9 @@ class PoseEstimator(LeafSystem):
             if belief is None or lost:
                 continue
             if record.blocked:
-                belief = belief.predicted(None, rng, self._checker)
+                belief = belief.predicted(None, rng, checker)
             elif record.outcomes:
-                belief = belief.predicted(record.outcomes, rng, self._checker)
+                belief = belief.predicted(record.outcomes, rng, checker)
             else:
                 lost = True
         fused = state.fused
@@ -182,25 +202,25 @@ class PoseEstimator(LeafSystem):
                 lost = False
             else:
                 belief = belief.updated(reading, rng)
-            belief = belief.constrained(self._checker, rng)
+            belief = belief.constrained(checker, rng)
             fused += 1
-        estimate = state.estimate if belief is None else self._estimate(belief)
+        estimate = state.estimate if belief is None else self._estimate(belief, checker)
         return EstimatorState(belief, predicted, lost, state.updates + 1, fused, estimate)
 
-    def _estimate(self, belief: PoseBelief) -> tuple[float, float, float]:
+    def _estimate(self, belief: PoseBelief, checker: CollisionChecker) -> tuple[float, float, float]:
         """The belief's mean, or, when the mean penetrates an obstacle (the
         free space about it is not convex: a corner, a slot), the particle
         clear of them nearest to it (rotation weighted by the part's
         radius of gyration)."""
         mean = belief.estimate()
         tolerance = self._settings.penetration_tolerance
-        if self._checker.clearance(mean)[0] >= -tolerance:
+        if checker.clearance(mean)[0] >= -tolerance:
             return tuple(map(float, mean))
         particles = belief.particles
-        clear = self._checker.clearance(particles) >= -tolerance
+        clear = checker.clearance(particles) >= -tolerance
         if not clear.any():
             return tuple(map(float, mean))
-        weight = self._checker.part.radius_of_gyration
+        weight = checker.part.radius_of_gyration
         offsets = particles[clear] - mean
         offsets[:, 2] = weight * np.angle(np.exp(1j * offsets[:, 2]))
         nearest = particles[clear][np.argmin((offsets**2).sum(axis=1))]
@@ -215,6 +235,7 @@ class PoseEstimator(LeafSystem):
             np.array(self.reading_input.Eval(context), dtype=np.float64),
             self.executor_state_input.Eval(context),
             context.get_time(),
+            self._checker_at(context),
         )
         state.get_mutable_abstract_state(self._state).set_value(new)
 
@@ -227,7 +248,12 @@ class PoseEstimator(LeafSystem):
 
     def _calc_context(self, context, output) -> None:
         pose = self.estimated_pose_output.Eval(context)
-        output.SetFromVector(local_context(self._free, self._grid, pose, self._neighbours))
+        free, grid = self._free, self._grid
+        world = world_index(self.world_input, context)
+        if world and self._worlds is not None:
+            cspace = self._worlds.context_cspace(world)
+            free, grid = cspace.free, cspace.grid
+        output.SetFromVector(local_context(free, grid, pose, self._neighbours))
 
 
 def filter_settings(scenario) -> FilterSettings:

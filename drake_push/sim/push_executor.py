@@ -12,6 +12,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from drake_push.control.pusher_path import PusherPathSettings, interpolate, plan_pusher_path
 from drake_push.control.records import ExecutorState, PushCommand, PushRecord, Waypoint
 from drake_push.sim.world import tilt
+from drake_push.sim.worlds import Worlds, declare_world_input, world_index
 
 #: After a push cut short by the tilt guard the part is taken to rest this
 #: long after the pusher has backed off (s): a tilted part falls back flat.
@@ -48,6 +49,8 @@ class PushExecutor(LeafSystem):
         input ``push_command``: a :class:`PushCommand` (abstract), read when
             the previous push is done.
         input ``body_poses``: the plant's body poses (with a tilt guard).
+        input ``world``: which world the run is in (optional): with
+            ``worlds``, each push is planned among that world's obstacles.
         output ``pusher_desired_state``: ``[x, y, z, vx, vy, vz]`` for the
             pusher's joints (the plant's PD follows it).
         output ``executor_state``: the :class:`ExecutorState` (abstract).
@@ -64,6 +67,7 @@ class PushExecutor(LeafSystem):
         period: float = 0.01,
         tilt_guard: float = 0.0,
         part_body_index: int | None = None,
+        worlds: Worlds | None = None,
     ):
         """
         Args:
@@ -75,6 +79,7 @@ class PushExecutor(LeafSystem):
                 this (rad); 0: never.
             part_body_index: the part's body (``body_poses`` index), needed
                 with a tilt guard.
+            worlds: the run's worlds, when its obstacles change.
         """
         super().__init__()
         if tilt_guard > 0 and part_body_index is None:
@@ -82,6 +87,7 @@ class PushExecutor(LeafSystem):
         self._tilt_guard = float(tilt_guard)
         self._body = part_body_index
         self._settings = settings
+        self._worlds = worlds
         self._seed = int(seed)
         p_WPusher = np.asarray(initial_position, dtype=np.float64)
         corner = (0.0, float(p_WPusher[0]), float(p_WPusher[1]), float(p_WPusher[2]))
@@ -94,6 +100,7 @@ class PushExecutor(LeafSystem):
             self.body_poses_input = self.DeclareAbstractInputPort(
                 "body_poses", AbstractValue.Make([RigidTransform()])
             )
+        self.world_input = declare_world_input(self)
         self._state = self.DeclareAbstractState(AbstractValue.Make(self._initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
@@ -162,7 +169,8 @@ class PushExecutor(LeafSystem):
             new = ExecutorState(current.waypoints[-1:], pushes, False, current.log)
         else:
             p_WPusher = np.asarray(current.waypoints[-1][1:])
-            waypoints, record = self.plan_push(command, pushes, p_WPusher, time)
+            settings = self.settings_in(world_index(self.world_input, context))
+            waypoints, record = self.plan_push(command, pushes, p_WPusher, time, settings)
             new = ExecutorState(waypoints, pushes, True, current.log + (record,))
         state.get_mutable_abstract_state(self._state).set_value(new)
 
@@ -192,18 +200,32 @@ class PushExecutor(LeafSystem):
         return dataclasses.replace(current, waypoints=waypoints, log=current.log[:-1] + (record,))
 
     def plan_push(
-        self, command: PushCommand, index: int, here: np.ndarray, time: float
-    ) -> tuple[tuple[Waypoint, ...], PushRecord]:
+        self, command: PushCommand, index: int, here: np.ndarray, time: float,
+        settings: PusherPathSettings | None = None,
+    ) -> tuple[tuple[Waypoint, ...], PushRecord]:  # fmt: skip
         """The pusher's path for push ``index`` from position ``here``
-        (:func:`~drake_push.control.pusher_path.plan_pusher_path`)."""
+        (:func:`~drake_push.control.pusher_path.plan_pusher_path`), among
+        the obstacles of ``settings`` (default: the first world's)."""
         return plan_pusher_path(
-            self._settings, command, here, seed=self._seed, index=index, time=time
+            settings or self._settings, command, here, seed=self._seed, index=index, time=time
         )
 
     @property
     def settings(self) -> PusherPathSettings:
-        """What the pusher's paths depend on besides the commands."""
+        """What the pusher's paths depend on besides the commands (in the
+        first world: :meth:`settings_in` for the others)."""
         return self._settings
+
+    def settings_in(self, world: int) -> PusherPathSettings:
+        """:attr:`settings` with world ``world``'s obstacles."""
+        if not world or self._worlds is None:
+            return self._settings
+        return self._worlds.extra(
+            "pusher_path", world,
+            lambda parts: dataclasses.replace(
+                self._settings, obstacles=[o.polygon for o in parts.obstacles]
+            ),
+        )  # fmt: skip
 
     @property
     def sensing_margin(self) -> float:

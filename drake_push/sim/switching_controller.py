@@ -29,6 +29,7 @@ from drake_push.control.records import ExecutorState, PushCommand
 from drake_push.planning.types import Segment
 from drake_push.polygon import displacement_in_frame
 from drake_push.sim.context_sensor import context_code
+from drake_push.sim.worlds import declare_world_input, world_index
 from drake_push.streams import Stream, stream_rng
 
 
@@ -87,6 +88,12 @@ class SwitchingController(LeafSystem):
     choose only among the pushes that can be made; the hand-coded and
     geometric behaviours, which make one push each, are left as they are.
 
+    In a run whose obstacles change, ``in_world(index)`` gives the
+    ``(availability, learner)`` of each world after the first, and the
+    ``world`` input says which world the run is in; the rule library
+    carries over (a context's rule is about the neighbourhood, not where
+    it was met).
+
     Ports:
         input ``estimated_pose``: ``(x, y, theta)``.
         input ``segment``: the planner's current :class:`Segment` (abstract).
@@ -98,6 +105,7 @@ class SwitchingController(LeafSystem):
             :class:`~drake_push.control.monitor.EpisodeLog` (abstract; local
             context mode only, read for its stuck states when
             ``relearning`` is given; may be left unconnected otherwise).
+        input ``world``: which world the run is in (optional).
         output ``push_command``: a :class:`PushCommand` (abstract), computed
             when the executor asks for it (pull-driven). In local-context
             mode it is empty (``action=None``: the executor waits one period)
@@ -129,11 +137,13 @@ class SwitchingController(LeafSystem):
         relearning: Relearning | None = None,
         availability: Callable[[ActionSet, np.ndarray], np.ndarray] | None = None,
         refine: bool = False,
+        in_world: Callable[[int], tuple] | None = None,
     ):
         super().__init__()
         self._refine = bool(refine)
         self._relearning = relearning
         self._availability = availability
+        self._in_world = in_world
         self._context_controller = context_controller
         if context_controller is not None:
             if learner is None:
@@ -152,11 +162,13 @@ class SwitchingController(LeafSystem):
             "segment", AbstractValue.Make(Segment((0.0,) * 3, (0.0,) * 3))
         )
         self.context_input = self.DeclareVectorInputPort("context", context_size)
+        self.world_input = declare_world_input(self)
         prerequisites = {
             self.time_ticket(),
             self.estimated_pose_input.ticket(),
             self.segment_input.ticket(),
             self.context_input.ticket(),
+            self.world_input.ticket(),
         }
         self._library_state = None
         if context_controller is not None:
@@ -227,8 +239,11 @@ class SwitchingController(LeafSystem):
         context_bits: np.ndarray,
         time: float,
         library: RuleLibrary | None = None,
+        world: int = 0,
     ) -> PushCommand:
-        """The command for these inputs (what the output port holds)."""
+        """The command for these inputs (what the output port holds), in
+        world ``world`` (which pushes can be made depends on its obstacles)."""
+        availability = self.world_parts(world)[0]
         pose = align_angle(estimate, segment.start[2])
         code = context_code(context_bits)
         if self._context_controller is not None:
@@ -236,9 +251,7 @@ class SwitchingController(LeafSystem):
             library = library or RuleLibrary()
             if self._context_controller.needs_rule(library, key):
                 return PushCommand(None, tuple(map(float, pose)), CONTEXT, code, str(key))
-            decision = self._context_controller.decide(
-                library, key, pose, segment, self._availability
-            )
+            decision = self._context_controller.decide(library, key, pose, segment, availability)
             return PushCommand(decision.action, tuple(map(float, pose)), CONTEXT, code,
                                str(key), decision.predicted_trap, decision.outcomes,
                                decision.row, decision.scale)  # fmt: skip
@@ -247,8 +260,8 @@ class SwitchingController(LeafSystem):
         controller = self._controllers[name]
         if isinstance(controller, LearnedController):
             available = None
-            if self._availability is not None:
-                available = self._availability(controller.table.actions, pose)
+            if availability is not None:
+                available = availability(controller.table.actions, pose)
             row, alpha = controller.choice(pose, segment, available)
             action = controller.table.actions[row].scaled(alpha)
             outcomes = predicted_outcomes(controller.table, row, alpha)
@@ -264,8 +277,16 @@ class SwitchingController(LeafSystem):
                 self.context_input.Eval(context),
                 context.get_time(),
                 self.library(context) if self._library_state is not None else None,
+                world_index(self.world_input, context),
             )
         )
+
+    def world_parts(self, world: int) -> tuple:
+        """``(availability, learner)`` in world ``world`` (the ones this
+        system was built with in the first world, or without ``in_world``)."""
+        if not world or self._in_world is None:
+            return self._availability, self._learner
+        return self._in_world(world)
 
     def _initialize(self, context, state) -> None:
         state.get_mutable_abstract_state(self._library_state).set_value(self._initial_library)
@@ -310,6 +331,7 @@ class SwitchingController(LeafSystem):
             return  # a push is under way: contexts met mid-push are not acted in
         estimate = np.array(self.estimated_pose_input.Eval(context), dtype=np.float64)
         key = self.context_key(estimate, self.context_input.Eval(context))
+        learner = self.world_parts(world_index(self.world_input, context))[1]
         library = self.library(context)
         log = self.learning_log(context)
         if self._refine:
@@ -317,7 +339,7 @@ class SwitchingController(LeafSystem):
             state.get_mutable_abstract_state(self._library_state).set_value(library)
             state.get_mutable_abstract_state(self._learning_state).set_value(log)
         if self._context_controller.needs_rule(library, key):
-            rule = self._learner(key, estimate)
+            rule = learner(key, estimate)
             state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
             state.get_mutable_abstract_state(self._learning_state).set_value(log.learnt(rule))
             return
@@ -329,7 +351,7 @@ class SwitchingController(LeafSystem):
         log = dataclasses.replace(log, stuck_seen=stuck)
         old = library.find_control(key)
         if old is not None and key not in log.relearnt and self._relearning.stale(old, estimate):
-            rule = dataclasses.replace(self._learner(key, estimate), relearnt=old.relearnt + 1)
+            rule = dataclasses.replace(learner(key, estimate), relearnt=old.relearnt + 1)
             state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
             log = dataclasses.replace(log.learnt(rule), relearnt=log.relearnt + (key,))
         state.get_mutable_abstract_state(self._learning_state).set_value(log)

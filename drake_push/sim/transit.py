@@ -87,6 +87,10 @@ class TransitShortcut:
             part_margin=float(part_margin),
         )
 
+    def set_obstacles(self, obstacles) -> None:
+        """The world's obstacles (polygons) from now on: a scheduled change."""
+        self._template["obstacles"] = tuple(obstacles)
+
     def part_at_rest(self, root_context) -> bool:
         plant = self._plant
         plant_context = plant.GetMyContextFromRoot(root_context)

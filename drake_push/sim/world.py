@@ -9,7 +9,11 @@ What is in it (world frame ``W``: the table's top face is ``z = 0``):
 * **Rims**: compliant boxes just outside the bounds, so a part pushed
   against a table edge meets a wall, as the scenario format says.
 * **Obstacles**: each polygon's convex pieces extruded to
-  ``physics.obstacle_height``, compliant, welded to the world.
+  ``physics.obstacle_height``, compliant, welded to the world. With
+  scheduled ``changes:`` every polygon an obstacle ever takes is registered
+  (Drake cannot add geometry after ``Finalize``); only those of the first
+  world have proximity and illustration roles, and a change moves the roles
+  (:meth:`World.set_obstacles`).
 * **Part** (body ``part``, model instance ``part``): a free rigid body whose
   frame is the scenario's object frame, its polygon's convex pieces
   extruded to the object's height, mass and inertia of the uniform prism.
@@ -68,8 +72,9 @@ from pydrake.systems.framework import DiagramBuilder
 from drake_push.mechanics.supports import SupportDistribution
 from drake_push.planning.cspace import erode_convex
 from drake_push.polygon import Polygon
-from drake_push.scenario import Scenario, ScenarioError
+from drake_push.scenario import Obstacle, Scenario, ScenarioError
 from drake_push.sim.config import plant_config
+from drake_push.world_changes import obstacle_versions, world_states
 
 #: Colours of the scene (Meshcat).
 PART_COLOUR = np.array([0.85, 0.45, 0.15, 1.0])
@@ -126,11 +131,54 @@ class World:
     foot_collision_ids: tuple[tuple[GeometryId, ...], ...] = ()
     foot_visual_ids: tuple[tuple[GeometryId, ...], ...] = ()
     foot_properties: ProximityProperties | None = None
+    #: Every obstacle polygon registered (the first world's and every one a
+    #: scheduled change moves or adds), with its collision and visual
+    #: geometry ids; only the world's current obstacles have roles.
+    obstacle_geometry: tuple[tuple[Obstacle, tuple[GeometryId, ...], tuple[GeometryId, ...]], ...] = ()
+    obstacle_properties: ProximityProperties | None = None
 
     def start_transform(self, pose: np.ndarray) -> RigidTransform:
         """``X_WP`` of the part released at planar ``pose``: its resting height
         plus :data:`START_CLEARANCE`, as episodes and trials start it."""
         return part_pose_transform(pose, self.part_z + START_CLEARANCE)
+
+    def set_obstacles(self, root_context, old: Sequence[Obstacle], new: Sequence[Obstacle]) -> None:
+        """Makes ``new`` the world's obstacles instead of ``old``, in
+        ``root_context`` only (the model keeps the first world's): those
+        leaving lose their proximity and illustration roles, those arriving
+        gain them. An obstacle in both keeps its roles (and its contact
+        geometry).
+
+        Raises:
+            KeyError: an obstacle of ``old`` or ``new`` was not registered
+                (it is not in any world of the scenario's schedule).
+        """
+        geometry = {obstacle: (c, v) for obstacle, c, v in self.obstacle_geometry}
+        leaving = [o for o in old if o not in new]
+        arriving = [o for o in new if o not in old]
+        for obstacle in leaving + arriving:
+            if obstacle not in geometry:
+                raise KeyError(f"obstacle {obstacle.name!r} at {obstacle.polygon} is not in this world")
+        scene_graph = self.scene_graph
+        context = scene_graph.GetMyMutableContextFromRoot(root_context)
+        source = self.plant.get_source_id()
+        for obstacle in leaving:
+            collision, visual = geometry[obstacle]
+            for gid in collision:
+                scene_graph.RemoveRole(context, source, gid, Role.kProximity)
+            for gid in visual:
+                scene_graph.RemoveRole(context, source, gid, Role.kIllustration)
+        for obstacle in arriving:
+            collision, visual = geometry[obstacle]
+            for gid in collision:
+                scene_graph.AssignRole(
+                    context, source, gid, self.obstacle_properties, RoleAssign.kNew
+                )
+            for gid in visual:
+                scene_graph.AssignRole(
+                    context, source, gid, MakePhongIllustrationProperties(OBSTACLE_COLOUR),
+                    RoleAssign.kNew,
+                )  # fmt: skip
 
     def set_active_feet(self, root_context, new: int, old: int) -> None:
         """Makes feet set ``new`` the part's support instead of set ``old``,
@@ -344,14 +392,25 @@ def add_world(
             world_body, X, Box(sx, sy, RIM_HEIGHT), name, obstacle_props
         )
         plant.RegisterVisualGeometry(world_body, X, Box(sx, sy, RIM_HEIGHT), name, RIM_COLOUR)
-    for obstacle in scenario.obstacles:
+    obstacle_geometry = []
+    taken: dict[str, int] = {}
+    for obstacle in obstacle_versions(scenario):
+        # A name's first polygon keeps the plain geometry names; the others
+        # (an obstacle moved, or added later) are numbered versions.
+        version = taken.get(obstacle.name, 0)
+        taken[obstacle.name] = version + 1
+        prefix = obstacle.name if version == 0 else f"{obstacle.name}_v{version}"
+        collision, visual = [], []
         for k, piece in enumerate(obstacle.polygon.convex_pieces):
-            name = f"{obstacle.name}_{k}"
+            name = f"{prefix}_{k}"
             shape = Convex(_mesh_data(prism_obj(piece, 0.0, physics.obstacle_height), name))
-            plant.RegisterCollisionGeometry(
+            collision.append(plant.RegisterCollisionGeometry(
                 world_body, RigidTransform(), shape, name, obstacle_props
+            ))  # fmt: skip
+            visual.append(
+                plant.RegisterVisualGeometry(world_body, RigidTransform(), shape, name, OBSTACLE_COLOUR)
             )
-            plant.RegisterVisualGeometry(world_body, RigidTransform(), shape, name, OBSTACLE_COLOUR)
+        obstacle_geometry.append((obstacle, tuple(collision), tuple(visual)))
 
     part = plant.AddModelInstance("part")
     pushed = scenario.object
@@ -446,9 +505,21 @@ def add_world(
         for gid in visual_ids[s]:
             scene_graph.RemoveRole(source, gid, Role.kIllustration)
             scene_graph.RemoveRole(source, gid, Role.kPerception)
+    # Only the first world's obstacles (the file's, after any change due at
+    # the start) are there at the start.
+    first = world_states(scenario)[0].obstacles
+    for obstacle, collision, visual in obstacle_geometry:
+        if obstacle in first:
+            continue
+        for gid in collision:
+            scene_graph.RemoveRole(source, gid, Role.kProximity)
+        for gid in visual:
+            scene_graph.RemoveRole(source, gid, Role.kIllustration)
+            scene_graph.RemoveRole(source, gid, Role.kPerception)
     return World(
         plant, scene_graph, part, pusher, body, part_z, length, feet, feet_sets,
-        tuple(collision_ids), tuple(visual_ids), foot_props,
+        tuple(collision_ids), tuple(visual_ids), foot_props, tuple(obstacle_geometry),
+        obstacle_props,
     )  # fmt: skip
 
 
