@@ -71,14 +71,15 @@ def test_every_obstacle_version_is_built_and_only_the_first_worlds_touch_anythin
     names = proximity_names(handles, context)
     assert "post::post_0" in names or any(n.endswith("post_0") for n in names)
     assert not any("wall" in n or "behind" in n for n in names)
-    assert not any("wall" in n or "behind" in n for n in illustrated_names(handles, context))
+    # Every version is drawn (a recording must hold them all; the runner
+    # hides those not in force).
+    assert {"wall_0", "behind_0"} <= illustrated_names(handles, context)
     # Moving the roles to the world with the wall: the wall touches, in
     # this context only.
     worlds = handles.worlds
     with_wall = worlds.index(Applied(timed=0, pushed=1))
     handles.world.set_obstacles(context, worlds.obstacles(0), worlds.obstacles(with_wall))
     assert any("wall" in n for n in proximity_names(handles, context))
-    assert any("wall" in n for n in illustrated_names(handles, context))
     assert not any("wall" in n for n in proximity_names(handles, handles.create_context()))
     handles.world.set_obstacles(context, worlds.obstacles(with_wall), worlds.obstacles(0))
     assert not any("wall" in n for n in proximity_names(handles, context))
@@ -138,6 +139,30 @@ def test_the_new_obstacles_are_physically_there(tiny_run):
     beside = (after_wall[:, 0] > 0.17) & (after_wall[:, 0] < 0.23)
     assert beside.any() and after_wall[beside, 1].min() > 0.15
     assert result.success
+
+
+def visible(meshcat, path: str) -> bool | None:
+    import msgpack
+
+    packed = meshcat._GetPackedProperty(path, "visible")
+    return msgpack.unpackb(packed)["value"] if packed else None
+
+
+def test_meshcat_shows_only_the_obstacles_in_force(tmp_path):
+    from pydrake.geometry import Meshcat
+
+    scenario = scenario_from_dict(copy.deepcopy(TINY), "tiny.yaml")
+    meshcat = Meshcat()
+    run_episode(scenario, "learned", seed=0, meshcat=meshcat, max_pushes=1)
+    assert visible(meshcat, "/drake/visualizer/wall_0") is False
+    assert visible(meshcat, "/drake/visualizer/behind_0") is False
+    meshcat.Delete()
+    html = tmp_path / "run.html"
+    result = run_episode(scenario, "learned", seed=0, meshcat=meshcat, html=html, max_pushes=3)
+    assert len(result.world_changes["made"]) == 1  # the wall, after 2 pushes
+    assert visible(meshcat, "/drake/visualizer/wall_0") is True
+    assert visible(meshcat, "/drake/visualizer/behind_0") is False
+    assert html.stat().st_size > 0
 
 
 def test_a_world_without_changes_has_no_world_changes_in_its_result():

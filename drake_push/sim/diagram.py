@@ -69,6 +69,9 @@ SENSING_MARGIN_EXTRA = 0.002
 SENSOR_PERIOD = 0.05
 PLANNER_PERIOD = 0.05
 EXECUTOR_PERIOD = 0.01
+#: The Meshcat visualizer's path under ``/drake`` (its geometry's paths are
+#: ``/drake/visualizer/<geometry name>`` for the world's own).
+VISUALIZER_PREFIX = "visualizer"
 
 
 @dataclass(frozen=True)
@@ -465,7 +468,7 @@ def make_diagram(
             builder,
             world.scene_graph,
             meshcat,
-            MeshcatVisualizerParams(publish_period=0.04),
+            MeshcatVisualizerParams(publish_period=0.04, prefix=VISUALIZER_PREFIX),
         )
         visualizer.set_name("meshcat_visualizer")
     diagram = builder.Build()

@@ -32,7 +32,7 @@ from drake_push.control.rollout import pose_error
 from drake_push.files import write_text_atomically
 from drake_push.scenario import Scenario, load_scenario
 from drake_push.sim.config import apply_simulator_config
-from drake_push.sim.diagram import PushingDiagram, make_diagram
+from drake_push.sim.diagram import VISUALIZER_PREFIX, PushingDiagram, make_diagram
 from drake_push.sim.transit import Skip, TransitShortcut
 from drake_push.sim.world import planar_pose
 from drake_push.sim.worlds import WorldLog, arriving_obstacles, describe, lands_on
@@ -390,6 +390,23 @@ def draw_skip(meshcat: Meshcat | None, skip: Skip, previous: Skip | None, record
             meshcat.SetProperty(before, "visible", False)
 
 
+def show_obstacles(handles: PushingDiagram, shown, hidden, time: float | None) -> None:
+    """Shows the obstacles ``shown`` and hides ``hidden`` in Meshcat (every
+    obstacle version has a visual, so that a recording holds them all: see
+    :mod:`drake_push.sim.world`); with ``time``, from that moment of the
+    recording on as well."""
+    meshcat = handles.meshcat
+    if meshcat is None or handles.visualizer is None:
+        return
+    for obstacles, visible in ((hidden, False), (shown, True)):
+        for obstacle in obstacles:
+            for name in handles.world.obstacle_visual_names(obstacle):
+                path = f"/drake/{VISUALIZER_PREFIX}/{name}"
+                meshcat.SetProperty(path, "visible", visible)
+                if time is not None:
+                    meshcat.SetProperty(path, "visible", visible, time_in_recording=time)
+
+
 def run_episode(
     scenario: Scenario,
     controller: str | None = None,
@@ -502,6 +519,7 @@ def _simulate(simulator: Simulator, context, runner: _Runner, max_sim_time: floa
     or the time budget is spent, making the runner's skips, world changes
     and support changes on the way."""
     simulator.Initialize()
+    runner.show_first_world(recording)
     while True:
         simulator.AdvanceTo(max_sim_time)
         if context.get_time() >= max_sim_time:
@@ -518,7 +536,7 @@ def _simulate(simulator: Simulator, context, runner: _Runner, max_sim_time: floa
                 runner.skip_now(until, meshcat, recording)
             continue
         if runner.change_due:
-            runner.change_world()
+            runner.change_world(recording)
             continue
         if not runner.resample_due:
             break
@@ -672,7 +690,15 @@ class _Runner:
                     self.progress(f"t = {t:.2f} s: a change waits: its obstacle would land on {blocker}")
         return bool(made)
 
-    def change_world(self) -> None:
+    def show_first_world(self, recording: bool) -> None:
+        """In Meshcat, hides the obstacle versions not in the first world."""
+        if self.worlds is None:
+            return
+        first = self.worlds.obstacles(0)
+        hidden = [o for o, _, _ in self.handles.world.obstacle_geometry if o not in first]
+        show_obstacles(self.handles, (), hidden, 0.0 if recording else None)
+
+    def change_world(self, recording: bool = False) -> None:
         """Makes the scheduled changes that can be made now: the obstacles'
         roles in the scene graph, the new world's planner made ready from
         the estimate, the transit shortcut's obstacles, and the schedule's
@@ -687,8 +713,10 @@ class _Runner:
             return
         t, pushes = context.get_time(), self.pushes_over(context)
         index = self.worlds.index(applied)
-        handles.world.set_obstacles(context, self.worlds.obstacles(world.index),
-                                    self.worlds.obstacles(index))  # fmt: skip
+        old, new = self.worlds.obstacles(world.index), self.worlds.obstacles(index)
+        handles.world.set_obstacles(context, old, new)
+        show_obstacles(handles, [o for o in new if o not in old], [o for o in old if o not in new],
+                       t if recording else None)  # fmt: skip
         planner = handles.planner_system
         estimate = planner.estimated_pose_input.Eval(planner.GetMyContextFromRoot(context))
         self.worlds.prepare(index, estimate)

@@ -12,8 +12,10 @@ What is in it (world frame ``W``: the table's top face is ``z = 0``):
   ``physics.obstacle_height``, compliant, welded to the world. With
   scheduled ``changes:`` every polygon an obstacle ever takes is registered
   (Drake cannot add geometry after ``Finalize``); only those of the first
-  world have proximity and illustration roles, and a change moves the roles
-  (:meth:`World.set_obstacles`).
+  world have proximity roles, and a change moves them
+  (:meth:`World.set_obstacles`). Every version keeps its illustration role,
+  so that a Meshcat recording holds them all: the runner shows only those
+  in force (:func:`drake_push.sim.episode.show_obstacles`).
 * **Part** (body ``part``, model instance ``part``): a free rigid body whose
   frame is the scenario's object frame, its polygon's convex pieces
   extruded to the object's height, mass and inertia of the uniform prism.
@@ -145,15 +147,14 @@ class World:
     def set_obstacles(self, root_context, old: Sequence[Obstacle], new: Sequence[Obstacle]) -> None:
         """Makes ``new`` the world's obstacles instead of ``old``, in
         ``root_context`` only (the model keeps the first world's): those
-        leaving lose their proximity and illustration roles, those arriving
-        gain them. An obstacle in both keeps its roles (and its contact
-        geometry).
+        leaving lose their proximity role, those arriving gain it. An
+        obstacle in both keeps its role (and its contact geometry).
 
         Raises:
             KeyError: an obstacle of ``old`` or ``new`` was not registered
                 (it is not in any world of the scenario's schedule).
         """
-        geometry = {obstacle: (c, v) for obstacle, c, v in self.obstacle_geometry}
+        geometry = {obstacle: collision for obstacle, collision, _ in self.obstacle_geometry}
         leaving = [o for o in old if o not in new]
         arriving = [o for o in new if o not in old]
         for obstacle in leaving + arriving:
@@ -163,22 +164,22 @@ class World:
         context = scene_graph.GetMyMutableContextFromRoot(root_context)
         source = self.plant.get_source_id()
         for obstacle in leaving:
-            collision, visual = geometry[obstacle]
-            for gid in collision:
+            for gid in geometry[obstacle]:
                 scene_graph.RemoveRole(context, source, gid, Role.kProximity)
-            for gid in visual:
-                scene_graph.RemoveRole(context, source, gid, Role.kIllustration)
         for obstacle in arriving:
-            collision, visual = geometry[obstacle]
-            for gid in collision:
+            for gid in geometry[obstacle]:
                 scene_graph.AssignRole(
                     context, source, gid, self.obstacle_properties, RoleAssign.kNew
                 )
-            for gid in visual:
-                scene_graph.AssignRole(
-                    context, source, gid, MakePhongIllustrationProperties(OBSTACLE_COLOUR),
-                    RoleAssign.kNew,
-                )  # fmt: skip
+
+    def obstacle_visual_names(self, obstacle: Obstacle) -> tuple[str, ...]:
+        """The names of ``obstacle``'s visual geometries (a Meshcat path's
+        last part)."""
+        for placed, _, visual in self.obstacle_geometry:
+            if placed == obstacle:
+                inspector = self.scene_graph.model_inspector()
+                return tuple(inspector.GetName(gid) for gid in visual)
+        raise KeyError(f"obstacle {obstacle.name!r} at {obstacle.polygon} is not in this world")
 
     def set_active_feet(self, root_context, new: int, old: int) -> None:
         """Makes feet set ``new`` the part's support instead of set ``old``,
@@ -514,7 +515,6 @@ def add_world(
         for gid in collision:
             scene_graph.RemoveRole(source, gid, Role.kProximity)
         for gid in visual:
-            scene_graph.RemoveRole(source, gid, Role.kIllustration)
             scene_graph.RemoveRole(source, gid, Role.kPerception)
     return World(
         plant, scene_graph, part, pusher, body, part_z, length, feet, feet_sets,
