@@ -72,6 +72,8 @@ EXPORTS: dict[str, tuple[str, tuple]] = {
             _a("i8", 2),
             _a("f8"),
             _I8,
+            _I8,
+            _I8,
             _a("f8"),
             _a("f8"),
             _X,
@@ -158,6 +160,7 @@ def _key() -> str:
     numba's and numpy's versions, the Python ABI and the platform; as 64
     bits (CRC-32 and Adler-32: hashlib's import alone costs 10 ms)."""
     parts = [(_PACKAGE_DIR / "kernels.py").read_bytes(), repr(sorted(EXPORTS.items())).encode()]
+    parts.append(b"wrappers release the GIL")  # how build() compiles them
     spec = importlib.util.find_spec("numba")
     if spec is not None and spec.origin is not None:
         version_file = Path(spec.origin).parent / "_version.py"
@@ -223,6 +226,7 @@ def build(directory: Path | None = None) -> Path:
 
                 from drake_push.planning import kernels
 
+                _release_the_gil()
                 cc = CC(name)
                 cc.output_dir = str(scratch)
                 cc.verbose = False
@@ -239,6 +243,31 @@ def build(directory: Path | None = None) -> Path:
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
     raise OSError(f"no writable folder for the compiled kernels: {last_error}")
+
+
+def _release_the_gil() -> None:
+    """Makes numba's ahead-of-time compiler emit wrappers that release the
+    GIL around each call, as ``nogil=True`` makes the JIT's do.
+
+    ``numba.pycc`` compiles every export with a default ``Flags()`` and has no
+    option for it, so its module's ``Flags`` is replaced (in this process,
+    which only builds) by one whose ``release_gil`` defaults to true. Without
+    it the kernels would run with the GIL held, and the planner's worker
+    thread would stop the simulation's Python while it searches.
+    """
+    from numba.pycc import compiler
+
+    if getattr(compiler.Flags, "releases_gil", False):
+        return
+
+    class ReleasingFlags(compiler.Flags):
+        releases_gil = True
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
+
+    compiler.Flags = ReleasingFlags
 
 
 #: Builds of other keys are removed once they are this old (s): a process

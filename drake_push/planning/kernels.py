@@ -10,6 +10,12 @@ to build that extension or to run the same functions just in time when the
 extension cannot be built or is refused (``DRAKE_PUSH_KERNELS=jit``, or
 arguments of types it was not built for).
 
+Every function is compiled ``nogil=True`` (and the extension's wrappers
+release the GIL too, see :func:`drake_push.planning.compiled.build`): they
+touch no Python object, so the planner's worker thread
+(:mod:`drake_push.planning.background`) searches on the spare core while the
+simulation runs Python on the other.
+
 Any change here changes the extension's key, so the next run rebuilds it.
 """
 
@@ -22,7 +28,7 @@ OPEN = 1
 CLOSED = 2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heuristic(c, target, ny, nk, s, wd):
     if target < 0:
         return 0.0  # no target: plain Dijkstra order
@@ -33,7 +39,7 @@ def _heuristic(c, target, ny, nk, s, wd):
     return s * np.sqrt((ci - ti) ** 2 + (cj - tj) ** 2) + wd * dk
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _sift_up(heap, pos, key, p):
     c = heap[p]
     while p > 0:
@@ -47,7 +53,7 @@ def _sift_up(heap, pos, key, p):
     pos[c] = p
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _sift_down(heap, pos, key, p, n):
     c = heap[p]
     while True:
@@ -65,7 +71,7 @@ def _sift_down(heap, pos, key, p, n):
     pos[c] = p
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def rekey(heap, pos, key, g, heap_size, target, ny, nk, s, wd):
     """Re-keys the open list for a new target and restores the heap."""
     n = heap_size[0]
@@ -76,7 +82,7 @@ def rekey(heap, pos, key, g, heap_size, target, ny, nk, s, wd):
         _sift_down(heap, pos, key, p, n)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def seed(source, g, key, parent, state, heap, pos, heap_size):
     g[source] = 0.0
     key[source] = 0.0
@@ -87,7 +93,7 @@ def seed(source, g, key, parent, state, heap, pos, heap_size):
     heap_size[0] = 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
     """Opens several source cells at once, each at its own initial distance:
     the search then runs from a virtual source joined to each by an edge of
@@ -107,17 +113,25 @@ def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
         _sift_up(heap, pos, key, p)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def run(
-    free, shape, offsets, cost, target, g, key, parent, state, heap, pos, heap_size, s, wd, counters
-):
-    """Expands cells until ``target`` is closed (returns True) or the open list
-    is empty (False); ``target = -1`` explores everything reachable.
-    ``counters[0]`` accumulates the expansions."""
+    free, shape, offsets, cost, toward, stop, budget, g, key, parent, state, heap, pos,
+    heap_size, s, wd, counters,
+):  # fmt: skip
+    """Expands cells until ``stop`` is closed (returns True), the open list is
+    empty, or ``budget`` cells have been expanded by this call (both False;
+    ``budget < 0``: no limit); ``stop = -1`` explores everything reachable.
+    New keys are ordered ``toward`` a cell (the A* heuristic; -1: by distance
+    alone, Dijkstra's order), which must be the cell the open list was last
+    re-keyed for. ``counters[0]`` accumulates the expansions."""
     nx, ny, nk = shape[0], shape[1], shape[2]
-    if target >= 0 and state[target] == CLOSED:
+    if stop >= 0 and state[stop] == CLOSED:
         return True
+    expanded = 0
     while heap_size[0] > 0:
+        if budget >= 0 and expanded >= budget:
+            return False
+        expanded += 1
         c = heap[0]
         n = heap_size[0] - 1
         heap_size[0] = n
@@ -146,24 +160,24 @@ def run(
                 if candidate < g[d]:
                     g[d] = candidate
                     parent[d] = c
-                    key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
+                    key[d] = candidate + _heuristic(d, toward, ny, nk, s, wd)
                     _sift_up(heap, pos, key, pos[d])
             else:
                 g[d] = candidate
                 parent[d] = c
-                key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
+                key[d] = candidate + _heuristic(d, toward, ny, nk, s, wd)
                 state[d] = OPEN
                 p = heap_size[0]
                 heap[p] = d
                 pos[d] = p
                 heap_size[0] = p + 1
                 _sift_up(heap, pos, key, p)
-        if c == target:
+        if c == stop:
             return True
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def path_cells(parent, start):
     """How many cells lie on the parent walk from ``start`` to the source."""
     n = 1
@@ -174,7 +188,7 @@ def path_cells(parent, start):
     return n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def walk_parents(parent, start, out):
     """Writes the cells from ``start`` to the source into ``out``; returns the count."""
     n = 0
@@ -187,7 +201,7 @@ def walk_parents(parent, start, out):
         c = parent[c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def segment_free(free, shape, x0, y0, theta0, s, dtheta, a, b):
     """True if every configuration on the straight segment a -> b (x, y,
     theta; theta unwrapped) lies in a free cell: a 3-D voxel traversal."""
@@ -246,7 +260,7 @@ def segment_free(free, shape, x0, y0, theta0, s, dtheta, a, b):
         t_max[ax] += t_delta[ax]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
     """Greedy string pulling: from each kept waypoint, jump to the furthest
     later waypoint it sees in a straight free line. Visibility along a
@@ -283,7 +297,7 @@ def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
     return count
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _hull_normals(points):
     """Outward unit facet normals of the convex hull of each row of
     ``points`` (K, n, 2), each row sorted by x then y, by Andrew's monotone
@@ -320,7 +334,7 @@ def _hull_normals(points):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _raster(free, normals, offsets, x0, y0, s, k_of):
     """Marks blocked every cell centre inside each convex polygon (given as
     half-planes) of its slice."""

@@ -153,20 +153,40 @@ class GridSearch:
     def closed(self, cell: int) -> bool:
         return bool(self.state[cell] == CLOSED)
 
-    def reach(self, target: int) -> bool:
-        """Closes ``target`` (flat index; -1 for everything); True if reached."""
+    def reach(self, target: int, toward: int | None = None) -> bool:
+        """Closes ``target`` (flat index; -1 for everything); True if reached.
+
+        The open list is ordered towards ``toward`` (default: ``target``
+        itself, A*'s fewest expansions); ``toward=-1`` keeps Dijkstra's order
+        by distance alone, in which cells close in the same order whichever
+        targets are asked for, so that every closed cell's distance and
+        parent are those a complete search gives (see :meth:`advance`).
+        """
         if target >= 0 and self.closed(target):
             return True
-        if target != self.target:
+        return self._run(target if toward is None else toward, target, -1)
+
+    def advance(self, budget: int) -> bool:
+        """Expands at most ``budget`` cells in Dijkstra's order (by distance
+        from the source): one bounded chunk of :meth:`complete`. Chunks add up
+        to exactly the complete search: the order never depends on where a
+        chunk ended, nor on ``reach(target, toward=-1)`` calls between them.
+        Returns whether the search is exhausted."""
+        if not self.exhausted:
+            self._run(-1, -1, int(budget))
+        return self.exhausted
+
+    def _run(self, toward: int, stop: int, budget: int) -> bool:
+        if toward != self.target:
             rekey(
-                self.heap, self.pos, self.key, self.distance, self.heap_size, target,
+                self.heap, self.pos, self.key, self.distance, self.heap_size, toward,
                 self.shape[1], self.shape[2], self.cell_size, self.wd,
             )  # fmt: skip
-            self.target = target
+            self.target = toward
         return run(
-            self.free, self.shape, self.offsets, self.cost, target, self.distance,
-            self.key, self.parent, self.state, self.heap, self.pos, self.heap_size,
-            self.cell_size, self.wd, self.counters,
+            self.free, self.shape, self.offsets, self.cost, toward, stop, budget,
+            self.distance, self.key, self.parent, self.state, self.heap, self.pos,
+            self.heap_size, self.cell_size, self.wd, self.counters,
         )  # fmt: skip
 
     def complete(self) -> None:
