@@ -19,12 +19,25 @@ is *connected*: one straight segment, checked by the exact
 :class:`~drake_push.planning.collision.CollisionChecker`, joins it to a free
 cell nearby (within :data:`CONNECT_CELLS` cells and :data:`CONNECT_SLICES`
 slices). A connection never crosses an obstacle, so it never invents a path.
+
+Re-planning inside a run uses a *pure* planner (:meth:`Planner.make_pure`):
+every search is continued only in Dijkstra's order from the goal, so a
+closed cell's distance and parent are final the moment it closes, and every
+answer is the one a completed navigation function gives, whatever has been
+explored so far. That lets a worker thread
+(:mod:`drake_push.planning.background`) finish the searches and build finer
+levels while the part moves, without changing any answer: a query only
+waits for (or does itself) the part of the search it needs. A
+:class:`PlannerLock` shared by a planner's levels keeps the two threads
+apart, the foreground first.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -62,6 +75,60 @@ CONNECT_SLICES = 2
 START_PENETRATION = 0.01
 #: Connections checked at a time: the nearest usually connects.
 CONNECT_BATCH = 8
+
+
+class PlannerLock:
+    """A re-entrant lock that the foreground (a query) gets before the
+    background (the worker's next chunk of search).
+
+    ``with lock:`` is the foreground's way in; :meth:`background` the
+    worker's, which first waits while any foreground thread holds or wants
+    the lock. A query therefore waits at most for the one chunk the worker
+    is in when it arrives, and a worker that releases and re-takes the lock
+    between chunks cannot starve it.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+        self._condition = threading.Condition(threading.Lock())
+        self._wanting = 0  # foreground entries holding or waiting for the lock
+
+    def __enter__(self) -> PlannerLock:
+        with self._condition:
+            self._wanting += 1
+        self._lock.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._lock.release()
+        with self._condition:
+            self._wanting -= 1
+            if not self._wanting:
+                self._condition.notify_all()
+
+    def background(self, timeout: float | None = None) -> bool:
+        """Takes the lock once no foreground thread holds or wants it (or
+        after ``timeout`` s, returning False without it); release with
+        :meth:`release_background`."""
+        with self._condition:
+            if not self._condition.wait_for(lambda: not self._wanting, timeout):
+                return False
+        self._lock.acquire()
+        return True
+
+    def release_background(self) -> None:
+        self._lock.release()
+
+
+def _locked(method):
+    """Runs a planner method holding its :class:`PlannerLock` (foreground)."""
+
+    @functools.wraps(method)
+    def locked(self, *args, **kwargs):
+        with self.lock:
+            return method(self, *args, **kwargs)
+
+    return locked
 
 
 def check_level(scenario: Scenario, cell_size: float, theta_slices: int) -> Grid:
@@ -204,6 +271,11 @@ class GridPlanner:
         goal_sources: flat indices of the cells the search starts from;
             goal_source_costs: their connection lengths (0 for a free goal
             cell).
+        pure: the search is continued only in Dijkstra's order (see
+            :meth:`make_pure`).
+        lock: the :class:`PlannerLock` every method that reads or advances
+            the search holds (shared with the other levels of a
+            :class:`Planner`).
 
     Args:
         scenario: the task (part, obstacles, bounds, goal).
@@ -211,6 +283,7 @@ class GridPlanner:
         theta_slices: number of slices over the full turn.
         rotation_weight: metric weight on rotation, m/rad (default: the
             scenario's).
+        lock: share this lock (default: a new one).
     """
 
     def __init__(
@@ -219,7 +292,10 @@ class GridPlanner:
         cell_size: float,
         theta_slices: int,
         rotation_weight: float | None = None,
+        lock: PlannerLock | None = None,
     ):
+        self.lock = lock if lock is not None else PlannerLock()
+        self.pure = False
         self.scenario = scenario
         self.rotation_weight = (
             scenario.rotation_weight() if rotation_weight is None else float(rotation_weight)
@@ -320,6 +396,24 @@ class GridPlanner:
         )
         return not inner.reach(g.flat(start))
 
+    def make_pure(self) -> None:
+        """From now on the search is continued only in Dijkstra's order from
+        the goal (an open list keyed by distance alone), never re-keyed
+        towards a query's cell.
+
+        Cells then close in one fixed order whatever is asked, and a closed
+        cell's distance and parent never change again; so every answer
+        (:meth:`plan_from`, :meth:`distance_to_goal`,
+        :meth:`start_connection`) is the one the completed search gives, a
+        pure function of the pose, however far the search has gone: a
+        query continues it only until the cells it needs are closed, and
+        :meth:`advance` (a worker thread) may continue it in between. The
+        work done before (the first plan's A* towards the start) is part of
+        that fixed order, as it was of :meth:`complete`'s.
+        """
+        self.pure = True
+
+    @_locked
     def complete(self) -> None:
         """Runs the search over every cell that can reach the goal, so that
         every later :meth:`plan_from` is a walk along parent pointers."""
@@ -329,6 +423,18 @@ class GridPlanner:
         self._search.complete()
         self.search_s += time.perf_counter() - started
 
+    def advance(self, budget: int) -> bool:
+        """Continues the search by at most ``budget`` expansions in
+        Dijkstra's order (a bounded chunk of :meth:`complete`, the same
+        cells in the same order however it is cut into chunks); True once it
+        is exhausted (or there is no search). The caller holds the lock."""
+        if self._search is None:
+            return True
+        started = time.perf_counter()
+        done = self._search.advance(budget)
+        self.search_s += time.perf_counter() - started
+        return done
+
     @property
     def explored_fraction(self) -> float:
         """Fraction of the free cells whose distance to the goal is known."""
@@ -336,6 +442,7 @@ class GridPlanner:
             return 0.0
         return float((self._search.state == search.CLOSED).sum() / max(1, self._free.sum()))
 
+    @_locked
     def distance_to_goal(self, pose: Sequence[float]) -> float:
         """Grid distance from the pose's cell to the goal; for a pose in a
         blocked cell (a part in contact), its connection's length plus the
@@ -355,7 +462,7 @@ class GridPlanner:
         when it cannot reach the goal."""
         if not self._search.closed(target):
             started = time.perf_counter()
-            self._search.reach(target)
+            self._search.reach(target, toward=-1 if self.pure else None)
             self.search_s += time.perf_counter() - started
         return self._search.closed(target)
 
@@ -367,6 +474,7 @@ class GridPlanner:
         free = self._free[flat]
         return flat[free], centres[free], lengths[free]
 
+    @_locked
     def start_connection(self, pose: Sequence[float]) -> tuple[int, float, np.ndarray] | None:
         """How a pose whose cell is blocked joins the navigation function.
 
@@ -418,12 +526,14 @@ class GridPlanner:
                 best = (int(flat[m]), total, centres[m])
         return best
 
+    @_locked
     def plan_from(self, pose: Sequence[float]) -> PlanResult:
         """The path from ``pose`` to the goal on this grid.
 
         The first call explores from the goal until the pose's cell is
         reached; later calls reuse that work (a parent walk when the cell is
-        already explored).
+        already explored). The timings and ``expansions`` of the result say
+        what this call cost, not part of the answer.
         """
         pose = np.asarray(pose, dtype=np.float64)
         g = self.grid
@@ -744,7 +854,9 @@ class Planner:
     the *active* one, and :meth:`plan_from` re-plans on it, falling back to
     finer levels for a pose whose cell is blocked at the active resolution.
     Other attributes (``cspace``, ``grid``, ``expansions``, ``complete``,
-    ...) are the active level's :class:`GridPlanner`'s.
+    ...) are the active level's :class:`GridPlanner`'s. Every level shares
+    the planner's :attr:`lock`; with :meth:`make_pure`, every answer is a
+    pure function of the pose (see the module's docstring).
 
     Args:
         scenario: the task.
@@ -759,6 +871,8 @@ class Planner:
         levels: Sequence[tuple[float, int]] | None = None,
         rotation_weight: float | None = None,
     ):
+        self.lock = PlannerLock()
+        self.pure = False
         self.scenario = scenario
         self.levels = tuple(levels or scenario.planner.levels)
         self.rotation_weight = (
@@ -773,10 +887,42 @@ class Planner:
 
     def level(self, index: int) -> GridPlanner:
         """The planner of level ``index``, built on first use."""
-        if index not in self._built:
-            cell_size, slices = self.levels[index]
-            self._built[index] = GridPlanner(self.scenario, cell_size, slices, self.rotation_weight)
-        return self._built[index]
+        with self.lock:
+            if index not in self._built:
+                self._built[index] = self._new_level(index)
+            return self._built[index]
+
+    def _new_level(self, index: int) -> GridPlanner:
+        cell_size, slices = self.levels[index]
+        level = GridPlanner(self.scenario, cell_size, slices, self.rotation_weight, self.lock)
+        if self.pure:
+            level.make_pure()
+        return level
+
+    def built(self, index: int) -> bool:
+        """Whether level ``index`` has been built."""
+        return index in self._built
+
+    def prebuild(self, index: int) -> GridPlanner:
+        """Level ``index``, built *without* holding the lock (a worker
+        thread's way: queries go on meanwhile) and then kept, unless a query
+        built it first. A level built here is the one :meth:`level` would
+        build: both are fresh, and (pure) searched in one order."""
+        if index in self._built:
+            return self._built[index]
+        level = self._new_level(index)
+        with self.lock:
+            return self._built.setdefault(index, level)
+
+    def make_pure(self) -> None:
+        """Makes every answer a pure function of the pose, whatever has been
+        searched so far (:meth:`GridPlanner.make_pure`), for the levels built
+        and those built later. Call it after :meth:`first_plan`: that plan's
+        A* towards the start stays part of the active level's search."""
+        with self.lock:
+            self.pure = True
+            for level in self._built.values():
+                level.make_pure()
 
     @property
     def active(self) -> GridPlanner:
@@ -884,24 +1030,40 @@ class Planner:
             }
         )
 
+    @_locked
     def plan_from(self, pose: Sequence[float]) -> PlanResult:
         """Re-plans from ``pose`` on the active level; if the pose's cell is
         blocked there (the pose is closer to an obstacle than that grid can
         represent) and no nearby free cell connects to it, on the first finer
         level where one of them does. A connection on the active level is
         preferred to a finer level: it costs no new level, and keeps the
-        active level's navigation function."""
+        active level's navigation function.
+
+        An unbuilt finer level is first checked cheaply on the pose's cells
+        alone and skipped unbuilt if it cannot answer. A pure planner
+        (:meth:`make_pure`) skips that check, whose window of cells may
+        round differently from the whole level's at a cell on an obstacle's
+        boundary: it asks every finer level, built or not, so that the answer
+        does not depend on which levels a worker has built; only a pose too
+        deep in an obstacle to connect anywhere is refused at once.
+        """
         result = self.active.plan_from(pose)
         if result.feasible or result.reason != "start_blocked":
             return result
+        if self.pure and (_connection_floor(self.active._checker, pose, START_PENETRATION) is None):
+            return result  # in collision everywhere: blocked at every level
         for index in range(self.active_index + 1, len(self.levels)):
             cell_size, slices = self.levels[index]
-            if index not in self._built and not _cell_free_or_connected(
-                self.scenario,
-                make_grid(self.scenario.bounds, cell_size, slices, self.scenario.goal),
-                pose,
-                self.rotation_weight,
-                START_PENETRATION,
+            if (
+                not self.pure
+                and index not in self._built
+                and not _cell_free_or_connected(
+                    self.scenario,
+                    make_grid(self.scenario.bounds, cell_size, slices, self.scenario.goal),
+                    pose,
+                    self.rotation_weight,
+                    START_PENETRATION,
+                )
             ):
                 continue
             finer = self.level(index).plan_from(pose)
