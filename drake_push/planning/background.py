@@ -1,0 +1,221 @@
+"""The any-time planner in continuous operation: a :class:`Planner`'s
+remaining work done in a worker thread while the part moves.
+
+The paper's planner "can be viewed to be continually in operation"; here it
+is. After the first plan, a :class:`BackgroundPlanner` makes the planner pure
+(:meth:`Planner.make_pure`) and, on a daemon thread, in this order:
+
+1. completes the active level's navigation function (every re-plan from a
+   free cell is then a parent walk);
+2. builds the finer levels that re-plans fall back to (from a pose too close
+   to an obstacle for the active grid), coarse first, and completes each in
+   turn. Dijkstra's order from the goal closes the cells about the goal
+   first, where a part in contact needs the finer grid most. Levels over
+   :data:`MAX_CELLS` cells are left to the foreground, which builds them on
+   first use as before.
+
+The search kernels are compiled ``nogil=True`` (:mod:`drake_push.planning.kernels`),
+so the worker really runs on the spare core. It searches in chunks of
+:data:`CHUNK_EXPANSIONS` cells, each under the planner's
+:class:`~drake_push.planning.planner.PlannerLock`, which a query gets first:
+a query waits at most for the chunk under way (about a millisecond). A
+level is built outside the lock.
+
+Nothing the worker does changes an answer: a pure planner's answers are
+those of its completed searches whatever has been explored, and a query
+continues the search itself, in the same order, as far as it needs. The
+worker only makes queries faster. So an episode is the same with the worker
+on or off, and whatever the worker had reached when a query came.
+
+Shutdown: the worker ends when its work is done, at :meth:`BackgroundPlanner.close`
+(or leaving a ``with`` block; it stops after the chunk under way), when
+its owner is collected, and before the interpreter exits (an ``atexit``
+hook stops and joins every worker still running). An exception in the
+worker ends it and is kept in :attr:`BackgroundPlanner.error`; the
+foreground does the work itself as it would have without a worker.
+"""
+
+from __future__ import annotations
+
+import atexit
+import threading
+import time
+import weakref
+
+from drake_push.planning.cspace import make_grid
+from drake_push.planning.memory import GridTooLargeError
+from drake_push.planning.planner import Planner
+
+#: Cells expanded per chunk of background search: about a millisecond (0.3
+#: to 0.7 us a cell on the built-in grids), the most a query waits for the
+#: worker.
+CHUNK_EXPANSIONS = 2048
+#: Finer levels with more cells than this are not built in the background
+#: (the peg's 2.5 mm / 128-slice level has 5.2 M): they cost the memory and
+#: the core of a level that may never be used.
+MAX_CELLS = 8_000_000
+#: How long :meth:`BackgroundPlanner.close` waits for the worker (s): one
+#: chunk, or one level's C-space being built, takes far less.
+JOIN_TIMEOUT = 30.0
+
+_running: weakref.WeakSet[BackgroundPlanner] = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_all() -> None:
+    """Stops every worker still running, so that the interpreter never exits
+    with one inside a compiled call."""
+    for worker in list(_running):
+        worker.close()
+
+
+class BackgroundPlanner:
+    """Runs a :class:`Planner`'s any-time work on a daemon thread.
+
+    Use it as a context manager, or call :meth:`close` when done::
+
+        result, planner = plan(scenario)
+        with BackgroundPlanner(planner) as worker:
+            ...  # planner.plan_from(pose) answers as without the worker
+            worker.wait()  # block until the work is done (optional)
+
+    Args:
+        planner: the planner; made pure here (call after its first plan).
+        chunk: cells searched per chunk (the most a query waits for).
+        max_cells: the largest finer level built in the background.
+        finer_levels: build and complete the finer levels too (else only the
+            active level's navigation function is completed).
+        start: start the thread now (else call :meth:`start`).
+
+    Attributes:
+        error: the exception that ended the worker, or ``None``.
+        busy_s: wall seconds the worker spent working (building, searching).
+        chunks: chunks of search it ran.
+        levels_completed: indices of the levels whose search it finished.
+    """
+
+    def __init__(
+        self,
+        planner: Planner,
+        chunk: int = CHUNK_EXPANSIONS,
+        max_cells: int = MAX_CELLS,
+        finer_levels: bool = True,
+        start: bool = True,
+    ):
+        if chunk < 1:
+            raise ValueError(f"chunk must be at least 1 cell, got {chunk!r}")
+        planner.make_pure()
+        self.planner = planner
+        self.chunk = int(chunk)
+        self.max_cells = int(max_cells)
+        self.finer_levels = bool(finer_levels)
+        self.error: BaseException | None = None
+        self.busy_s = 0.0
+        self.chunks = 0
+        self.levels_completed: list[int] = []
+        self._stop = threading.Event()
+        self._done = threading.Event()
+        self._stopped_early = False
+        self._thread: threading.Thread | None = None
+        if start:
+            self.start()
+
+    def start(self) -> BackgroundPlanner:
+        """Starts the worker (once)."""
+        if self._thread is None:
+            self._thread = threading.Thread(
+                target=self._run, name="drake_push-background-planner", daemon=True
+            )
+            _running.add(self)
+            self._thread.start()
+        return self
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def done(self) -> bool:
+        """The worker has finished all its work (not stopped early, no error)."""
+        return self._done.is_set() and self.error is None and not self._stopped_early
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Blocks until the worker ends (done, stopped or failed); True if it did."""
+        if self._thread is None:
+            return True
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def close(self, timeout: float = JOIN_TIMEOUT) -> None:
+        """Stops the worker after the chunk under way and joins it."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+        _running.discard(self)
+
+    stop = close
+
+    def __enter__(self) -> BackgroundPlanner:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "running" if self.running else ("done" if self.done else "stopped")
+        return (
+            f"<BackgroundPlanner {state}: {self.chunks} chunks, {self.busy_s:.3f} s, "
+            f"levels completed {self.levels_completed}>"
+        )
+
+    def _run(self) -> None:
+        try:
+            self._complete(self.planner.active_index)
+            if self.finer_levels:
+                for index in range(self.planner.active_index + 1, len(self.planner.levels)):
+                    if self._stop.is_set():
+                        break
+                    if self._build(index):
+                        self._complete(index)
+        except BaseException as error:  # kept for the owner; the foreground is unaffected
+            self.error = error
+        finally:
+            self._stopped_early = self._stop.is_set()
+            self._done.set()
+            _running.discard(self)
+
+    def _build(self, index: int) -> bool:
+        """Builds level ``index`` (outside the lock) unless it is too large;
+        whether it is there to complete."""
+        planner = self.planner
+        if not planner.built(index):
+            cell_size, slices = planner.levels[index]
+            scenario = planner.scenario
+            if make_grid(scenario.bounds, cell_size, slices, scenario.goal).size > self.max_cells:
+                return False
+            started = time.perf_counter()
+            try:
+                planner.prebuild(index)
+            except GridTooLargeError:
+                return False  # not enough memory now; the foreground decides if it needs it
+            finally:
+                self.busy_s += time.perf_counter() - started
+        return True
+
+    def _complete(self, index: int) -> None:
+        """Completes level ``index``'s search, chunk by chunk under the lock."""
+        level = self.planner.level(index)
+        lock = level.lock
+        while not self._stop.is_set():
+            if not lock.background(timeout=0.1):
+                continue  # queries keep coming: look at the stop flag again
+            started = time.perf_counter()
+            try:
+                finished = level.advance(self.chunk)
+            finally:
+                lock.release_background()
+                self.busy_s += time.perf_counter() - started
+            self.chunks += 1
+            if finished:
+                self.levels_completed.append(index)
+                return
