@@ -13,7 +13,12 @@ Optional keys added by this project (all with defaults):
     coarse-to-fine schedule; ``rotation_weight`` (m/rad) in the path metric;
     ``replan`` (``tube``, the default: re-plan from the sensed pose when it
     leaves a 3 cm tube about the path; ``continual``: re-plan from it at
-    every planner update, the paper's any-time planner).
+    every planner update, the paper's any-time planner); ``background``
+    (default true): while the part moves, a worker thread completes the
+    navigation function and builds the finer levels re-plans fall back to
+    (:mod:`drake_push.planning.background`), so that a re-plan is a parent
+    walk; false does that work only when a re-plan needs it. Episodes are
+    the same either way.
 
 ``physics``
     The simulated world (``drake-push run``). ``plant``: fields of Drake's
@@ -470,11 +475,15 @@ class PlannerSettings:
         rotation_weight: metres of translation that one radian of rotation
             costs; ``None`` means the part's radius of gyration (so rotating
             costs about the distance the part's area moves).
+        replan: ``tube`` or ``continual`` (:data:`REPLAN_MODES`).
+        background: the planner works on in a worker thread during a run
+            (it changes how fast a re-plan answers, never what).
     """
 
     levels: tuple[tuple[float, int], ...] = DEFAULT_LEVELS
     rotation_weight: float | None = None
     replan: str = "tube"
+    background: bool = True
 
 
 #: ``MultibodyPlantConfig`` fields a scenario may set, with the types their
@@ -1168,11 +1177,14 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         "planner",
         p,
         {"cell_size": False, "theta_slices": False, "levels": False, "rotation_weight": False,
-         "replan": False},
+         "replan": False, "background": False},
     )  # fmt: skip
     replan = p.get("replan", PlannerSettings.replan)
     if replan not in REPLAN_MODES:
         r.fail("planner.replan", f"must be {' or '.join(REPLAN_MODES)}, got {replan!r}")
+    background = p.get("background", PlannerSettings.background)
+    if not isinstance(background, bool):
+        r.fail("planner.background", f"must be true or false, got {background!r}")
     if "levels" in p and ("cell_size" in p or "theta_slices" in p):
         r.fail("planner", "give either 'levels' or 'cell_size' and 'theta_slices', not both")
     levels = DEFAULT_LEVELS
@@ -1200,7 +1212,9 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         weight = r.number("planner.rotation_weight", weight)
         if weight < 0:
             r.fail("planner.rotation_weight", f"must be >= 0, got {weight!r}")
-    return PlannerSettings(levels=levels, rotation_weight=weight, replan=replan)
+    return PlannerSettings(
+        levels=levels, rotation_weight=weight, replan=replan, background=background
+    )
 
 
 def _estimation_settings(r: _Reader, e: Any) -> EstimationSettings:
@@ -1559,7 +1573,10 @@ def scenario_data(scenario: Scenario) -> dict[str, Any]:
         if pushed.shape is not None and SHAPES.get(pushed.shape) is pushed.polygon
         else None
     )
-    planner: dict[str, Any] = {"replan": scenario.planner.replan}
+    planner: dict[str, Any] = {
+        "replan": scenario.planner.replan,
+        "background": scenario.planner.background,
+    }
     levels = scenario.planner.levels
     if len(levels) == 1:
         planner["cell_size"], planner["theta_slices"] = levels[0]

@@ -19,7 +19,13 @@ from drake_push.planning import search
 from drake_push.planning.background import BackgroundPlanner
 from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.planner import GridPlanner, Planner, PlannerLock
-from drake_push.scenario import load_scenario
+from drake_push.scenario import (
+    ScenarioError,
+    load_scenario,
+    scenario_from_dict,
+    scenario_data,
+    with_overrides,
+)
 
 from .conftest import ROOT
 
@@ -274,7 +280,13 @@ def test_the_interpreter_exits_promptly_with_a_worker_running():
         sys.path.insert(0, {str(ROOT)!r})
         from drake_push.planning.background import BackgroundPlanner
         from drake_push.planning.planner import Planner
-        from drake_push.scenario import load_scenario
+        from drake_push.scenario import (
+    ScenarioError,
+    load_scenario,
+    scenario_from_dict,
+    scenario_data,
+    with_overrides,
+)
         planner = Planner(load_scenario({str(ROOT / "scenarios/peg_in_hole.yaml")!r}))
         planner.first_plan()
         worker = BackgroundPlanner(planner)
@@ -292,3 +304,16 @@ def test_the_interpreter_exits_promptly_with_a_worker_running():
     out, err = process.communicate(timeout=60)
     assert process.returncode == 0, err
     assert time.perf_counter() - started < 2.0
+
+
+def test_the_setting_is_optional_and_checked(tmp_path):
+    """``planner.background``: true unless a file says otherwise (old files
+    load as before), written back by ``scenario_data``, and one clear
+    error for a value that is not true or false."""
+    scenario = load_scenario(SCENARIOS["clutter_t"])
+    assert scenario.planner.background is True
+    off = with_overrides(scenario, ["planner.background=false"])
+    assert off.planner.background is False
+    assert scenario_from_dict(scenario_data(off), "<again>").planner.background is False
+    with pytest.raises(ScenarioError, match=r"planner\.background: must be true or false, got 1"):
+        with_overrides(scenario, ["planner.background=1"])
