@@ -59,6 +59,7 @@ MAX_CELLS = 8_000_000
 JOIN_TIMEOUT = 30.0
 
 _running: weakref.WeakSet[BackgroundPlanner] = weakref.WeakSet()
+_by_planner: weakref.WeakKeyDictionary[Planner, BackgroundPlanner] = weakref.WeakKeyDictionary()
 
 
 @atexit.register
@@ -67,6 +68,18 @@ def _stop_all() -> None:
     with one inside a compiled call."""
     for worker in list(_running):
         worker.close()
+
+
+def background_for(planner: Planner, **settings) -> BackgroundPlanner:
+    """The worker running on ``planner``, or a new one started with
+    ``settings`` (:class:`BackgroundPlanner`'s): one worker per planner,
+    however many systems share it (two would only search the same cells in
+    turn)."""
+    worker = _by_planner.get(planner)
+    if worker is None or not worker.running:
+        worker = BackgroundPlanner(planner, **settings)
+        _by_planner[planner] = worker
+    return worker
 
 
 class BackgroundPlanner:

@@ -277,10 +277,9 @@ def make_diagram(
     if planner is None or first_plan is None:
         planner = Planner(scenario)
         first_plan = planner.first_plan()
-    if first_plan.feasible:
-        # Re-plans must be pure functions of the estimate: finish the
-        # navigation function now (milliseconds on coarse grids).
-        planner.active.complete()
+    # Re-plans are pure functions of the estimate however much the planner
+    # has searched (PlannerSystem makes it pure); its navigation function is
+    # completed during the run, in a worker thread (planner.background).
 
     builder = DiagramBuilder()
     physics = scenario.physics

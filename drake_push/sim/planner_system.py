@@ -4,6 +4,8 @@ leaves it."""
 from __future__ import annotations
 
 import dataclasses
+import time
+import weakref
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -12,6 +14,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from drake_push.angles import align_angle
 from drake_push.control.controllers import advance_segment, segment_progress
 from drake_push.control.records import PlanState
+from drake_push.planning.background import BackgroundPlanner, background_for
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
 from drake_push.scenario import REPLAN_MODES, PlannerSettings, Tolerance
@@ -45,10 +48,21 @@ class PlannerSystem(LeafSystem):
       updates whose path took another route than the one before (its first
       segment ends elsewhere).
 
-    The :class:`~drake_push.planning.planner.Planner` is immutable setup held
-    on ``self``; its active level's navigation function is completed when
-    the system is built, so that every re-plan is a pure function of the
-    estimate (the search's memo never changes an answer).
+    The :class:`~drake_push.planning.planner.Planner` is setup held on
+    ``self``, made *pure* when the system is built
+    (:meth:`Planner.make_pure`): its searches are continued only in
+    Dijkstra's order, so every re-plan is the answer of the completed
+    navigation function, a pure function of the estimate, however much of
+    it has been searched (the search is a memo that never changes an
+    answer). With ``background`` (the scenario's ``planner.background``) a
+    :class:`~drake_push.planning.background.BackgroundPlanner` completes the
+    active level and builds and completes the finer ones in a worker thread
+    while the simulation runs; a re-plan that comes first does the part of
+    the search it needs itself. Either way, the same answers.
+
+    :attr:`replan_latencies` records the wall time of every call to the
+    planner (instrumentation on ``self``, like a profiler's: no state or
+    output depends on it).
 
     Ports:
         input ``estimated_pose``: ``(x, y, theta)``.
@@ -69,15 +83,22 @@ class PlannerSystem(LeafSystem):
         tube: float = 0.03,
         tolerance: float = Tolerance.position,
         replan: str = PlannerSettings.replan,
+        background: bool | None = None,
     ):
         super().__init__()
         if replan not in REPLAN_MODES:
             raise ValueError(f"replan must be one of {REPLAN_MODES}, got {replan!r}")
         self._continual = replan == "continual"
         self._planner = planner
-        # Levels whose navigation function is complete (a memo: completing
-        # a level never changes an answer that a complete level gives).
-        self._completed = {planner.active_index}
+        planner.make_pure()
+        if background is None:
+            background = planner.scenario.planner.background
+        self._background: BackgroundPlanner | None = None
+        if background and first_segments:
+            self._background = background_for(planner)
+            # Stopped (after its chunk) when this system goes, if not done.
+            weakref.finalize(self, self._background.close)
+        self._latencies: list[float] = []
         # Active-level planners with stuck cells blocked, by the set (a memo).
         self._avoiding: dict[frozenset, object] = {}
         self._weight = planner.rotation_weight
@@ -113,6 +134,24 @@ class PlannerSystem(LeafSystem):
     @property
     def planner(self) -> Planner:
         return self._planner
+
+    @property
+    def background(self) -> BackgroundPlanner | None:
+        """The planner's worker thread, or ``None`` (``planner.background:
+        false``, or no first plan)."""
+        return self._background
+
+    @property
+    def replan_latencies(self) -> tuple[float, ...]:
+        """Wall seconds of each call this system made to the planner (every
+        re-plan, each continual update, each recovery's), in order."""
+        return tuple(self._latencies)
+
+    def close(self) -> None:
+        """Stops the planner's worker thread, if it still runs (it also stops
+        when its work is done, when this system is collected, and at exit)."""
+        if self._background is not None:
+            self._background.close()
 
     def plan_state(self, context) -> PlanState:
         """The plan as of ``context``: its state, re-planned around any stuck
@@ -205,33 +244,23 @@ class PlannerSystem(LeafSystem):
                          avoided, recoveries)  # fmt: skip
 
     def _plan_from(self, pose: np.ndarray, avoided: frozenset = frozenset()):
-        """``Planner.plan_from`` as a pure function of ``pose``: a grid level
-        is searched to completion before it first answers (on the active
-        level that was done at construction), so the answer never depends on
-        which earlier queries advanced the search (ties between equal paths
-        would otherwise depend on the search's history). With ``avoided``
-        cells, on the active level with those cells blocked (built and
-        completed once per set)."""
-        if avoided:
-            planner = self._avoiding.get(avoided)
-            if planner is None:
-                planner = self._planner.active.avoiding(sorted(avoided))
-                planner.complete()
-                self._avoiding[avoided] = planner
-            return planner.plan_from(pose)
-        result = self._planner.plan_from(pose)
-        if not result.feasible:
-            return result
-        level = next(
-            i
-            for i, (cell, slices) in enumerate(self._planner.levels)
-            if slices == result.theta_slices and abs(cell - result.cell_size) <= 1e-12
-        )
-        if level not in self._completed:
-            self._planner.level(level).complete()
-            self._completed.add(level)
-            result = self._planner.plan_from(pose)
-        return result
+        """``Planner.plan_from`` on the pure planner, a pure function of
+        ``pose`` (see the class docstring), timed into
+        :attr:`replan_latencies`. With ``avoided`` cells, on the active
+        level with those cells blocked (one pure copy per set: its own
+        search from the goal, continued as queries need)."""
+        started = time.perf_counter()
+        try:
+            if avoided:
+                planner = self._avoiding.get(avoided)
+                if planner is None:
+                    planner = self._planner.active.avoiding(sorted(avoided))
+                    planner.make_pure()
+                    self._avoiding[avoided] = planner
+                return planner.plan_from(pose)
+            return self._planner.plan_from(pose)
+        finally:
+            self._latencies.append(time.perf_counter() - started)
 
     def _calc_segment(self, context, output) -> None:
         segment = self.plan_state(context).segment
