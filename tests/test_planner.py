@@ -272,3 +272,31 @@ def test_replanning_from_a_pose_too_close_for_the_active_grid_falls_back_to_a_fi
         assert replanned.feasible, replanned.message
         assert replanned.cell_size < 0.02 or replanned.start_connected
         _assert_valid_path(scenario, replanned.path)
+
+
+@pytest.mark.parametrize("path", SCENARIO_FILES, ids=[f.stem for f in SCENARIO_FILES])
+def test_the_compiled_clearance_is_the_numpy_one(path, rng):
+    """The planner's connections check segments with the compiled clearance:
+    the same values as the oracle's, here bit for bit, at random poses on
+    and off the table and along segments (the kernel's own samples)."""
+    scenario = load_scenario(path)
+    checker = CollisionChecker.from_scenario(scenario)
+    xmin, ymin, xmax, ymax = scenario.bounds
+    poses = np.column_stack(
+        [
+            rng.uniform(xmin - 0.05, xmax + 0.05, 2000),
+            rng.uniform(ymin - 0.05, ymax + 0.05, 2000),
+            rng.uniform(-7.0, 7.0, 2000),
+        ]
+    )
+    np.testing.assert_array_equal(checker.compiled_clearance(poses), checker.clearance(poses))
+    # Segments from one pose: clear exactly where every numpy sample is.
+    pose = poses[0]
+    deltas = rng.normal(0.0, [0.02, 0.02, 0.3], (200, 3))
+    steps = rng.integers(1, 40, 200)
+    floor = float(checker.clearance(pose)[0]) - 0.002
+    expected = [
+        checker.clearance(pose + (np.arange(n + 1) / n)[:, None] * d).min() >= floor
+        for d, n in zip(deltas, steps)
+    ]
+    np.testing.assert_array_equal(checker.segments_clear(pose, deltas, steps, floor), expected)

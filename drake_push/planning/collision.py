@@ -12,7 +12,11 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from drake_push.planning.compiled import Kernel
 from drake_push.polygon import Polygon, convex_separation, transform_points_batch
+
+_clearance_many = Kernel("clearance_many")
+_segments_clear = Kernel("segments_clear")
 
 
 class CollisionChecker:
@@ -29,6 +33,11 @@ class CollisionChecker:
         self.part_pieces = [np.asarray(p) for p in part.convex_pieces]
         self.obstacle_pieces = [np.asarray(p) for o in obstacles for p in o.convex_pieces]
         self.bounds = tuple(float(b) for b in bounds)
+        # The same polygons as rows, for the compiled clearance.
+        self._vertices = np.array(part.vertices, dtype=np.float64)  # writable, as the kernel wants
+        self._pieces, self._piece_ends = _rows(self.part_pieces)
+        self._obstacles, self._obstacle_ends = _rows(self.obstacle_pieces)
+        self._bounds = np.array(self.bounds)
 
     @classmethod
     def from_scenario(cls, scenario) -> CollisionChecker:
@@ -50,6 +59,40 @@ class CollisionChecker:
             for obstacle in self.obstacle_pieces:
                 result = np.minimum(result, convex_separation(placed, obstacle[None]))
         return result
+
+    def compiled_clearance(self, poses: npt.ArrayLike) -> np.ndarray:
+        """:meth:`clearance` computed by one compiled loop over the poses
+        (:func:`drake_push.planning.kernels.clearance_many`), about ten
+        times faster on the planner's batches of segment samples (1.5 us a
+        pose among clutter_t's 5 obstacle pieces, the T's 2). The same arithmetic in
+        the same order: equal bit for bit on every pose tested
+        (``tests/test_planner.py``), though the compilers do not promise it.
+        The planner's connections use it for every value they compare (a
+        pose's own clearance and its segment's samples alike); the pose
+        filter and the trials keep :meth:`clearance`."""
+        poses = np.array(poses, dtype=np.float64).reshape(-1, 3)  # a writable copy
+        out = np.empty(len(poses))
+        _clearance_many(
+            poses, self._vertices, self._pieces, self._piece_ends, self._obstacles,
+            self._obstacle_ends, self._bounds, out,
+        )  # fmt: skip
+        return out
+
+    def segments_clear(
+        self, pose: npt.ArrayLike, deltas: np.ndarray, steps: np.ndarray, floor: float
+    ) -> np.ndarray:
+        """(M,) whether the part keeps a clearance of at least ``floor`` at
+        every one of the ``steps[m] + 1`` evenly spaced samples (ends
+        included) of the straight segment from ``pose`` by ``deltas[m]``:
+        :meth:`compiled_clearance` of those samples, each segment given up at
+        its first sample below ``floor``."""
+        out = np.empty(len(deltas), dtype=np.bool_)
+        _segments_clear(
+            np.array(pose, dtype=np.float64).reshape(3), np.array(deltas, dtype=np.float64),
+            np.array(steps, dtype=np.int64), float(floor), self._vertices, self._pieces,
+            self._piece_ends, self._obstacles, self._obstacle_ends, self._bounds, out,
+        )  # fmt: skip
+        return out
 
     def in_collision(self, poses: npt.ArrayLike) -> np.ndarray:
         """(M,) True where the part overlaps an obstacle or leaves the table."""
@@ -75,3 +118,11 @@ def densify(path: npt.ArrayLike, radius: float, max_step: float) -> np.ndarray:
         s = np.arange(1, n + 1)[:, None] / n
         out.append(a + s * d)
     return np.concatenate(out)
+
+
+def _rows(pieces: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Polygons stacked as rows, and where each one ends: (R, 2), (P + 1,)."""
+    ends = np.zeros(len(pieces) + 1, dtype=np.int64)
+    ends[1:] = np.cumsum([len(p) for p in pieces])
+    rows = np.concatenate(pieces) if pieces else np.zeros((0, 2))
+    return np.array(rows, dtype=np.float64), ends

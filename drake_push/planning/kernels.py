@@ -298,6 +298,144 @@ def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
 
 
 @numba.njit(cache=True, nogil=True)
+def _gap(p, p0, p1, q, q0, q1):
+    """The separating-axis gap of convex polygons ``p[p0:p1]`` and
+    ``q[q0:q1]`` (CCW rows) along ``p``'s edge normals: the largest, over
+    its edges, of ``min n.q - max n.p`` (as ``polygon.convex_separation``
+    computes it, one polygon at a time)."""
+    n = p1 - p0
+    best = -np.inf
+    for k in range(n):
+        a = p0 + k
+        b = p0 + (k + 1) % n
+        ex = p[b, 0] - p[a, 0]
+        ey = p[b, 1] - p[a, 1]
+        length = np.sqrt(ey * ey + ex * ex)
+        nx = ey / length
+        ny = -ex / length
+        high = -np.inf
+        for j in range(p0, p1):
+            high = max(high, nx * p[j, 0] + ny * p[j, 1])
+        low = np.inf
+        for j in range(q0, q1):
+            low = min(low, nx * q[j, 0] + ny * q[j, 1])
+        best = max(best, low - high)
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _edge_supports(p, ends):
+    """For every edge of the polygons ``p[ends[i]:ends[i + 1]]``: its unit
+    normal (as :func:`_gap` computes it) and the polygon's support along it,
+    ``max n.p``. The obstacles' do not move: computed once per call."""
+    normals = np.empty((p.shape[0], 2))
+    high = np.empty(p.shape[0])
+    for i in range(ends.shape[0] - 1):
+        p0, p1 = ends[i], ends[i + 1]
+        n = p1 - p0
+        for k in range(n):
+            a = p0 + k
+            b = p0 + (k + 1) % n
+            ex = p[b, 0] - p[a, 0]
+            ey = p[b, 1] - p[a, 1]
+            length = np.sqrt(ey * ey + ex * ex)
+            nx = ey / length
+            ny = -ex / length
+            h = -np.inf
+            for j in range(p0, p1):
+                h = max(h, nx * p[j, 0] + ny * p[j, 1])
+            normals[a, 0], normals[a, 1], high[a] = nx, ny, h
+    return normals, high
+
+
+@numba.njit(cache=True, nogil=True)
+def _fixed_gap(normals, high, b0, b1, q, q0, q1):
+    """:func:`_gap` of the polygon whose edges ``b0:b1`` have ``normals`` and
+    supports ``high`` (:func:`_edge_supports`) against ``q[q0:q1]``."""
+    best = -np.inf
+    for k in range(b0, b1):
+        low = np.inf
+        for j in range(q0, q1):
+            low = min(low, normals[k, 0] * q[j, 0] + normals[k, 1] * q[j, 1])
+        best = max(best, low - high[k])
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _clearance_at(x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
+                  normals, high, placed):  # fmt: skip
+    """The part's clearance at one pose (see :func:`clearance_many`);
+    ``normals`` and ``high`` the obstacles' :func:`_edge_supports`,
+    ``placed`` scratch space for the pieces' placed vertices."""
+    c, s = np.cos(theta), np.sin(theta)
+    x_low, x_high, y_low, y_high = np.inf, -np.inf, np.inf, -np.inf
+    for v in range(vertices.shape[0]):
+        wx = c * vertices[v, 0] - s * vertices[v, 1] + x
+        wy = s * vertices[v, 0] + c * vertices[v, 1] + y
+        x_low, x_high = min(x_low, wx), max(x_high, wx)
+        y_low, y_high = min(y_low, wy), max(y_high, wy)
+    result = min(
+        min(x_low - bounds[0], bounds[2] - x_high), min(y_low - bounds[1], bounds[3] - y_high)
+    )
+    for v in range(pieces.shape[0]):
+        placed[v, 0] = c * pieces[v, 0] - s * pieces[v, 1] + x
+        placed[v, 1] = s * pieces[v, 0] + c * pieces[v, 1] + y
+    for a in range(piece_ends.shape[0] - 1):
+        a0, a1 = piece_ends[a], piece_ends[a + 1]
+        for b in range(obstacle_ends.shape[0] - 1):
+            b0, b1 = obstacle_ends[b], obstacle_ends[b + 1]
+            gap = max(
+                _gap(placed, a0, a1, obstacles, b0, b1),
+                _fixed_gap(normals, high, b0, b1, placed, a0, a1),
+            )
+            result = min(result, gap)
+    return result
+
+
+@numba.njit(cache=True, nogil=True)
+def clearance_many(poses, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds, out):
+    """``out[m]``: the part's clearance at ``poses[m]`` (``CollisionChecker.clearance``,
+    the same arithmetic in the same order): the least of its margins inside
+    the table ``bounds`` (xmin, ymin, xmax, ymax; ``vertices`` the part's
+    outline) and, for every pair of a part piece (rows ``piece_ends[a]:piece_ends[a + 1]``
+    of ``pieces``) and an obstacle piece (likewise), their separating-axis gap."""
+    placed = np.empty((pieces.shape[0], 2))
+    normals, high = _edge_supports(obstacles, obstacle_ends)
+    for m in range(poses.shape[0]):
+        out[m] = _clearance_at(
+            poses[m, 0], poses[m, 1], poses[m, 2], vertices, pieces, piece_ends, obstacles,
+            obstacle_ends, bounds, normals, high, placed,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def segments_clear(pose, deltas, steps, floor, vertices, pieces, piece_ends, obstacles,
+                   obstacle_ends, bounds, out):  # fmt: skip
+    """``out[m]``: whether the part keeps a clearance of at least ``floor``
+    at every sample ``pose + (t / steps[m]) deltas[m]``, t = 0 .. steps[m],
+    of the straight segment from ``pose`` by ``deltas[m]``; stops at a
+    segment's first sample below it (the answer is the same)."""
+    placed = np.empty((pieces.shape[0], 2))
+    normals, high = _edge_supports(obstacles, obstacle_ends)
+    for m in range(deltas.shape[0]):
+        clear = True
+        n = steps[m]
+        for t in range(n + 1):
+            f = t / n
+            x = pose[0] + f * deltas[m, 0]
+            y = pose[1] + f * deltas[m, 1]
+            theta = pose[2] + f * deltas[m, 2]
+            c = _clearance_at(
+                x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
+                normals, high, placed,
+            )  # fmt: skip
+            if not c >= floor:
+                clear = False
+                break
+        out[m] = clear
+
+
+@numba.njit(cache=True, nogil=True)
 def _hull_normals(points):
     """Outward unit facet normals of the convex hull of each row of
     ``points`` (K, n, 2), each row sorted by x then y, by Andrew's monotone
