@@ -73,8 +73,10 @@ CONNECT_SLICES = 2
 #: a noisy estimate of a part that may be in contact. Deeper, the estimate is
 #: not of a part in contact, and the pose gets no plan.
 START_PENETRATION = 0.01
-#: Connections checked at a time: the nearest usually connects.
-CONNECT_BATCH = 8
+#: Connections checked in the first batch, each next batch twice as many:
+#: the nearest usually connects, and a pose that connects nowhere checks
+#: them all in a few calls (the answer is the same for any batching).
+CONNECT_BATCH = 1
 
 
 class PlannerLock:
@@ -511,14 +513,16 @@ class GridPlanner:
         order = np.lexsort((flat, bound))
         usable = np.zeros(len(flat), dtype=np.bool_)
         checked = 0  # candidates (in that order) whose segment has been checked
+        batch_size = CONNECT_BATCH
         best = None
         for rank, m in enumerate(order):
             if best is not None and bound[m] > best[1] + 1e-12:
                 break  # no later candidate can beat the best one
             if rank >= checked:  # a few at a time: most queries need only the first
-                batch = order[checked : checked + CONNECT_BATCH]
+                batch = order[checked : checked + batch_size]
                 usable[batch] = _segments_clear(self._checker, pose, centres[batch], floor)
                 checked += len(batch)
+                batch_size *= 2
             if not usable[m] or not self._reach(int(flat[m])):
                 continue
             total = float(lengths[m] + self._search.distance[flat[m]])
@@ -602,9 +606,8 @@ class GridPlanner:
             for name, flag in (("start", start_connected), ("goal", self.goal_connected))
             if flag
         ]
-        segments = tuple(
-            Segment(tuple(map(float, a)), tuple(map(float, b))) for a, b in zip(path[:-1], path[1:])
-        )
+        rows = [tuple(row) for row in path.tolist()]
+        segments = tuple(Segment(a, b) for a, b in zip(rows[:-1], rows[1:]))
         return PlanResult(
             feasible=True,
             path=path,
@@ -643,10 +646,11 @@ class GridPlanner:
                     np.maximum(np.hypot(d[:, 0], d[:, 1]) / g.cell_size, np.abs(d[:, 2]) / g.dtheta)
                 ),
             ).astype(int)
-            dense = np.concatenate(
-                [path[i] + np.arange(n)[:, None] / n * d[i] for i, n in enumerate(pieces)]
-                + [path[-1:]]
-            )
+            # Run m's samples path[m] + (step / pieces[m]) d[m], step = 0 ..
+            # pieces[m] - 1, all runs at once (the same values, one by one).
+            run = np.repeat(np.arange(len(d)), pieces)
+            step = np.arange(len(run)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+            dense = np.concatenate([path[run] + (step / pieces[run])[:, None] * d[run], path[-1:]])
             keep = np.zeros(len(dense), dtype=np.bool_)
             search.shortcut(*args, dense, keep)
             shorter = dense[keep]
@@ -781,7 +785,7 @@ def _connection_floor(
     (floor: its own clearance), so that a connection backs out of contact
     and never crosses an obstacle. A deeper pose connects nowhere (None).
     """
-    own = float(checker.clearance(pose)[0])
+    own = float(checker.compiled_clearance(pose)[0])
     if own < -penetration:
         return None
     return min(own, 0.0)
@@ -800,14 +804,9 @@ def _segments_clear(
     d = np.asarray(centres, dtype=np.float64) - pose
     travel = np.hypot(d[:, 0], d[:, 1]) + checker.part.bounding_radius * np.abs(d[:, 2])
     pieces = np.maximum(1, np.ceil(travel / 1e-3)).astype(np.int64)
-    # The samples densify(np.stack([pose, centre]), radius, 1e-3) takes, all
-    # segments at once: the pose, then pieces[m] equal steps.
-    counts = pieces + 1
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    segment = np.repeat(np.arange(len(d)), counts)
-    step = np.arange(counts.sum()) - starts[segment]
-    samples = pose + (step / pieces[segment])[:, None] * d[segment]
-    return np.minimum.reduceat(checker.clearance(samples), starts) >= floor
+    # The samples densify(np.stack([pose, centre]), radius, 1e-3) takes (the
+    # pose, then pieces[m] equal steps), checked in one compiled loop.
+    return checker.segments_clear(pose, d, pieces, floor)
 
 
 def _cell_free_or_connected(
