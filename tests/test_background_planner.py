@@ -22,8 +22,8 @@ from drake_push.planning.planner import GridPlanner, Planner, PlannerLock
 from drake_push.scenario import (
     ScenarioError,
     load_scenario,
-    scenario_from_dict,
     scenario_data,
+    scenario_from_dict,
     with_overrides,
 )
 
@@ -280,13 +280,7 @@ def test_the_interpreter_exits_promptly_with_a_worker_running():
         sys.path.insert(0, {str(ROOT)!r})
         from drake_push.planning.background import BackgroundPlanner
         from drake_push.planning.planner import Planner
-        from drake_push.scenario import (
-    ScenarioError,
-    load_scenario,
-    scenario_from_dict,
-    scenario_data,
-    with_overrides,
-)
+        from drake_push.scenario import load_scenario
         planner = Planner(load_scenario({str(ROOT / "scenarios/peg_in_hole.yaml")!r}))
         planner.first_plan()
         worker = BackgroundPlanner(planner)
