@@ -311,3 +311,53 @@ def test_the_setting_is_optional_and_checked(tmp_path):
     assert scenario_from_dict(scenario_data(off), "<again>").planner.background is False
     with pytest.raises(ScenarioError, match=r"planner\.background: must be true or false, got 1"):
         with_overrides(scenario, ["planner.background=1"])
+
+
+def _without_wall_times(result) -> dict:
+    data = result.to_dict()
+    for key in ("wall_time_s", "build_time_s", "real_time_factor"):
+        data.pop(key, None)
+    return data
+
+
+def test_an_episode_is_the_same_with_the_worker_on_or_off():
+    """Continual re-planning (a re-plan at every planner update) on the bar's
+    zigzag: the same episode, field for field, with ``planner.background``
+    on and off; the planner system recorded a latency per re-plan."""
+    from drake_push.sim.diagram import make_diagram
+    from drake_push.sim.episode import run_episode
+
+    results, systems = {}, {}
+    for background in (False, True):
+        scenario = load_scenario(
+            SCENARIOS["corridor_zigzag__bar"],
+            [("planner.replan", "continual"), ("planner.background", background)],
+        )
+        handles = make_diagram(scenario, controller="learned", seed=0)
+        result = run_episode(scenario, "learned", 0, max_sim_time=4.0, handles=handles)
+        results[background] = _without_wall_times(result)
+        systems[background] = handles.planner_system
+    assert results[True] == results[False]
+    assert systems[False].background is None
+    assert systems[True].background is not None and systems[True].background.wait(60)
+    assert systems[True].background.done
+    for system in systems.values():
+        latencies = system.replan_latencies
+        assert len(latencies) >= 4.0 / 0.05 - 1  # one per update
+        assert all(0.0 < t < 5.0 for t in latencies)
+
+
+def test_the_planner_system_closes_its_worker():
+    """The peg's worker (about 2 s of search), started by the planner
+    system, stops part-way when the system is closed, as a runner does when
+    the episode ends."""
+    from drake_push.sim.planner_system import PlannerSystem
+
+    planner = Planner(load_scenario(ROOT / "scenarios/peg_in_hole.yaml"))
+    system = PlannerSystem(planner, planner.first_plan().segments)
+    worker = system.background
+    assert worker is not None and worker.running
+    started = time.perf_counter()
+    system.close()
+    assert time.perf_counter() - started < 1.0
+    assert not worker.running and not worker.done and worker.error is None

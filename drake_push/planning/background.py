@@ -27,12 +27,14 @@ continues the search itself, in the same order, as far as it needs. The
 worker only makes queries faster. So an episode is the same with the worker
 on or off, and whatever the worker had reached when a query came.
 
-Shutdown: the worker ends when its work is done, at :meth:`BackgroundPlanner.close`
-(or leaving a ``with`` block; it stops after the chunk under way), when
-its owner is collected, and before the interpreter exits (an ``atexit``
-hook stops and joins every worker still running). An exception in the
-worker ends it and is kept in :attr:`BackgroundPlanner.error`; the
-foreground does the work itself as it would have without a worker.
+Shutdown: the worker ends when its work is done (bounded: a few searches
+to completion and a few levels built), at :meth:`BackgroundPlanner.close`
+(or leaving a ``with`` block; it stops after the chunk under way), and
+before the interpreter exits (an ``atexit`` hook stops and joins every
+worker still running, so none is left inside a compiled call). An
+exception in the worker ends it and is kept in
+:attr:`BackgroundPlanner.error`; the foreground does the work itself as it
+would have without a worker.
 """
 
 from __future__ import annotations

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import weakref
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -95,9 +94,10 @@ class PlannerSystem(LeafSystem):
             background = planner.scenario.planner.background
         self._background: BackgroundPlanner | None = None
         if background and first_segments:
+            # Its work is bounded (it ends when done); close() stops it sooner.
+            # Not tied to this system's lifetime: Drake's hold on the
+            # system's event callbacks keeps a diagram's systems alive.
             self._background = background_for(planner)
-            # Stopped (after its chunk) when this system goes, if not done.
-            weakref.finalize(self, self._background.close)
         self._latencies: list[float] = []
         # Active-level planners with stuck cells blocked, by the set (a memo).
         self._avoiding: dict[frozenset, object] = {}
@@ -148,8 +148,9 @@ class PlannerSystem(LeafSystem):
         return tuple(self._latencies)
 
     def close(self) -> None:
-        """Stops the planner's worker thread, if it still runs (it also stops
-        when its work is done, when this system is collected, and at exit)."""
+        """Stops the planner's worker thread after its chunk, if it still
+        runs (it also ends when its work is done, and at interpreter exit):
+        what a runner calls when the episode ends."""
         if self._background is not None:
             self._background.close()
 
