@@ -145,7 +145,7 @@ def test_answers_are_the_same_at_every_point_of_background_progress(task, stage)
     planner = fresh(scenario)
     worker = BackgroundPlanner(planner, start=False)
     active = planner.active
-    with planner.lock:
+    with active.lock:
         if stage == "active_partly":
             active.advance(max(1, active.expansions // 2))
         else:

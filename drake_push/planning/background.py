@@ -17,9 +17,10 @@ is. After the first plan, a :class:`BackgroundPlanner` makes the planner pure
 The search kernels are compiled ``nogil=True`` (:mod:`drake_push.planning.kernels`),
 so the worker really runs on the spare core. It searches in chunks of
 :data:`CHUNK_EXPANSIONS` cells, each under the planner's
-:class:`~drake_push.planning.planner.PlannerLock`, which a query gets first:
-a query waits at most for the chunk under way (about a millisecond). A
-level is built outside the lock.
+:class:`~drake_push.planning.planner.PlannerLock` of the level it searches,
+which a query gets first: a query on that level waits at most for the chunk
+under way (a few tenths of a millisecond), a query on another level not at
+all. A level is built outside every lock.
 
 Nothing the worker does changes an answer: a pure planner's answers are
 those of its completed searches whatever has been explored, and a query
@@ -48,10 +49,11 @@ from drake_push.planning.cspace import make_grid
 from drake_push.planning.memory import GridTooLargeError
 from drake_push.planning.planner import Planner
 
-#: Cells expanded per chunk of background search: about a millisecond (0.3
-#: to 0.7 us a cell on the built-in grids), the most a query waits for the
-#: worker.
-CHUNK_EXPANSIONS = 2048
+#: Cells expanded per chunk of background search: 0.3-0.4 ms median on the
+#: peg's and gap_rotation's grids (2048 took 1.0-1.4 ms; 512 costs some 10 %
+#: more in all), the most a query on the same level waits for the worker
+#: when the worker is not preempted mid-chunk.
+CHUNK_EXPANSIONS = 512
 #: Finer levels with more cells than this are not built in the background
 #: (the peg's 2.5 mm / 128-slice level has 5.2 M): they cost the memory and
 #: the core of a level that may never be used.

@@ -28,8 +28,9 @@ explored so far. That lets a worker thread
 (:mod:`drake_push.planning.background`) finish the searches and build finer
 levels while the part moves, without changing any answer: a query only
 waits for (or does itself) the part of the search it needs. A
-:class:`PlannerLock` shared by a planner's levels keeps the two threads
-apart, the foreground first.
+:class:`PlannerLock` per level (and one for the planner's own state) keeps
+the two threads apart, the foreground first: a query on one level never
+waits for the worker's chunk on another.
 """
 
 from __future__ import annotations
@@ -276,8 +277,7 @@ class GridPlanner:
         pure: the search is continued only in Dijkstra's order (see
             :meth:`make_pure`).
         lock: the :class:`PlannerLock` every method that reads or advances
-            the search holds (shared with the other levels of a
-            :class:`Planner`).
+            the search holds (a copy made by :meth:`avoiding` shares it).
 
     Args:
         scenario: the task (part, obstacles, bounds, goal).
@@ -853,9 +853,11 @@ class Planner:
     the *active* one, and :meth:`plan_from` re-plans on it, falling back to
     finer levels for a pose whose cell is blocked at the active resolution.
     Other attributes (``cspace``, ``grid``, ``expansions``, ``complete``,
-    ...) are the active level's :class:`GridPlanner`'s. Every level shares
-    the planner's :attr:`lock`; with :meth:`make_pure`, every answer is a
-    pure function of the pose (see the module's docstring).
+    ...) are the active level's :class:`GridPlanner`'s. Its :attr:`lock`
+    guards the levels built and the choice among them; each level has its
+    own (taken after the planner's, never before); with :meth:`make_pure`,
+    every answer is a pure function of the pose (see the module's
+    docstring).
 
     Args:
         scenario: the task.
@@ -893,7 +895,7 @@ class Planner:
 
     def _new_level(self, index: int) -> GridPlanner:
         cell_size, slices = self.levels[index]
-        level = GridPlanner(self.scenario, cell_size, slices, self.rotation_weight, self.lock)
+        level = GridPlanner(self.scenario, cell_size, slices, self.rotation_weight)
         if self.pure:
             level.make_pure()
         return level
