@@ -361,3 +361,24 @@ def test_the_planner_system_closes_its_worker():
     system.close()
     assert time.perf_counter() - started < 1.0
     assert not worker.running and not worker.done and worker.error is None
+
+
+def test_a_query_stops_a_long_chunk_at_once():
+    """With one chunk as long as the whole search (about 2 s on the peg's
+    5.2 M-cell level), a query still gets the level's lock within a few
+    milliseconds: the search looks at the lock's flag every 256 cells."""
+    scenario = load_scenario(ROOT / "scenarios/peg_in_hole.yaml")
+    planner = fresh(scenario)
+    level = planner.active
+    with BackgroundPlanner(planner, chunk=2**40, finer_levels=False) as worker:
+        time.sleep(0.05)
+        waits = []
+        for _ in range(5):
+            started = time.perf_counter()
+            with level.lock:
+                waits.append(time.perf_counter() - started)
+            time.sleep(0.02)
+        assert worker.running  # the search was not over
+        worker.close()
+    assert not level.exhausted
+    assert max(waits) < 0.05, waits

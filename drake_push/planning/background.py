@@ -18,9 +18,10 @@ The search kernels are compiled ``nogil=True`` (:mod:`drake_push.planning.kernel
 so the worker really runs on the spare core. It searches in chunks of
 :data:`CHUNK_EXPANSIONS` cells, each under the planner's
 :class:`~drake_push.planning.planner.PlannerLock` of the level it searches,
-which a query gets first: a query on that level waits at most for the chunk
-under way (a few tenths of a millisecond), a query on another level not at
-all. A level is built outside every lock.
+which a query gets first: a query on that level stops the chunk under way
+within 256 cells (a tenth of a millisecond; the search looks at the lock's
+flag), a query on another level does not wait at all. A level is built
+outside every lock.
 
 Nothing the worker does changes an answer: a pure planner's answers are
 those of its completed searches whatever has been explored, and a query
@@ -49,11 +50,14 @@ from drake_push.planning.cspace import make_grid
 from drake_push.planning.memory import GridTooLargeError
 from drake_push.planning.planner import Planner
 
-#: Cells expanded per chunk of background search: 0.3-0.4 ms median on the
-#: peg's and gap_rotation's grids (2048 took 1.0-1.4 ms; 512 costs some 10 %
-#: more in all), the most a query on the same level waits for the worker
-#: when the worker is not preempted mid-chunk.
-CHUNK_EXPANSIONS = 512
+#: Cells expanded per chunk of background search, at most: about 10 ms
+#: (0.5-0.7 us a cell). A query does not wait for a chunk to end: the
+#: search returns within 256 cells of a query wanting the level's lock.
+#: Between chunks the worker takes the GIL back, and on a busy machine each
+#: hand-over may cost the simulation's thread a scheduler tick, so chunks
+#: are long (512-cell chunks, without the interrupt, put 5 ms on a tenth of
+#: gap_rotation's in-episode re-plans); the stop flag is read between them.
+CHUNK_EXPANSIONS = 16384
 #: Finer levels with more cells than this are not built in the background
 #: (the peg's 2.5 mm / 128-slice level has 5.2 M): they cost the memory and
 #: the core of a level that may never be used.
@@ -133,6 +137,7 @@ class BackgroundPlanner:
         self._stop = threading.Event()
         self._done = threading.Event()
         self._stopped_early = False
+        self._searching = None  # the lock of the level being searched
         self._thread: threading.Thread | None = None
         if start:
             self.start()
@@ -164,8 +169,12 @@ class BackgroundPlanner:
         return not self._thread.is_alive()
 
     def close(self, timeout: float = JOIN_TIMEOUT) -> None:
-        """Stops the worker after the chunk under way and joins it."""
+        """Stops the worker (its search within 256 cells, a level being built
+        once built) and joins it."""
         self._stop.set()
+        lock = self._searching
+        if lock is not None:
+            lock.flags[1] = 1
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout)
         _running.discard(self)
@@ -223,12 +232,16 @@ class BackgroundPlanner:
         """Completes level ``index``'s search, chunk by chunk under the lock."""
         level = self.planner.level(index)
         lock = level.lock
+        self._searching = lock  # where close() raises the stop flag
         while not self._stop.is_set():
             if not lock.background(timeout=0.1):
                 continue  # queries keep coming: look at the stop flag again
             started = time.perf_counter()
             try:
-                finished = level.advance(self.chunk)
+                lock.flags[1] = 0
+                if self._stop.is_set():  # close() came before the flag was cleared
+                    break
+                finished = level.advance(self.chunk, lock.flags)
             finally:
                 lock.release_background()
                 self.busy_s += time.perf_counter() - started

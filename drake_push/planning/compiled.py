@@ -74,6 +74,7 @@ EXPORTS: dict[str, tuple[str, tuple]] = {
             _I8,
             _I8,
             _I8,
+            _a("i1"),
             _a("f8"),
             _a("f8"),
             _X,

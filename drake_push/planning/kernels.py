@@ -115,15 +115,16 @@ def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
 
 @numba.njit(cache=True, nogil=True)
 def run(
-    free, shape, offsets, cost, toward, stop, budget, g, key, parent, state, heap, pos,
-    heap_size, s, wd, counters,
+    free, shape, offsets, cost, toward, stop, budget, interrupt, g, key, parent, state, heap,
+    pos, heap_size, s, wd, counters,
 ):  # fmt: skip
     """Expands cells until ``stop`` is closed (returns True), the open list is
-    empty, or ``budget`` cells have been expanded by this call (both False;
-    ``budget < 0``: no limit); ``stop = -1`` explores everything reachable.
-    New keys are ordered ``toward`` a cell (the A* heuristic; -1: by distance
-    alone, Dijkstra's order), which must be the cell the open list was last
-    re-keyed for. ``counters[0]`` accumulates the expansions."""
+    empty, ``budget`` cells have been expanded by this call (``budget < 0``:
+    no limit), or another thread sets a flag of ``interrupt`` (looked at
+    every 256 expansions; all three False); ``stop = -1`` explores everything
+    reachable. New keys are ordered ``toward`` a cell (the A* heuristic; -1:
+    by distance alone, Dijkstra's order), which must be the cell the open
+    list was last re-keyed for. ``counters[0]`` accumulates the expansions."""
     nx, ny, nk = shape[0], shape[1], shape[2]
     if stop >= 0 and state[stop] == CLOSED:
         return True
@@ -131,6 +132,10 @@ def run(
     while heap_size[0] > 0:
         if budget >= 0 and expanded >= budget:
             return False
+        if expanded & 255 == 0:
+            for flag in range(interrupt.shape[0]):
+                if interrupt[flag] != 0:
+                    return False
         expanded += 1
         c = heap[0]
         n = heap_size[0] - 1

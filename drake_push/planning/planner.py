@@ -86,19 +86,29 @@ class PlannerLock:
 
     ``with lock:`` is the foreground's way in; :meth:`background` the
     worker's, which first waits while any foreground thread holds or wants
-    the lock. A query therefore waits at most for the one chunk the worker
-    is in when it arrives, and a worker that releases and re-takes the lock
+    the lock. While one does, ``flags[0]`` is set: the worker's compiled
+    search looks at :attr:`flags` every 256 cells and returns when one is
+    set, so a query waits for a fraction of a millisecond however long the
+    worker's chunks are, and a worker that releases and re-takes the lock
     between chunks cannot starve it.
+
+    Attributes:
+        flags: int8 ``[foreground wants the lock, stop the chunk]``: the
+            first kept by the lock, the second the worker's owner's
+            (:meth:`BackgroundPlanner.close
+            <drake_push.planning.background.BackgroundPlanner.close>`).
     """
 
     def __init__(self) -> None:
         self._lock = threading.RLock()
         self._condition = threading.Condition(threading.Lock())
         self._wanting = 0  # foreground entries holding or waiting for the lock
+        self.flags = np.zeros(2, dtype=np.int8)
 
     def __enter__(self) -> PlannerLock:
         with self._condition:
             self._wanting += 1
+            self.flags[0] = 1
         self._lock.acquire()
         return self
 
@@ -107,6 +117,7 @@ class PlannerLock:
         with self._condition:
             self._wanting -= 1
             if not self._wanting:
+                self.flags[0] = 0
                 self._condition.notify_all()
 
     def background(self, timeout: float | None = None) -> bool:
@@ -425,15 +436,17 @@ class GridPlanner:
         self._search.complete()
         self.search_s += time.perf_counter() - started
 
-    def advance(self, budget: int) -> bool:
+    def advance(self, budget: int, interrupt: np.ndarray | None = None) -> bool:
         """Continues the search by at most ``budget`` expansions in
-        Dijkstra's order (a bounded chunk of :meth:`complete`, the same
-        cells in the same order however it is cut into chunks); True once it
-        is exhausted (or there is no search). The caller holds the lock."""
+        Dijkstra's order, ending sooner once a flag of ``interrupt`` is set
+        (the lock's :attr:`PlannerLock.flags`): a bounded chunk of
+        :meth:`complete`, the same cells in the same order however it is cut
+        into chunks. True once it is exhausted (or there is no search). The
+        caller holds the lock."""
         if self._search is None:
             return True
         started = time.perf_counter()
-        done = self._search.advance(budget)
+        done = self._search.advance(budget, interrupt)
         self.search_s += time.perf_counter() - started
         return done
 

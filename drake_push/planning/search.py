@@ -30,6 +30,8 @@ from drake_push.planning.memory import check_memory, search_bytes
 #: Cell states in ``state`` (the values :mod:`drake_push.planning.kernels` writes).
 OPEN = 1
 CLOSED = 2
+#: An interrupt flag nothing sets.
+_NEVER = np.zeros(2, dtype=np.int8)
 
 
 def neighbour_offsets(cell_size: float, dtheta: float, rotation_weight: float):
@@ -164,19 +166,21 @@ class GridSearch:
         """
         if target >= 0 and self.closed(target):
             return True
-        return self._run(target if toward is None else toward, target, -1)
+        return self._run(target if toward is None else toward, target, -1, _NEVER)
 
-    def advance(self, budget: int) -> bool:
+    def advance(self, budget: int, interrupt: np.ndarray | None = None) -> bool:
         """Expands at most ``budget`` cells in Dijkstra's order (by distance
-        from the source): one bounded chunk of :meth:`complete`. Chunks add up
-        to exactly the complete search: the order never depends on where a
-        chunk ended, nor on ``reach(target, toward=-1)`` calls between them.
-        Returns whether the search is exhausted."""
+        from the source), stopping early once another thread sets a flag of
+        ``interrupt`` (an int8 array; looked at every 256 cells): one
+        bounded chunk of :meth:`complete`. Chunks add up to exactly the
+        complete search: the order never depends on where a chunk ended, nor
+        on ``reach(target, toward=-1)`` calls between them. Returns whether
+        the search is exhausted."""
         if not self.exhausted:
-            self._run(-1, -1, int(budget))
+            self._run(-1, -1, int(budget), _NEVER if interrupt is None else interrupt)
         return self.exhausted
 
-    def _run(self, toward: int, stop: int, budget: int) -> bool:
+    def _run(self, toward: int, stop: int, budget: int, interrupt: np.ndarray) -> bool:
         if toward != self.target:
             rekey(
                 self.heap, self.pos, self.key, self.distance, self.heap_size, toward,
@@ -184,7 +188,7 @@ class GridSearch:
             )  # fmt: skip
             self.target = toward
         return run(
-            self.free, self.shape, self.offsets, self.cost, toward, stop, budget,
+            self.free, self.shape, self.offsets, self.cost, toward, stop, budget, interrupt,
             self.distance, self.key, self.parent, self.state, self.heap, self.pos,
             self.heap_size, self.cell_size, self.wd, self.counters,
         )  # fmt: skip
