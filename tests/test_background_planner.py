@@ -382,3 +382,19 @@ def test_a_query_stops_a_long_chunk_at_once():
         worker.close()
     assert not level.exhausted
     assert max(waits) < 0.05, waits
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="thread priorities are Linux's")
+def test_the_worker_runs_at_the_lowest_priority():
+    """It takes only CPU nobody else wants (the simulation's thread keeps its own)."""
+    import os
+
+    from drake_push.planning.background import NICENESS
+
+    planner = fresh(load_scenario(ROOT / "scenarios/peg_in_hole.yaml"))
+    with BackgroundPlanner(planner, finer_levels=False) as worker:
+        time.sleep(0.05)
+        assert worker.running
+        thread_id = worker._thread.native_id
+        assert os.getpriority(os.PRIO_PROCESS, thread_id) == NICENESS
+        assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) < NICENESS

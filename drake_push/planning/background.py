@@ -15,7 +15,9 @@ is. After the first plan, a :class:`BackgroundPlanner` makes the planner pure
    first use as before.
 
 The search kernels are compiled ``nogil=True`` (:mod:`drake_push.planning.kernels`),
-so the worker really runs on the spare core. It searches in chunks of
+so the worker really runs on the spare core, at the lowest priority
+(:data:`NICENESS`): on a machine with no spare core it yields to everything
+else and only finishes later. It searches in chunks of
 :data:`CHUNK_EXPANSIONS` cells, each under the planner's
 :class:`~drake_push.planning.planner.PlannerLock` of the level it searches,
 which a query gets first: a query on that level stops the chunk under way
@@ -42,6 +44,7 @@ would have without a worker.
 from __future__ import annotations
 
 import atexit
+import os
 import threading
 import time
 import weakref
@@ -62,6 +65,12 @@ CHUNK_EXPANSIONS = 16384
 #: (the peg's 2.5 mm / 128-slice level has 5.2 M): they cost the memory and
 #: the core of a level that may never be used.
 MAX_CELLS = 8_000_000
+#: The worker thread's nice value (Linux; 19 is the lowest priority): it
+#: takes only the CPU nobody else wants. At the default priority, with a
+#: sweep on both cores, its core-bound search made the simulation's thread
+#: wait for a time slice in a tenth of gap_rotation's re-plans (4.5 ms p90
+#: instead of 0.75 ms); at 19, none.
+NICENESS = 19
 #: How long :meth:`BackgroundPlanner.close` waits for the worker (s): one
 #: chunk, or one level's C-space being built, takes far less.
 JOIN_TIMEOUT = 30.0
@@ -195,6 +204,10 @@ class BackgroundPlanner:
         )
 
     def _run(self) -> None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICENESS)
+        except (AttributeError, OSError):  # not Linux: the thread keeps the process's
+            pass
         try:
             self._complete(self.planner.active_index)
             if self.finer_levels:
