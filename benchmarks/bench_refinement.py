@@ -14,6 +14,13 @@ paper's) and ``true`` (each push a rule chose refines its row,
 
     python benchmarks/bench_refinement.py                       # wall_slide, 6 repeats
     python benchmarks/bench_refinement.py --task peg_in_hole --repeats 5
+    python benchmarks/bench_refinement.py --same-part --repeats 8  # one part (seed 0) each time
+
+With ``--same-part`` every repetition has seed 0: the same part on the
+same feet (and the same sensor noise draws), as a user repeating a task
+with one object; the refined rules then learn that part's pushes, which
+the trials (on feet of their own) do not know. The learning curve is also
+given by how many pushes the *rule* (any of its rows) had refined.
 """
 
 from __future__ import annotations
@@ -30,33 +37,38 @@ from drake_push.sim.episode import run_episode
 ROOT = Path(__file__).resolve().parent.parent
 #: Bins of "pushes the row had seen before" for the learning curve.
 BINS = ((0, 0), (1, 1), (2, 2), (3, 5), (6, 10), (11, 10**9))
+#: Bins of "pushes the rule (any row) had refined before".
+RULE_BINS = ((0, 0), (1, 2), (3, 5), (6, 10), (11, 20), (21, 40), (41, 10**9))
 
 
-def arm(task: str, repeats: int, refine: bool) -> tuple[list[dict], list[tuple[int, float]]]:
-    """The repetitions of one arm, and ``(seen, error)`` per refining push."""
+def arm(task: str, repeats: int, refine: bool,
+        same_part: bool = False) -> tuple[list[dict], list[tuple[int, int, float]]]:  # fmt: skip
+    """The repetitions of one arm, and ``(row seen, rule seen, error)`` per
+    refining push: how many pushes its row, and its rule, had refined before."""
     scenario = with_overrides(
         load_scenario(ROOT / "scenarios" / f"{task}.yaml"),
         **{"estimation.method": "filter", "context.refine": refine},
     )
     library = RuleLibrary()
     rows, curve = [], []
-    for seed in range(repeats):
+    for repetition in range(repeats):
+        seed = 0 if same_part else repetition
         counts = {str(r.key): list(r.refinements) for r in library.rules}
         result = run_episode(scenario, "context", seed, library=library)
         library = result.rule_library
         for _, rule, row, error in result.context_rules.get("prediction_errors", []):
             seen = counts.setdefault(rule, [0] * (row + 1))
             seen.extend([0] * (row + 1 - len(seen)))
-            curve.append((seen[row], error))
+            curve.append((seen[row], sum(seen), error))
             seen[row] += 1
         rows.append({
-            "seed": seed, "refine": refine, "success": result.success,
+            "repetition": repetition, "seed": seed, "refine": refine, "success": result.success,
             "stop_reason": result.stop_reason, "pushes": result.pushes,
             "rules": len(library), "refined_pushes": result.context_rules["refined_pushes"],
             "learnt": result.context_rules["learnt"], "wall_time_s": result.wall_time_s,
         })  # fmt: skip
         r = rows[-1]
-        print(f"  {'refined' if refine else 'as learnt'} seed {seed}: {r['stop_reason']}, "
+        print(f"  {'refined' if refine else 'as learnt'} run {repetition + 1} (seed {seed}): {r['stop_reason']}, "
               f"{r['pushes']} pushes, {r['rules']} rules ({r['learnt']} new), "
               f"{r['refined_pushes']} refining pushes, {r['wall_time_s']:.0f} s",
               flush=True)  # fmt: skip
@@ -67,27 +79,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="wall_slide")
     parser.add_argument("--repeats", type=int, default=6)
+    parser.add_argument("--same-part", action="store_true",
+                        help="every repetition with seed 0 (one part, one set of feet)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    print(f"{args.task}: {args.repeats} repetitions per arm, the library carried over")
-    plain, _ = arm(args.task, args.repeats, refine=False)
-    refined, curve = arm(args.task, args.repeats, refine=True)
+    print(f"{args.task}: {args.repeats} repetitions per arm, the library carried over"
+          + (", the same part each time" if args.same_part else ""))
+    plain, _ = arm(args.task, args.repeats, refine=False, same_part=args.same_part)
+    refined, curve = arm(args.task, args.repeats, refine=True, same_part=args.same_part)
     print("\n| repetition | pushes (as learnt) | pushes (refined) | success (as learnt) "
           "| success (refined) |\n| --- | --- | --- | --- | --- |")  # fmt: skip
     for a, b in zip(plain, refined):
-        print(f"| {a['seed'] + 1} | {a['pushes']} | {b['pushes']} | {a['success']} | {b['success']} |")
+        print(f"| {a['repetition'] + 1} | {a['pushes']} | {b['pushes']} | {a['success']} | {b['success']} |")
     print(f"\nmean pushes: as learnt {statistics.mean(r['pushes'] for r in plain):.1f}, "
           f"refined {statistics.mean(r['pushes'] for r in refined):.1f}; after the first run: "
           f"{statistics.mean(r['pushes'] for r in plain[1:]):.1f} against "
           f"{statistics.mean(r['pushes'] for r in refined[1:]):.1f}")  # fmt: skip
-    print("\n| pushes the row had seen | refining pushes | prediction error, median (mm) "
-          "| mean (mm) |\n| --- | --- | --- | --- |")  # fmt: skip
-    for low, high in BINS:
-        errors = [e for seen, e in curve if low <= seen <= high]
-        if errors:
-            label = str(low) if low == high else (f"{low}-{high}" if high < 10**9 else f"{low}+")
-            print(f"| {label} | {len(errors)} | {1000 * statistics.median(errors):.2f} | "
-                  f"{1000 * statistics.mean(errors):.2f} |")
+    for which, index in (("row", 0), ("rule", 1)):
+        print(f"\n| pushes the {which} had seen | refining pushes | prediction error, median (mm) "
+              "| mean (mm) |\n| --- | --- | --- | --- |")  # fmt: skip
+        bins = BINS if which == "row" else RULE_BINS
+        for low, high in bins:
+            errors = [point[2] for point in curve if low <= point[index] <= high]
+            if errors:
+                label = str(low) if low == high else (f"{low}-{high}" if high < 10**9 else f"{low}+")
+                print(f"| {label} | {len(errors)} | {1000 * statistics.median(errors):.2f} | "
+                      f"{1000 * statistics.mean(errors):.2f} |")
     if args.json:
         args.json.write_text(json.dumps({"plain": plain, "refined": refined, "curve": curve}))
 

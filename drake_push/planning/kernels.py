@@ -10,6 +10,12 @@ to build that extension or to run the same functions just in time when the
 extension cannot be built or is refused (``DRAKE_PUSH_KERNELS=jit``, or
 arguments of types it was not built for).
 
+Every function is compiled ``nogil=True`` (and the extension's wrappers
+release the GIL too, see :func:`drake_push.planning.compiled.build`): they
+touch no Python object, so the planner's worker thread
+(:mod:`drake_push.planning.background`) searches on the spare core while the
+simulation runs Python on the other.
+
 Any change here changes the extension's key, so the next run rebuilds it.
 """
 
@@ -22,7 +28,7 @@ OPEN = 1
 CLOSED = 2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heuristic(c, target, ny, nk, s, wd):
     if target < 0:
         return 0.0  # no target: plain Dijkstra order
@@ -33,7 +39,7 @@ def _heuristic(c, target, ny, nk, s, wd):
     return s * np.sqrt((ci - ti) ** 2 + (cj - tj) ** 2) + wd * dk
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _sift_up(heap, pos, key, p):
     c = heap[p]
     while p > 0:
@@ -47,7 +53,7 @@ def _sift_up(heap, pos, key, p):
     pos[c] = p
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _sift_down(heap, pos, key, p, n):
     c = heap[p]
     while True:
@@ -65,7 +71,7 @@ def _sift_down(heap, pos, key, p, n):
     pos[c] = p
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def rekey(heap, pos, key, g, heap_size, target, ny, nk, s, wd):
     """Re-keys the open list for a new target and restores the heap."""
     n = heap_size[0]
@@ -76,7 +82,7 @@ def rekey(heap, pos, key, g, heap_size, target, ny, nk, s, wd):
         _sift_down(heap, pos, key, p, n)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def seed(source, g, key, parent, state, heap, pos, heap_size):
     g[source] = 0.0
     key[source] = 0.0
@@ -87,7 +93,7 @@ def seed(source, g, key, parent, state, heap, pos, heap_size):
     heap_size[0] = 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
     """Opens several source cells at once, each at its own initial distance:
     the search then runs from a virtual source joined to each by an edge of
@@ -107,17 +113,30 @@ def seed_many(sources, costs, g, key, parent, state, heap, pos, heap_size):
         _sift_up(heap, pos, key, p)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def run(
-    free, shape, offsets, cost, target, g, key, parent, state, heap, pos, heap_size, s, wd, counters
-):
-    """Expands cells until ``target`` is closed (returns True) or the open list
-    is empty (False); ``target = -1`` explores everything reachable.
-    ``counters[0]`` accumulates the expansions."""
+    free, shape, offsets, cost, toward, stop, budget, interrupt, g, key, parent, state, heap,
+    pos, heap_size, s, wd, counters,
+):  # fmt: skip
+    """Expands cells until ``stop`` is closed (returns True), the open list is
+    empty, ``budget`` cells have been expanded by this call (``budget < 0``:
+    no limit), or another thread sets a flag of ``interrupt`` (looked at
+    every 256 expansions; all three False); ``stop = -1`` explores everything
+    reachable. New keys are ordered ``toward`` a cell (the A* heuristic; -1:
+    by distance alone, Dijkstra's order), which must be the cell the open
+    list was last re-keyed for. ``counters[0]`` accumulates the expansions."""
     nx, ny, nk = shape[0], shape[1], shape[2]
-    if target >= 0 and state[target] == CLOSED:
+    if stop >= 0 and state[stop] == CLOSED:
         return True
+    expanded = 0
     while heap_size[0] > 0:
+        if budget >= 0 and expanded >= budget:
+            return False
+        if expanded & 255 == 0:
+            for flag in range(interrupt.shape[0]):
+                if interrupt[flag] != 0:
+                    return False
+        expanded += 1
         c = heap[0]
         n = heap_size[0] - 1
         heap_size[0] = n
@@ -146,24 +165,24 @@ def run(
                 if candidate < g[d]:
                     g[d] = candidate
                     parent[d] = c
-                    key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
+                    key[d] = candidate + _heuristic(d, toward, ny, nk, s, wd)
                     _sift_up(heap, pos, key, pos[d])
             else:
                 g[d] = candidate
                 parent[d] = c
-                key[d] = candidate + _heuristic(d, target, ny, nk, s, wd)
+                key[d] = candidate + _heuristic(d, toward, ny, nk, s, wd)
                 state[d] = OPEN
                 p = heap_size[0]
                 heap[p] = d
                 pos[d] = p
                 heap_size[0] = p + 1
                 _sift_up(heap, pos, key, p)
-        if c == target:
+        if c == stop:
             return True
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def path_cells(parent, start):
     """How many cells lie on the parent walk from ``start`` to the source."""
     n = 1
@@ -174,7 +193,7 @@ def path_cells(parent, start):
     return n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def walk_parents(parent, start, out):
     """Writes the cells from ``start`` to the source into ``out``; returns the count."""
     n = 0
@@ -187,7 +206,7 @@ def walk_parents(parent, start, out):
         c = parent[c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def segment_free(free, shape, x0, y0, theta0, s, dtheta, a, b):
     """True if every configuration on the straight segment a -> b (x, y,
     theta; theta unwrapped) lies in a free cell: a 3-D voxel traversal."""
@@ -246,7 +265,7 @@ def segment_free(free, shape, x0, y0, theta0, s, dtheta, a, b):
         t_max[ax] += t_delta[ax]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
     """Greedy string pulling: from each kept waypoint, jump to the furthest
     later waypoint it sees in a straight free line. Visibility along a
@@ -283,7 +302,145 @@ def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
     return count
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
+def _gap(p, p0, p1, q, q0, q1):
+    """The separating-axis gap of convex polygons ``p[p0:p1]`` and
+    ``q[q0:q1]`` (CCW rows) along ``p``'s edge normals: the largest, over
+    its edges, of ``min n.q - max n.p`` (as ``polygon.convex_separation``
+    computes it, one polygon at a time)."""
+    n = p1 - p0
+    best = -np.inf
+    for k in range(n):
+        a = p0 + k
+        b = p0 + (k + 1) % n
+        ex = p[b, 0] - p[a, 0]
+        ey = p[b, 1] - p[a, 1]
+        length = np.sqrt(ey * ey + ex * ex)
+        nx = ey / length
+        ny = -ex / length
+        high = -np.inf
+        for j in range(p0, p1):
+            high = max(high, nx * p[j, 0] + ny * p[j, 1])
+        low = np.inf
+        for j in range(q0, q1):
+            low = min(low, nx * q[j, 0] + ny * q[j, 1])
+        best = max(best, low - high)
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _edge_supports(p, ends):
+    """For every edge of the polygons ``p[ends[i]:ends[i + 1]]``: its unit
+    normal (as :func:`_gap` computes it) and the polygon's support along it,
+    ``max n.p``. The obstacles' do not move: computed once per call."""
+    normals = np.empty((p.shape[0], 2))
+    high = np.empty(p.shape[0])
+    for i in range(ends.shape[0] - 1):
+        p0, p1 = ends[i], ends[i + 1]
+        n = p1 - p0
+        for k in range(n):
+            a = p0 + k
+            b = p0 + (k + 1) % n
+            ex = p[b, 0] - p[a, 0]
+            ey = p[b, 1] - p[a, 1]
+            length = np.sqrt(ey * ey + ex * ex)
+            nx = ey / length
+            ny = -ex / length
+            h = -np.inf
+            for j in range(p0, p1):
+                h = max(h, nx * p[j, 0] + ny * p[j, 1])
+            normals[a, 0], normals[a, 1], high[a] = nx, ny, h
+    return normals, high
+
+
+@numba.njit(cache=True, nogil=True)
+def _fixed_gap(normals, high, b0, b1, q, q0, q1):
+    """:func:`_gap` of the polygon whose edges ``b0:b1`` have ``normals`` and
+    supports ``high`` (:func:`_edge_supports`) against ``q[q0:q1]``."""
+    best = -np.inf
+    for k in range(b0, b1):
+        low = np.inf
+        for j in range(q0, q1):
+            low = min(low, normals[k, 0] * q[j, 0] + normals[k, 1] * q[j, 1])
+        best = max(best, low - high[k])
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _clearance_at(x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
+                  normals, high, placed):  # fmt: skip
+    """The part's clearance at one pose (see :func:`clearance_many`);
+    ``normals`` and ``high`` the obstacles' :func:`_edge_supports`,
+    ``placed`` scratch space for the pieces' placed vertices."""
+    c, s = np.cos(theta), np.sin(theta)
+    x_low, x_high, y_low, y_high = np.inf, -np.inf, np.inf, -np.inf
+    for v in range(vertices.shape[0]):
+        wx = c * vertices[v, 0] - s * vertices[v, 1] + x
+        wy = s * vertices[v, 0] + c * vertices[v, 1] + y
+        x_low, x_high = min(x_low, wx), max(x_high, wx)
+        y_low, y_high = min(y_low, wy), max(y_high, wy)
+    result = min(
+        min(x_low - bounds[0], bounds[2] - x_high), min(y_low - bounds[1], bounds[3] - y_high)
+    )
+    for v in range(pieces.shape[0]):
+        placed[v, 0] = c * pieces[v, 0] - s * pieces[v, 1] + x
+        placed[v, 1] = s * pieces[v, 0] + c * pieces[v, 1] + y
+    for a in range(piece_ends.shape[0] - 1):
+        a0, a1 = piece_ends[a], piece_ends[a + 1]
+        for b in range(obstacle_ends.shape[0] - 1):
+            b0, b1 = obstacle_ends[b], obstacle_ends[b + 1]
+            gap = max(
+                _gap(placed, a0, a1, obstacles, b0, b1),
+                _fixed_gap(normals, high, b0, b1, placed, a0, a1),
+            )
+            result = min(result, gap)
+    return result
+
+
+@numba.njit(cache=True, nogil=True)
+def clearance_many(poses, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds, out):
+    """``out[m]``: the part's clearance at ``poses[m]`` (``CollisionChecker.clearance``,
+    the same arithmetic in the same order): the least of its margins inside
+    the table ``bounds`` (xmin, ymin, xmax, ymax; ``vertices`` the part's
+    outline) and, for every pair of a part piece (rows ``piece_ends[a]:piece_ends[a + 1]``
+    of ``pieces``) and an obstacle piece (likewise), their separating-axis gap."""
+    placed = np.empty((pieces.shape[0], 2))
+    normals, high = _edge_supports(obstacles, obstacle_ends)
+    for m in range(poses.shape[0]):
+        out[m] = _clearance_at(
+            poses[m, 0], poses[m, 1], poses[m, 2], vertices, pieces, piece_ends, obstacles,
+            obstacle_ends, bounds, normals, high, placed,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def segments_clear(pose, deltas, steps, floor, vertices, pieces, piece_ends, obstacles,
+                   obstacle_ends, bounds, out):  # fmt: skip
+    """``out[m]``: whether the part keeps a clearance of at least ``floor``
+    at every sample ``pose + (t / steps[m]) deltas[m]``, t = 0 .. steps[m],
+    of the straight segment from ``pose`` by ``deltas[m]``; stops at a
+    segment's first sample below it (the answer is the same)."""
+    placed = np.empty((pieces.shape[0], 2))
+    normals, high = _edge_supports(obstacles, obstacle_ends)
+    for m in range(deltas.shape[0]):
+        clear = True
+        n = steps[m]
+        for t in range(n + 1):
+            f = t / n
+            x = pose[0] + f * deltas[m, 0]
+            y = pose[1] + f * deltas[m, 1]
+            theta = pose[2] + f * deltas[m, 2]
+            c = _clearance_at(
+                x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
+                normals, high, placed,
+            )  # fmt: skip
+            if not c >= floor:
+                clear = False
+                break
+        out[m] = clear
+
+
+@numba.njit(cache=True, nogil=True)
 def _hull_normals(points):
     """Outward unit facet normals of the convex hull of each row of
     ``points`` (K, n, 2), each row sorted by x then y, by Andrew's monotone
@@ -320,7 +477,7 @@ def _hull_normals(points):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _raster(free, normals, offsets, x0, y0, s, k_of):
     """Marks blocked every cell centre inside each convex polygon (given as
     half-planes) of its slice."""

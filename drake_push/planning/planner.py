@@ -19,12 +19,26 @@ is *connected*: one straight segment, checked by the exact
 :class:`~drake_push.planning.collision.CollisionChecker`, joins it to a free
 cell nearby (within :data:`CONNECT_CELLS` cells and :data:`CONNECT_SLICES`
 slices). A connection never crosses an obstacle, so it never invents a path.
+
+Re-planning inside a run uses a *pure* planner (:meth:`Planner.make_pure`):
+every search is continued only in Dijkstra's order from the goal, so a
+closed cell's distance and parent are final the moment it closes, and every
+answer is the one a completed navigation function gives, whatever has been
+explored so far. That lets a worker thread
+(:mod:`drake_push.planning.background`) finish the searches and build finer
+levels while the part moves, without changing any answer: a query only
+waits for (or does itself) the part of the search it needs. A
+:class:`PlannerLock` per level (and one for the planner's own state) keeps
+the two threads apart, the foreground first: a query on one level never
+waits for the worker's chunk on another.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -60,8 +74,75 @@ CONNECT_SLICES = 2
 #: a noisy estimate of a part that may be in contact. Deeper, the estimate is
 #: not of a part in contact, and the pose gets no plan.
 START_PENETRATION = 0.01
-#: Connections checked at a time: the nearest usually connects.
-CONNECT_BATCH = 8
+#: Connections checked in the first batch, each next batch twice as many:
+#: the nearest usually connects, and a pose that connects nowhere checks
+#: them all in a few calls (the answer is the same for any batching).
+CONNECT_BATCH = 1
+
+
+class PlannerLock:
+    """A re-entrant lock that the foreground (a query) gets before the
+    background (the worker's next chunk of search).
+
+    ``with lock:`` is the foreground's way in; :meth:`background` the
+    worker's, which first waits while any foreground thread holds or wants
+    the lock. While one does, ``flags[0]`` is set: the worker's compiled
+    search looks at :attr:`flags` every 256 cells and returns when one is
+    set, so a query waits for a fraction of a millisecond however long the
+    worker's chunks are, and a worker that releases and re-takes the lock
+    between chunks cannot starve it.
+
+    Attributes:
+        flags: int8 ``[foreground wants the lock, stop the chunk]``: the
+            first kept by the lock, the second the worker's owner's
+            (:meth:`BackgroundPlanner.close
+            <drake_push.planning.background.BackgroundPlanner.close>`).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+        self._condition = threading.Condition(threading.Lock())
+        self._wanting = 0  # foreground entries holding or waiting for the lock
+        self.flags = np.zeros(2, dtype=np.int8)
+
+    def __enter__(self) -> PlannerLock:
+        with self._condition:
+            self._wanting += 1
+            self.flags[0] = 1
+        self._lock.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._lock.release()
+        with self._condition:
+            self._wanting -= 1
+            if not self._wanting:
+                self.flags[0] = 0
+                self._condition.notify_all()
+
+    def background(self, timeout: float | None = None) -> bool:
+        """Takes the lock once no foreground thread holds or wants it (or
+        after ``timeout`` s, returning False without it); release with
+        :meth:`release_background`."""
+        with self._condition:
+            if not self._condition.wait_for(lambda: not self._wanting, timeout):
+                return False
+        self._lock.acquire()
+        return True
+
+    def release_background(self) -> None:
+        self._lock.release()
+
+
+def _locked(method):
+    """Runs a planner method holding its :class:`PlannerLock` (foreground)."""
+
+    @functools.wraps(method)
+    def locked(self, *args, **kwargs):
+        with self.lock:
+            return method(self, *args, **kwargs)
+
+    return locked
 
 
 def check_level(scenario: Scenario, cell_size: float, theta_slices: int) -> Grid:
@@ -204,6 +285,10 @@ class GridPlanner:
         goal_sources: flat indices of the cells the search starts from;
             goal_source_costs: their connection lengths (0 for a free goal
             cell).
+        pure: the search is continued only in Dijkstra's order (see
+            :meth:`make_pure`).
+        lock: the :class:`PlannerLock` every method that reads or advances
+            the search holds (a copy made by :meth:`avoiding` shares it).
 
     Args:
         scenario: the task (part, obstacles, bounds, goal).
@@ -211,6 +296,7 @@ class GridPlanner:
         theta_slices: number of slices over the full turn.
         rotation_weight: metric weight on rotation, m/rad (default: the
             scenario's).
+        lock: share this lock (default: a new one).
     """
 
     def __init__(
@@ -219,7 +305,10 @@ class GridPlanner:
         cell_size: float,
         theta_slices: int,
         rotation_weight: float | None = None,
+        lock: PlannerLock | None = None,
     ):
+        self.lock = lock if lock is not None else PlannerLock()
+        self.pure = False
         self.scenario = scenario
         self.rotation_weight = (
             scenario.rotation_weight() if rotation_weight is None else float(rotation_weight)
@@ -320,6 +409,24 @@ class GridPlanner:
         )
         return not inner.reach(g.flat(start))
 
+    def make_pure(self) -> None:
+        """From now on the search is continued only in Dijkstra's order from
+        the goal (an open list keyed by distance alone), never re-keyed
+        towards a query's cell.
+
+        Cells then close in one fixed order whatever is asked, and a closed
+        cell's distance and parent never change again; so every answer
+        (:meth:`plan_from`, :meth:`distance_to_goal`,
+        :meth:`start_connection`) is the one the completed search gives, a
+        pure function of the pose, however far the search has gone: a
+        query continues it only until the cells it needs are closed, and
+        :meth:`advance` (a worker thread) may continue it in between. The
+        work done before (the first plan's A* towards the start) is part of
+        that fixed order, as it was of :meth:`complete`'s.
+        """
+        self.pure = True
+
+    @_locked
     def complete(self) -> None:
         """Runs the search over every cell that can reach the goal, so that
         every later :meth:`plan_from` is a walk along parent pointers."""
@@ -329,6 +436,20 @@ class GridPlanner:
         self._search.complete()
         self.search_s += time.perf_counter() - started
 
+    def advance(self, budget: int, interrupt: np.ndarray | None = None) -> bool:
+        """Continues the search by at most ``budget`` expansions in
+        Dijkstra's order, ending sooner once a flag of ``interrupt`` is set
+        (the lock's :attr:`PlannerLock.flags`): a bounded chunk of
+        :meth:`complete`, the same cells in the same order however it is cut
+        into chunks. True once it is exhausted (or there is no search). The
+        caller holds the lock."""
+        if self._search is None:
+            return True
+        started = time.perf_counter()
+        done = self._search.advance(budget, interrupt)
+        self.search_s += time.perf_counter() - started
+        return done
+
     @property
     def explored_fraction(self) -> float:
         """Fraction of the free cells whose distance to the goal is known."""
@@ -336,6 +457,7 @@ class GridPlanner:
             return 0.0
         return float((self._search.state == search.CLOSED).sum() / max(1, self._free.sum()))
 
+    @_locked
     def distance_to_goal(self, pose: Sequence[float]) -> float:
         """Grid distance from the pose's cell to the goal; for a pose in a
         blocked cell (a part in contact), its connection's length plus the
@@ -355,7 +477,7 @@ class GridPlanner:
         when it cannot reach the goal."""
         if not self._search.closed(target):
             started = time.perf_counter()
-            self._search.reach(target)
+            self._search.reach(target, toward=-1 if self.pure else None)
             self.search_s += time.perf_counter() - started
         return self._search.closed(target)
 
@@ -367,6 +489,7 @@ class GridPlanner:
         free = self._free[flat]
         return flat[free], centres[free], lengths[free]
 
+    @_locked
     def start_connection(self, pose: Sequence[float]) -> tuple[int, float, np.ndarray] | None:
         """How a pose whose cell is blocked joins the navigation function.
 
@@ -403,14 +526,16 @@ class GridPlanner:
         order = np.lexsort((flat, bound))
         usable = np.zeros(len(flat), dtype=np.bool_)
         checked = 0  # candidates (in that order) whose segment has been checked
+        batch_size = CONNECT_BATCH
         best = None
         for rank, m in enumerate(order):
             if best is not None and bound[m] > best[1] + 1e-12:
                 break  # no later candidate can beat the best one
             if rank >= checked:  # a few at a time: most queries need only the first
-                batch = order[checked : checked + CONNECT_BATCH]
+                batch = order[checked : checked + batch_size]
                 usable[batch] = _segments_clear(self._checker, pose, centres[batch], floor)
                 checked += len(batch)
+                batch_size *= 2
             if not usable[m] or not self._reach(int(flat[m])):
                 continue
             total = float(lengths[m] + self._search.distance[flat[m]])
@@ -418,12 +543,14 @@ class GridPlanner:
                 best = (int(flat[m]), total, centres[m])
         return best
 
+    @_locked
     def plan_from(self, pose: Sequence[float]) -> PlanResult:
         """The path from ``pose`` to the goal on this grid.
 
         The first call explores from the goal until the pose's cell is
         reached; later calls reuse that work (a parent walk when the cell is
-        already explored).
+        already explored). The timings and ``expansions`` of the result say
+        what this call cost, not part of the answer.
         """
         pose = np.asarray(pose, dtype=np.float64)
         g = self.grid
@@ -492,9 +619,8 @@ class GridPlanner:
             for name, flag in (("start", start_connected), ("goal", self.goal_connected))
             if flag
         ]
-        segments = tuple(
-            Segment(tuple(map(float, a)), tuple(map(float, b))) for a, b in zip(path[:-1], path[1:])
-        )
+        rows = [tuple(row) for row in path.tolist()]
+        segments = tuple(Segment(a, b) for a, b in zip(rows[:-1], rows[1:]))
         return PlanResult(
             feasible=True,
             path=path,
@@ -533,10 +659,11 @@ class GridPlanner:
                     np.maximum(np.hypot(d[:, 0], d[:, 1]) / g.cell_size, np.abs(d[:, 2]) / g.dtheta)
                 ),
             ).astype(int)
-            dense = np.concatenate(
-                [path[i] + np.arange(n)[:, None] / n * d[i] for i, n in enumerate(pieces)]
-                + [path[-1:]]
-            )
+            # Run m's samples path[m] + (step / pieces[m]) d[m], step = 0 ..
+            # pieces[m] - 1, all runs at once (the same values, one by one).
+            run = np.repeat(np.arange(len(d)), pieces)
+            step = np.arange(len(run)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+            dense = np.concatenate([path[run] + (step / pieces[run])[:, None] * d[run], path[-1:]])
             keep = np.zeros(len(dense), dtype=np.bool_)
             search.shortcut(*args, dense, keep)
             shorter = dense[keep]
@@ -671,7 +798,7 @@ def _connection_floor(
     (floor: its own clearance), so that a connection backs out of contact
     and never crosses an obstacle. A deeper pose connects nowhere (None).
     """
-    own = float(checker.clearance(pose)[0])
+    own = float(checker.compiled_clearance(pose)[0])
     if own < -penetration:
         return None
     return min(own, 0.0)
@@ -690,14 +817,9 @@ def _segments_clear(
     d = np.asarray(centres, dtype=np.float64) - pose
     travel = np.hypot(d[:, 0], d[:, 1]) + checker.part.bounding_radius * np.abs(d[:, 2])
     pieces = np.maximum(1, np.ceil(travel / 1e-3)).astype(np.int64)
-    # The samples densify(np.stack([pose, centre]), radius, 1e-3) takes, all
-    # segments at once: the pose, then pieces[m] equal steps.
-    counts = pieces + 1
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    segment = np.repeat(np.arange(len(d)), counts)
-    step = np.arange(counts.sum()) - starts[segment]
-    samples = pose + (step / pieces[segment])[:, None] * d[segment]
-    return np.minimum.reduceat(checker.clearance(samples), starts) >= floor
+    # The samples densify(np.stack([pose, centre]), radius, 1e-3) takes (the
+    # pose, then pieces[m] equal steps), checked in one compiled loop.
+    return checker.segments_clear(pose, d, pieces, floor)
 
 
 def _cell_free_or_connected(
@@ -744,7 +866,11 @@ class Planner:
     the *active* one, and :meth:`plan_from` re-plans on it, falling back to
     finer levels for a pose whose cell is blocked at the active resolution.
     Other attributes (``cspace``, ``grid``, ``expansions``, ``complete``,
-    ...) are the active level's :class:`GridPlanner`'s.
+    ...) are the active level's :class:`GridPlanner`'s. Its :attr:`lock`
+    guards the levels built and the choice among them; each level has its
+    own (taken after the planner's, never before); with :meth:`make_pure`,
+    every answer is a pure function of the pose (see the module's
+    docstring).
 
     Args:
         scenario: the task.
@@ -759,6 +885,8 @@ class Planner:
         levels: Sequence[tuple[float, int]] | None = None,
         rotation_weight: float | None = None,
     ):
+        self.lock = PlannerLock()
+        self.pure = False
         self.scenario = scenario
         self.levels = tuple(levels or scenario.planner.levels)
         self.rotation_weight = (
@@ -773,10 +901,42 @@ class Planner:
 
     def level(self, index: int) -> GridPlanner:
         """The planner of level ``index``, built on first use."""
-        if index not in self._built:
-            cell_size, slices = self.levels[index]
-            self._built[index] = GridPlanner(self.scenario, cell_size, slices, self.rotation_weight)
-        return self._built[index]
+        with self.lock:
+            if index not in self._built:
+                self._built[index] = self._new_level(index)
+            return self._built[index]
+
+    def _new_level(self, index: int) -> GridPlanner:
+        cell_size, slices = self.levels[index]
+        level = GridPlanner(self.scenario, cell_size, slices, self.rotation_weight)
+        if self.pure:
+            level.make_pure()
+        return level
+
+    def built(self, index: int) -> bool:
+        """Whether level ``index`` has been built."""
+        return index in self._built
+
+    def prebuild(self, index: int) -> GridPlanner:
+        """Level ``index``, built *without* holding the lock (a worker
+        thread's way: queries go on meanwhile) and then kept, unless a query
+        built it first. A level built here is the one :meth:`level` would
+        build: both are fresh, and (pure) searched in one order."""
+        if index in self._built:
+            return self._built[index]
+        level = self._new_level(index)
+        with self.lock:
+            return self._built.setdefault(index, level)
+
+    def make_pure(self) -> None:
+        """Makes every answer a pure function of the pose, whatever has been
+        searched so far (:meth:`GridPlanner.make_pure`), for the levels built
+        and those built later. Call it after :meth:`first_plan`: that plan's
+        A* towards the start stays part of the active level's search."""
+        with self.lock:
+            self.pure = True
+            for level in self._built.values():
+                level.make_pure()
 
     @property
     def active(self) -> GridPlanner:
@@ -884,24 +1044,40 @@ class Planner:
             }
         )
 
+    @_locked
     def plan_from(self, pose: Sequence[float]) -> PlanResult:
         """Re-plans from ``pose`` on the active level; if the pose's cell is
         blocked there (the pose is closer to an obstacle than that grid can
         represent) and no nearby free cell connects to it, on the first finer
         level where one of them does. A connection on the active level is
         preferred to a finer level: it costs no new level, and keeps the
-        active level's navigation function."""
+        active level's navigation function.
+
+        An unbuilt finer level is first checked cheaply on the pose's cells
+        alone and skipped unbuilt if it cannot answer. A pure planner
+        (:meth:`make_pure`) skips that check, whose window of cells may
+        round differently from the whole level's at a cell on an obstacle's
+        boundary: it asks every finer level, built or not, so that the answer
+        does not depend on which levels a worker has built; only a pose too
+        deep in an obstacle to connect anywhere is refused at once.
+        """
         result = self.active.plan_from(pose)
         if result.feasible or result.reason != "start_blocked":
             return result
+        if self.pure and (_connection_floor(self.active._checker, pose, START_PENETRATION) is None):
+            return result  # in collision everywhere: blocked at every level
         for index in range(self.active_index + 1, len(self.levels)):
             cell_size, slices = self.levels[index]
-            if index not in self._built and not _cell_free_or_connected(
-                self.scenario,
-                make_grid(self.scenario.bounds, cell_size, slices, self.scenario.goal),
-                pose,
-                self.rotation_weight,
-                START_PENETRATION,
+            if (
+                not self.pure
+                and index not in self._built
+                and not _cell_free_or_connected(
+                    self.scenario,
+                    make_grid(self.scenario.bounds, cell_size, slices, self.scenario.goal),
+                    pose,
+                    self.rotation_weight,
+                    START_PENETRATION,
+                )
             ):
                 continue
             finer = self.level(index).plan_from(pose)

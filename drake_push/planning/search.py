@@ -30,6 +30,8 @@ from drake_push.planning.memory import check_memory, search_bytes
 #: Cell states in ``state`` (the values :mod:`drake_push.planning.kernels` writes).
 OPEN = 1
 CLOSED = 2
+#: An interrupt flag nothing sets.
+_NEVER = np.zeros(2, dtype=np.int8)
 
 
 def neighbour_offsets(cell_size: float, dtheta: float, rotation_weight: float):
@@ -153,20 +155,42 @@ class GridSearch:
     def closed(self, cell: int) -> bool:
         return bool(self.state[cell] == CLOSED)
 
-    def reach(self, target: int) -> bool:
-        """Closes ``target`` (flat index; -1 for everything); True if reached."""
+    def reach(self, target: int, toward: int | None = None) -> bool:
+        """Closes ``target`` (flat index; -1 for everything); True if reached.
+
+        The open list is ordered towards ``toward`` (default: ``target``
+        itself, A*'s fewest expansions); ``toward=-1`` keeps Dijkstra's order
+        by distance alone, in which cells close in the same order whichever
+        targets are asked for, so that every closed cell's distance and
+        parent are those a complete search gives (see :meth:`advance`).
+        """
         if target >= 0 and self.closed(target):
             return True
-        if target != self.target:
+        return self._run(target if toward is None else toward, target, -1, _NEVER)
+
+    def advance(self, budget: int, interrupt: np.ndarray | None = None) -> bool:
+        """Expands at most ``budget`` cells in Dijkstra's order (by distance
+        from the source), stopping early once another thread sets a flag of
+        ``interrupt`` (an int8 array; looked at every 256 cells): one
+        bounded chunk of :meth:`complete`. Chunks add up to exactly the
+        complete search: the order never depends on where a chunk ended, nor
+        on ``reach(target, toward=-1)`` calls between them. Returns whether
+        the search is exhausted."""
+        if not self.exhausted:
+            self._run(-1, -1, int(budget), _NEVER if interrupt is None else interrupt)
+        return self.exhausted
+
+    def _run(self, toward: int, stop: int, budget: int, interrupt: np.ndarray) -> bool:
+        if toward != self.target:
             rekey(
-                self.heap, self.pos, self.key, self.distance, self.heap_size, target,
+                self.heap, self.pos, self.key, self.distance, self.heap_size, toward,
                 self.shape[1], self.shape[2], self.cell_size, self.wd,
             )  # fmt: skip
-            self.target = target
+            self.target = toward
         return run(
-            self.free, self.shape, self.offsets, self.cost, target, self.distance,
-            self.key, self.parent, self.state, self.heap, self.pos, self.heap_size,
-            self.cell_size, self.wd, self.counters,
+            self.free, self.shape, self.offsets, self.cost, toward, stop, budget, interrupt,
+            self.distance, self.key, self.parent, self.state, self.heap, self.pos,
+            self.heap_size, self.cell_size, self.wd, self.counters,
         )  # fmt: skip
 
     def complete(self) -> None:

@@ -496,6 +496,9 @@ def run_episode(
         if progress is not None:
             progress(f"the simulation failed at t = {context.get_time():.3f} s: {failure}")
     sim_wall = time.perf_counter() - sim_start
+    # The planner's worker has nothing more to do for this run (a later run
+    # on these handles searches what it needs itself).
+    handles.planner_system.close()
     if recording:
         handles.visualizer.StopRecording()
         handles.visualizer.PublishRecording()

@@ -4,6 +4,7 @@ leaves it."""
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -12,6 +13,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from drake_push.angles import align_angle
 from drake_push.control.controllers import advance_segment, segment_progress
 from drake_push.control.records import PlanState
+from drake_push.planning.background import BackgroundPlanner, background_for
 from drake_push.planning.planner import Planner
 from drake_push.planning.types import Segment
 from drake_push.scenario import REPLAN_MODES, PlannerSettings, Tolerance
@@ -46,10 +48,21 @@ class PlannerSystem(LeafSystem):
       updates whose path took another route than the one before (its first
       segment ends elsewhere).
 
-    The :class:`~drake_push.planning.planner.Planner` is immutable setup held
-    on ``self``; its active level's navigation function is completed when
-    the system is built, so that every re-plan is a pure function of the
-    estimate (the search's memo never changes an answer).
+    The :class:`~drake_push.planning.planner.Planner` is setup held on
+    ``self``, made *pure* when the system is built
+    (:meth:`Planner.make_pure`): its searches are continued only in
+    Dijkstra's order, so every re-plan is the answer of the completed
+    navigation function, a pure function of the estimate, however much of
+    it has been searched (the search is a memo that never changes an
+    answer). With ``background`` (the scenario's ``planner.background``) a
+    :class:`~drake_push.planning.background.BackgroundPlanner` completes the
+    active level and builds and completes the finer ones in a worker thread
+    while the simulation runs; a re-plan that comes first does the part of
+    the search it needs itself. Either way, the same answers.
+
+    :attr:`replan_latencies` records the wall time of every call to the
+    planner (instrumentation on ``self``, like a profiler's: no state or
+    output depends on it).
 
     In a run whose obstacles change (``worlds``), when the ``world`` input
     names another world than the plan's, the path is re-planned from the
@@ -76,6 +89,7 @@ class PlannerSystem(LeafSystem):
         tube: float = 0.03,
         tolerance: float = Tolerance.position,
         replan: str = PlannerSettings.replan,
+        background: bool | None = None,
         worlds: Worlds | None = None,
     ):
         super().__init__()
@@ -84,12 +98,19 @@ class PlannerSystem(LeafSystem):
         self._continual = replan == "continual"
         self._planner = planner
         self._worlds = worlds
-        # Levels whose navigation function is complete, per planner (a memo:
-        # completing a level never changes an answer that a complete level
-        # gives); the planners of later worlds come completed on their
-        # active level (Worlds.prepare).
-        self._completed = {(id(planner), planner.active_index)}
-        # Active-level planners with stuck cells blocked, by world and set (a memo).
+        planner.make_pure()
+        if background is None:
+            background = planner.scenario.planner.background
+        self._run_background = bool(background)
+        self._background: BackgroundPlanner | None = None
+        if background and first_segments:
+            # Its work is bounded (it ends when done); close() stops it sooner.
+            # Not tied to this system's lifetime: Drake's hold on the
+            # system's event callbacks keeps a diagram's systems alive.
+            self._background = background_for(planner)
+        self._world_workers: list[BackgroundPlanner] = []  # those of later worlds
+        self._latencies: list[float] = []
+        # Active-level planners with stuck cells blocked, by planner and set (a memo).
         self._avoiding: dict[tuple[int, frozenset], object] = {}
         self._weight = planner.rotation_weight
         self._tube = float(tube)
@@ -125,6 +146,26 @@ class PlannerSystem(LeafSystem):
     @property
     def planner(self) -> Planner:
         return self._planner
+
+    @property
+    def background(self) -> BackgroundPlanner | None:
+        """The planner's worker thread, or ``None`` (``planner.background:
+        false``, or no first plan)."""
+        return self._background
+
+    @property
+    def replan_latencies(self) -> tuple[float, ...]:
+        """Wall seconds of each call this system made to the planner (every
+        re-plan, each continual update, each recovery's), in order."""
+        return tuple(self._latencies)
+
+    def close(self) -> None:
+        """Stops the planner's worker thread after its chunk, if it still
+        runs (it also ends when its work is done, and at interpreter exit):
+        what a runner calls when the episode ends."""
+        for worker in [self._background, *self._world_workers]:
+            if worker is not None:
+                worker.close()
 
     def plan_state(self, context) -> PlanState:
         """The plan as of ``context``: its state, re-planned around any stuck
@@ -234,41 +275,38 @@ class PlannerSystem(LeafSystem):
                          avoided, recoveries, plan.world)  # fmt: skip
 
     def planner_in(self, world: int) -> Planner:
-        """The planner of world ``world`` (the one built with for the first)."""
+        """The planner of world ``world`` (the one built with for the first),
+        made pure; the first time a later world's is asked for, its worker
+        is started too (with ``background``)."""
         if not world or self._worlds is None:
             return self._planner
-        return self._worlds.planner(world)
+        planner = self._worlds.planner(world)
+        if not planner.pure:
+            planner.make_pure()
+            if self._run_background:
+                self._world_workers.append(background_for(planner))
+        return planner
 
     def _plan_from(self, pose: np.ndarray, avoided: frozenset = frozenset(), world: int = 0):
-        """``Planner.plan_from`` as a pure function of ``pose``: a grid level
-        is searched to completion before it first answers (on the active
-        level that was done at construction), so the answer never depends on
-        which earlier queries advanced the search (ties between equal paths
-        would otherwise depend on the search's history). With ``avoided``
-        cells, on the active level with those cells blocked (built and
-        completed once per set). On world ``world``'s planner."""
-        planner = self.planner_in(world)
-        if avoided:
-            key = (id(planner), avoided)
-            avoiding = self._avoiding.get(key)
-            if avoiding is None:
-                avoiding = planner.active.avoiding(sorted(avoided))
-                avoiding.complete()
-                self._avoiding[key] = avoiding
-            return avoiding.plan_from(pose)
-        result = planner.plan_from(pose)
-        if not result.feasible:
-            return result
-        level = next(
-            i
-            for i, (cell, slices) in enumerate(planner.levels)
-            if slices == result.theta_slices and abs(cell - result.cell_size) <= 1e-12
-        )
-        if (id(planner), level) not in self._completed:
-            planner.level(level).complete()
-            self._completed.add((id(planner), level))
-            result = planner.plan_from(pose)
-        return result
+        """``Planner.plan_from`` on world ``world``'s pure planner, a pure
+        function of ``pose`` (see the class docstring), timed into
+        :attr:`replan_latencies`. With ``avoided`` cells, on the active
+        level with those cells blocked (one pure copy per set: its own
+        search from the goal, continued as queries need)."""
+        started = time.perf_counter()
+        try:
+            planner = self.planner_in(world)
+            if avoided:
+                key = (id(planner), avoided)
+                avoiding = self._avoiding.get(key)
+                if avoiding is None:
+                    avoiding = planner.active.avoiding(sorted(avoided))
+                    avoiding.make_pure()
+                    self._avoiding[key] = avoiding
+                return avoiding.plan_from(pose)
+            return planner.plan_from(pose)
+        finally:
+            self._latencies.append(time.perf_counter() - started)
 
     def _calc_segment(self, context, output) -> None:
         segment = self.plan_state(context).segment

@@ -109,8 +109,8 @@ class WorldParts:
             run's own scenario when it has no changes).
         checker: the part against those obstacles and the table's edges.
         context_cspace: the C-space the local context is read on.
-        planner: the planner, made ready (first plan and its level's
-            navigation function completed) by :meth:`Worlds.prepare`.
+        planner: the planner, made ready (first plan, made pure) by
+            :meth:`Worlds.prepare`.
     """
 
     obstacles: tuple[Obstacle, ...]
@@ -187,17 +187,18 @@ class Worlds:
         return planner
 
     def prepare(self, index: int, pose: Sequence[float]) -> Planner:
-        """Makes world ``index``'s planner ready for re-plans, planning first
+        """Makes world ``index``'s planner ready for re-plans: its first plan
         from ``pose`` (where the part is thought to be when the world
-        changes), and completes the answering level's navigation function
-        (re-plans must be pure functions of the estimate). A world met
-        before keeps the planner it had."""
+        changes), which picks its active level, and the planner made pure
+        (:meth:`Planner.make_pure`: every later answer is the completed
+        search's, however far it has gone; the planner system's worker
+        completes it during the run). A world met before keeps the planner
+        it had."""
         parts = self.parts(index)
         if parts.planner is None:
             planner = Planner(parts.scenario)
-            first = planner.first_plan(np.asarray(pose, dtype=np.float64))
-            if first.feasible:
-                planner.active.complete()
+            planner.first_plan(np.asarray(pose, dtype=np.float64))
+            planner.make_pure()
             parts.planner = planner
         return parts.planner
 
