@@ -225,3 +225,26 @@ def test_drake_push_run_simulates_a_changing_world(tmp_path, capsys):
     data = json.loads(out.read_text())
     (made,) = data["world_changes"]["made"]
     assert made[0] == pytest.approx(4.0, abs=0.01) and made[2] == "at 4 s: remove 'door'"
+
+
+def test_the_trail_figure_shows_the_obstacles_that_come_and_go_and_each_change():
+    """The report's trail of a changing world: the door that goes outlined
+    dashed, and the change marked on the true path with its time."""
+    from drake_push.evaluation.report import trail_figure
+
+    record = {
+        "key": {"scenario": "door_opens", "controller": "context", "seed": 0,
+                "scenario_file": str(ROOT / "scenarios" / "changing" / "door_opens.yaml")},
+        "success": True, "pushes": 3,
+        "trajectory": [[0.0, 0.12, 0.26, 0.0], [4.0, 0.16, 0.3, 0.0], [8.0, 0.3, 0.27, 0.0]],
+        "world_changes": {"made": [[4.0, 5, "at 4 s: remove 'door'"]]},
+    }  # fmt: skip
+    figure = trail_figure(record)
+    ax = figure.axes[0]
+    texts = [t.get_text() for t in ax.texts]
+    assert texts == ["4.0 s: remove 'door'"]
+    (star,) = [line for line in ax.lines if line.get_marker() == "*"]
+    assert tuple(star.get_xydata()[0]) == (0.16, 0.3)  # where the part was at 4 s
+    dashed = [p for p in ax.patches if p.get_linestyle() == "--"]
+    door = np.array([[0.33, 0.20], [0.37, 0.20], [0.37, 0.36], [0.33, 0.36]])
+    assert any(np.allclose(p.get_xy()[:4], door) for p in dashed)

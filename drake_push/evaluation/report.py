@@ -810,10 +810,45 @@ def learning_curve_figure(rows: Sequence[dict]) -> Figure:
     return figure
 
 
+def _draw_world_changes(ax, scenario, record: dict) -> None:
+    """A changing world on a trail: every obstacle a change brings, outlined
+    in red and hatched; every obstacle a change takes away, outlined dashed;
+    and each change made marked on the part's true path where it was then,
+    with its time."""
+    from matplotlib.patches import Polygon as PolygonPatch
+
+    from drake_push.world_changes import obstacle_versions, world_states
+
+    states = world_states(scenario)
+    first, ever = states[0].obstacles, set().union(*(set(w.obstacles) for w in states))
+    for obstacle in obstacle_versions(scenario):
+        if obstacle not in first and obstacle in ever:
+            ax.add_patch(PolygonPatch(obstacle.polygon.vertices, closed=True, facecolor="none",
+                                      edgecolor="#c92a2a", hatch="///", linewidth=1.0, zorder=3))  # fmt: skip
+    for obstacle in first:
+        if any(obstacle not in w.obstacles for w in states):
+            ax.add_patch(PolygonPatch(obstacle.polygon.vertices, closed=True, facecolor="white",
+                                      edgecolor="#495057", linestyle="--", linewidth=1.0,
+                                      zorder=3))  # fmt: skip
+    trajectory = np.asarray(record.get("trajectory") or [], dtype=float)
+    made = (record.get("world_changes") or {}).get("made") or []
+    for k, (time, pushes, what) in enumerate(made):
+        if not trajectory.size:
+            break
+        row = trajectory[min(np.searchsorted(trajectory[:, 0], time), len(trajectory) - 1)]
+        ax.plot(row[1], row[2], marker="*", markersize=11, color="#c92a2a", zorder=9,
+                label="world changes" if k == 0 else None)  # fmt: skip
+        ax.annotate(f"{time:.1f} s: {what.split(': ', 1)[-1]}", (row[1], row[2]),
+                    xytext=(6, 6), textcoords="offset points", fontsize=7, color="#c92a2a",
+                    zorder=9)  # fmt: skip
+
+
 def trail_figure(record: dict, roots: Sequence[Path] = ()) -> Figure:
     """An episode's execution trail: the first plan and the last path
     followed against the part's true path, on the table and obstacles of
-    its scenario file when that file can be found (else on bare axes)."""
+    its scenario file when that file can be found (else on bare axes); in a
+    world that changes, the obstacles that come and go and where the part
+    was at each change."""
     figure = Figure(figsize=(5, 5), layout="constrained")
     ax = figure.add_subplot()
     path = find_scenario_file(record, roots)
@@ -827,6 +862,8 @@ def trail_figure(record: dict, roots: Sequence[Path] = ()) -> Figure:
             scenario = None
         if scenario is not None:
             plot_scene(ax, scenario)
+            if scenario.changes:
+                _draw_world_changes(ax, scenario, record)
             final = record.get("final_pose")
             if final:
                 from matplotlib.patches import Polygon as PolygonPatch
