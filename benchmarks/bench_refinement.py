@@ -30,7 +30,10 @@ import json
 import statistics
 from pathlib import Path
 
+import numpy as np
+
 from drake_push.control.context import RuleLibrary
+from drake_push.polygon import displacement_in_frame
 from drake_push.scenario import load_scenario, with_overrides
 from drake_push.sim.episode import run_episode
 
@@ -41,10 +44,29 @@ BINS = ((0, 0), (1, 1), (2, 2), (3, 5), (6, 10), (11, 10**9))
 RULE_BINS = ((0, 0), (1, 2), (3, 5), (6, 10), (11, 20), (21, 40), (41, 10**9))
 
 
+def pose_at(trajectory: np.ndarray, time: float) -> np.ndarray:
+    """The ``[t, x, y, theta]`` rows' pose at ``time`` (linear between rows,
+    angles unwrapped as the rows have them)."""
+    return np.array([np.interp(time, trajectory[:, 0], trajectory[:, i]) for i in (1, 2, 3)])
+
+
+def true_error(trajectory: np.ndarray, check, weight: float) -> float:
+    """A push's prediction error against the part's true move: the
+    simulator's pose at the push's start and when it was judged, in the
+    part frame at the start, against the displacement its row predicted;
+    the metric of :func:`~drake_push.control.context.prediction_error`."""
+    start, judged, *predicted = check
+    moved = displacement_in_frame(pose_at(trajectory, start), pose_at(trajectory, judged))
+    e = moved - np.asarray(predicted)
+    return float(np.hypot(e[0], e[1]) + weight * abs(e[2]))
+
+
 def arm(task: str, repeats: int, refine: bool,
-        same_part: bool = False) -> tuple[list[dict], list[tuple[int, int, float]]]:  # fmt: skip
-    """The repetitions of one arm, and ``(row seen, rule seen, error)`` per
-    refining push: how many pushes its row, and its rule, had refined before."""
+        same_part: bool = False) -> tuple[list[dict], list[tuple[int, int, float, float]]]:  # fmt: skip
+    """The repetitions of one arm, and ``(row seen, rule seen, error, true
+    error)`` per refining push: how many pushes its row, and its rule, had
+    refined before, and its prediction error against the estimate's move
+    (what refined the row) and against the true one."""
     scenario = with_overrides(
         load_scenario(ROOT / "scenarios" / f"{task}.yaml"),
         **{"estimation.method": "filter", "context.refine": refine},
@@ -56,10 +78,14 @@ def arm(task: str, repeats: int, refine: bool,
         counts = {str(r.key): list(r.refinements) for r in library.rules}
         result = run_episode(scenario, "context", seed, library=library)
         library = result.rule_library
-        for _, rule, row, error in result.context_rules.get("prediction_errors", []):
+        trajectory = np.array(result.trajectory)
+        weight = scenario.rotation_weight()
+        entries = result.context_rules.get("prediction_errors", [])
+        checks = result.context_rules.get("prediction_checks", [])
+        for (_, rule, row, error), check in zip(entries, checks):
             seen = counts.setdefault(rule, [0] * (row + 1))
             seen.extend([0] * (row + 1 - len(seen)))
-            curve.append((seen[row], sum(seen), error))
+            curve.append((seen[row], sum(seen), error, true_error(trajectory, check, weight)))
             seen[row] += 1
         rows.append({
             "repetition": repetition, "seed": seed, "refine": refine, "success": result.success,
@@ -96,15 +122,25 @@ def main() -> None:
           f"{statistics.mean(r['pushes'] for r in plain[1:]):.1f} against "
           f"{statistics.mean(r['pushes'] for r in refined[1:]):.1f}")  # fmt: skip
     for which, index in (("row", 0), ("rule", 1)):
-        print(f"\n| pushes the {which} had seen | refining pushes | prediction error, median (mm) "
-              "| mean (mm) |\n| --- | --- | --- | --- |")  # fmt: skip
+        print(f"\n| pushes the {which} had seen | refining pushes | error against the estimate: "
+              "median / mean (mm) | against the true move: median / mean (mm) |\n"
+              "| --- | --- | --- | --- |")  # fmt: skip
         bins = BINS if which == "row" else RULE_BINS
         for low, high in bins:
-            errors = [point[2] for point in curve if low <= point[index] <= high]
-            if errors:
+            points = [p for p in curve if low <= p[index] <= high]
+            if points:
                 label = str(low) if low == high else (f"{low}-{high}" if high < 10**9 else f"{low}+")
-                print(f"| {label} | {len(errors)} | {1000 * statistics.median(errors):.2f} | "
-                      f"{1000 * statistics.mean(errors):.2f} |")
+                est, true = [1000 * p[2] for p in points], [1000 * p[3] for p in points]
+                print(f"| {label} | {len(points)} | {statistics.median(est):.2f} / "
+                      f"{statistics.mean(est):.2f} | {statistics.median(true):.2f} / "
+                      f"{statistics.mean(true):.2f} |")
+    if len(curve) > 2:
+        from scipy import stats
+
+        seen, true = [p[0] for p in curve], [p[3] for p in curve]
+        rho, p = stats.spearmanr(seen, true)
+        print(f"\nSpearman rho of the true error against pushes the row had seen: {rho:.3f} "
+              f"(p = {p:.3f}, n = {len(curve)})")
     if args.json:
         args.json.write_text(json.dumps({"plain": plain, "refined": refined, "curve": curve}))
 

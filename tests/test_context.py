@@ -734,7 +734,8 @@ def test_a_push_refines_the_rule_that_chose_it_by_what_the_estimate_saw():
     c, s = np.cos(start[2]), np.sin(start[2])
     end = start + [c * moved[0] - s * moved[1], s * moved[0] + c * moved[1], moved[2]]
     end[2] += 2 * np.pi  # the estimate's angle may come a turn away
-    library, log = system.refined(RuleLibrary((rule,)), LearningLog(), pushed("5", 3, 0.5, start), end)
+    library, log = system.refined(RuleLibrary((rule,)), LearningLog(), pushed("5", 3, 0.5, start), end,
+                                  time=2.5)  # fmt: skip
     refined = library.find_control(key)
     assert refined.refinements[3] == 1 and refined.refined_pushes == 1
     samples = FREE.table.samples.shape[1]
@@ -742,6 +743,11 @@ def test_a_push_refines_the_rule_that_chose_it_by_what_the_estimate_saw():
     np.testing.assert_allclose(refined.table.mean[3], expected, atol=1e-12)
     error = prediction_error(rule, 3, moved, 0.5, rotation_weight=FREE.rotation_weight)
     assert log.judged == 1 and log.refinements == ((0, "5", 3, pytest.approx(error)),)
+    # For judging it against the true move: when it started and was judged,
+    # and the move its row predicted before the refinement (half a push).
+    ((started, judged, *predicted),) = log.checks
+    assert (started, judged) == (0.0, 2.5)
+    np.testing.assert_allclose(predicted, 0.5 * rule.table.mean[3], atol=1e-15)
     # The same push is not used twice.
     again, log_again = system.refined(library, log, pushed("5", 3, 0.5, start), end)
     assert again is library and log_again is log

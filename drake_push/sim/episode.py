@@ -316,6 +316,7 @@ def _context_rules(handles: PushingDiagram, context, made) -> tuple[RuleLibrary 
         "pushes_per_rule": used,
         "refined_pushes": len(log.refinements),
         "prediction_errors": [list(entry) for entry in log.refinements],
+        "prediction_checks": [list(check) for check in log.checks],
     }
 
 

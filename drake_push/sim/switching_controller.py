@@ -48,6 +48,12 @@ class LearningLog:
             table row, and the row's :func:`prediction_error
             <drake_push.control.context.prediction_error>` (m) before the
             push refined it.
+        checks: per refining push, in the same order, ``(start, judged,
+            dx, dy, dtheta)``: when the push was chosen and when its outcome
+            was judged (s), and the displacement its row predicted then
+            (part frame at the start): what an evaluation needs to judge the
+            prediction against the part's true move instead of the
+            estimate's (the controller never sees the true pose).
     """
 
     stuck_seen: int = 0
@@ -56,6 +62,7 @@ class LearningLog:
     learn_time_s: float = 0.0
     judged: int = 0
     refinements: tuple[tuple[int, str, int, float], ...] = ()
+    checks: tuple[tuple[float, float, float, float, float], ...] = ()
 
     def learnt(self, rule: ContextRule) -> LearningLog:
         """This log with ``rule``'s trials counted."""
@@ -293,8 +300,9 @@ class SwitchingController(LeafSystem):
         state.get_mutable_abstract_state(self._learning_state).set_value(LearningLog())
 
     def refined(self, library: RuleLibrary, log: LearningLog, executor: ExecutorState,
-                estimate: np.ndarray) -> tuple[RuleLibrary, LearningLog]:  # fmt: skip
-        """The library and log once the push just over has refined its rule.
+                estimate: np.ndarray, time: float = 0.0) -> tuple[RuleLibrary, LearningLog]:  # fmt: skip
+        """The library and log once the push just over has refined its rule
+        (``time``: now, recorded in :attr:`LearningLog.checks`).
 
         Called when no push is under way, so the executor's last push
         (busy until its next update) is over and ``estimate`` (at rest) is
@@ -318,9 +326,13 @@ class SwitchingController(LeafSystem):
         observed = displacement_in_frame(record.pose_estimate, estimate)
         weight = self._context_controller.free.rotation_weight
         error = prediction_error(rule, record.row, observed, record.scale, rotation_weight=weight)
+        predicted = record.scale * rule.table.mean[record.row]
         library = library.refined(rule.key, record.row, observed, record.scale)
         entry = (done - 1, record.rule, int(record.row), float(error))
-        return library, dataclasses.replace(log, refinements=log.refinements + (entry,))
+        check = (float(record.time), float(time), *map(float, predicted))
+        return library, dataclasses.replace(
+            log, refinements=log.refinements + (entry,), checks=log.checks + (check,)
+        )
 
     def _learn(self, context, state) -> None:
         """``learn_rule`` for the sensed context if it has no rule, or if
@@ -335,7 +347,7 @@ class SwitchingController(LeafSystem):
         library = self.library(context)
         log = self.learning_log(context)
         if self._refine:
-            library, log = self.refined(library, log, executor, estimate)
+            library, log = self.refined(library, log, executor, estimate, context.get_time())
             state.get_mutable_abstract_state(self._library_state).set_value(library)
             state.get_mutable_abstract_state(self._learning_state).set_value(log)
         if self._context_controller.needs_rule(library, key):
