@@ -15,6 +15,7 @@ paper's) and ``true`` (each push a rule chose refines its row,
     python benchmarks/bench_refinement.py                       # wall_slide, 6 repeats
     python benchmarks/bench_refinement.py --task peg_in_hole --repeats 5
     python benchmarks/bench_refinement.py --same-part --repeats 8  # one part (seed 0) each time
+    python benchmarks/bench_refinement.py --same-part --estimation raw --noise 0.001
 
 With ``--same-part`` every repetition has seed 0: the same part on the
 same feet (and the same sensor noise draws), as a user repeating a task
@@ -61,15 +62,15 @@ def true_error(trajectory: np.ndarray, check, weight: float) -> float:
     return float(np.hypot(e[0], e[1]) + weight * abs(e[2]))
 
 
-def arm(task: str, repeats: int, refine: bool,
-        same_part: bool = False) -> tuple[list[dict], list[tuple[int, int, float, float]]]:  # fmt: skip
+def arm(task: str, repeats: int, refine: bool, same_part: bool = False,
+        overrides: dict | None = None) -> tuple[list[dict], list[tuple[int, int, float, float]]]:  # fmt: skip
     """The repetitions of one arm, and ``(row seen, rule seen, error, true
     error)`` per refining push: how many pushes its row, and its rule, had
     refined before, and its prediction error against the estimate's move
     (what refined the row) and against the true one."""
     scenario = with_overrides(
         load_scenario(ROOT / "scenarios" / f"{task}.yaml"),
-        **{"estimation.method": "filter", "context.refine": refine},
+        **{"estimation.method": "filter", **(overrides or {}), "context.refine": refine},
     )
     library = RuleLibrary()
     rows, curve = [], []
@@ -107,12 +108,19 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=6)
     parser.add_argument("--same-part", action="store_true",
                         help="every repetition with seed 0 (one part, one set of feet)")
+    parser.add_argument("--estimation", choices=("raw", "filter"), default="filter",
+                        help="the estimate the rules are refined from (default filter)")
+    parser.add_argument("--noise", type=float, default=None,
+                        help="the sensor's position noise, m (default the scenario's)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
+    overrides = {"estimation.method": args.estimation}
+    if args.noise is not None:
+        overrides["noise.position"] = args.noise
     print(f"{args.task}: {args.repeats} repetitions per arm, the library carried over"
-          + (", the same part each time" if args.same_part else ""))
-    plain, _ = arm(args.task, args.repeats, refine=False, same_part=args.same_part)
-    refined, curve = arm(args.task, args.repeats, refine=True, same_part=args.same_part)
+          + (", the same part each time" if args.same_part else "") + f"; {overrides}")
+    plain, _ = arm(args.task, args.repeats, False, args.same_part, overrides)
+    refined, curve = arm(args.task, args.repeats, True, args.same_part, overrides)
     print("\n| repetition | pushes (as learnt) | pushes (refined) | success (as learnt) "
           "| success (refined) |\n| --- | --- | --- | --- | --- |")  # fmt: skip
     for a, b in zip(plain, refined):

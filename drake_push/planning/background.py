@@ -116,6 +116,9 @@ class BackgroundPlanner:
         finer_levels: build and complete the finer levels too (else only the
             active level's navigation function is completed).
         start: start the thread now (else call :meth:`start`).
+        niceness: the thread's nice value (default :data:`NICENESS`, the
+            lowest priority; 0 for one that must finish on a busy machine,
+            as the tests that wait for it do).
 
     Attributes:
         error: the exception that ended the worker, or ``None``.
@@ -131,6 +134,7 @@ class BackgroundPlanner:
         max_cells: int = MAX_CELLS,
         finer_levels: bool = True,
         start: bool = True,
+        niceness: int = NICENESS,
     ):
         if chunk < 1:
             raise ValueError(f"chunk must be at least 1 cell, got {chunk!r}")
@@ -139,6 +143,7 @@ class BackgroundPlanner:
         self.chunk = int(chunk)
         self.max_cells = int(max_cells)
         self.finer_levels = bool(finer_levels)
+        self.niceness = int(niceness)
         self.error: BaseException | None = None
         self.busy_s = 0.0
         self.chunks = 0
@@ -205,7 +210,7 @@ class BackgroundPlanner:
 
     def _run(self) -> None:
         try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICENESS)
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.niceness)
         except (AttributeError, OSError):  # not Linux: the thread keeps the process's
             pass
         try:
