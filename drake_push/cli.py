@@ -242,25 +242,43 @@ def command_plan(args) -> int:
         if not args.quiet:
             print(f"[{scenario.name}] {line}", file=sys.stderr, flush=True)
 
+    from drake_push.world_changes import with_obstacles, world_states
+
+    # A world that changes is planned in its first world (the file's
+    # obstacles after any change due at the start), and then, from the
+    # start as well, in each world a change makes: the way the run would
+    # take if it met that world there.
+    worlds = world_states(scenario)
+    first = with_obstacles(scenario, worlds[0].obstacles) if scenario.changes else scenario
     started = time.perf_counter()
-    result, planner = plan(scenario, levels=levels, progress=progress)
+    result, planner = plan(first, levels=levels, progress=progress)
     wall = time.perf_counter() - started
 
-    if result.feasible:
-        print(
-            f"{scenario.name}: path found: {len(result.segments)} segments, length {result.length:.3f} "
+    def summary(result) -> str:
+        if not result.feasible:
+            return f"no path: {result.message}"
+        return (
+            f"path found: {len(result.segments)} segments, length {result.length:.3f} "
             f"(translation {result.translation:.3f} m, rotation {result.rotation:.3f} rad, "
             f"weight {result.rotation_weight:.4f} m/rad) on a {result.cell_size * 1000:g} mm / "
             f"{result.theta_slices}-slice grid; C-space {result.build_cspace_s * 1000:.1f} ms, "
             f"search {result.search_s * 1000:.1f} ms"
         )
-    else:
-        print(f"{scenario.name}: no path: {result.message}")
+
+    print(f"{scenario.name}: {summary(result)}")
+    later = []
+    for world in worlds[1:]:
+        other, _ = plan(with_obstacles(scenario, world.obstacles), levels=levels)
+        print(f"{scenario.name}, in the world {world.describe()}, from the start: {summary(other)}")
+        later.append({"world": world.describe(), "obstacles": [o.name for o in world.obstacles],
+                      **other.to_dict()})  # fmt: skip
 
     outputs = []
     if json_out is not None:
         document = {"scenario": scenario.name, "source": str(path), **result.to_dict()}
         document["timings"]["wall_s"] = wall
+        if scenario.changes:
+            document["worlds"] = later
         outputs.append((f"--json {json_out}", lambda: _write_json(json_out, document)))
     if plot_out is not None:
 

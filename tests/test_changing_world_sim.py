@@ -248,3 +248,21 @@ def test_the_trail_figure_shows_the_obstacles_that_come_and_go_and_each_change()
     dashed = [p for p in ax.patches if p.get_linestyle() == "--"]
     door = np.array([[0.33, 0.20], [0.37, 0.20], [0.37, 0.36], [0.33, 0.36]])
     assert any(np.allclose(p.get_xy()[:4], door) for p in dashed)
+
+
+def test_drake_push_plan_plans_every_world_of_a_changing_scenario(tmp_path, capsys):
+    """`drake-push plan` plans the first world, then each world a change
+    makes, from the start: door_opens' second world is the shorter way."""
+    import json
+
+    from drake_push.cli import main
+
+    out = tmp_path / "plan.json"
+    path = ROOT / "scenarios" / "changing" / "door_opens.yaml"
+    assert main(["plan", str(path), "--quiet", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "in the world at 4 s, from the start: path found" in printed
+    data = json.loads(out.read_text())
+    (opened,) = data["worlds"]
+    assert opened["world"] == "at 4 s" and opened["obstacles"] == ["wall_south", "wall_north"]
+    assert opened["feasible"] and opened["length"] < 0.75 * data["length"]
