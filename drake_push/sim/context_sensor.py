@@ -16,7 +16,7 @@ from drake_push.control.context import (  # the context's pure math, re-exported
 )
 from drake_push.planning.cspace import Grid
 from drake_push.sim.world import planar_pose, tilt
-from drake_push.sim.worlds import Worlds, declare_world_input, world_index
+from drake_push.sim.worlds import Worlds, context_grid_in, declare_world_input, world_index
 from drake_push.streams import Stream, stream_rng
 
 __all__ = [
@@ -139,9 +139,6 @@ class ContextSensor(LeafSystem):
 
     def _calc_context(self, context, out) -> None:
         estimate = context.get_discrete_state(self._state).value()[:3]
-        free, grid = self._free, self._grid
         world = world_index(self.world_input, context)
-        if world and self._worlds is not None:
-            cspace = self._worlds.context_cspace(world)
-            free, grid = cspace.free, cspace.grid
+        free, grid = context_grid_in(self._worlds, world, self._free, self._grid)
         out.SetFromVector(local_context(free, grid, estimate, self._neighbours))

@@ -46,7 +46,7 @@ from drake_push.control.estimation import FilterSettings, PoseBelief
 from drake_push.control.records import ExecutorState, PushRecord
 from drake_push.planning.collision import CollisionChecker
 from drake_push.planning.cspace import Grid
-from drake_push.sim.worlds import Worlds, declare_world_input, world_index
+from drake_push.sim.worlds import Worlds, context_grid_in, declare_world_input, world_index
 from drake_push.streams import Stream, stream_rng
 
 
@@ -248,11 +248,8 @@ class PoseEstimator(LeafSystem):
 
     def _calc_context(self, context, output) -> None:
         pose = self.estimated_pose_output.Eval(context)
-        free, grid = self._free, self._grid
         world = world_index(self.world_input, context)
-        if world and self._worlds is not None:
-            cspace = self._worlds.context_cspace(world)
-            free, grid = cspace.free, cspace.grid
+        free, grid = context_grid_in(self._worlds, world, self._free, self._grid)
         output.SetFromVector(local_context(free, grid, pose, self._neighbours))
 
 

@@ -211,6 +211,16 @@ class Worlds:
         return self._extras[key]
 
 
+def context_grid_in(worlds: Worlds | None, world: int, free: np.ndarray, grid):
+    """The context C-space's ``(free, grid)`` in world ``world``: those a
+    system was built with (``free``, ``grid``) in the first world, or when
+    the run has no ``worlds``; else that world's."""
+    if world and worlds is not None:
+        cspace = worlds.context_cspace(world)
+        return cspace.free, cspace.grid
+    return free, grid
+
+
 def pusher_polygon(radius: float) -> Polygon:
     """The pusher's disc as a polygon round it (every vertex on the circle's
     outside: the polygon holds the disc)."""
@@ -256,6 +266,7 @@ __all__ = [
     "WorldSchedule",
     "Worlds",
     "arriving_obstacles",
+    "context_grid_in",
     "declare_world_input",
     "lands_on",
     "world_index",
