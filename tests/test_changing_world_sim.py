@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from pydrake.geometry import Role
 
+from drake_push.control.context import context_cspace
 from drake_push.planning.collision import CollisionChecker
 from drake_push.polygon import Polygon
 from drake_push.scenario import Obstacle, scenario_from_dict
 from drake_push.sim.diagram import make_diagram
 from drake_push.sim.episode import run_episode
 from drake_push.sim.worlds import Worlds, lands_on, pusher_polygon
-from drake_push.control.context import context_cspace
 from drake_push.world_changes import Applied, obstacles_after
 
 from .conftest import ROOT

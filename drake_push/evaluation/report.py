@@ -832,7 +832,7 @@ def _draw_world_changes(ax, scenario, record: dict) -> None:
                                       zorder=3))  # fmt: skip
     trajectory = np.asarray(record.get("trajectory") or [], dtype=float)
     made = (record.get("world_changes") or {}).get("made") or []
-    for k, (time, pushes, what) in enumerate(made):
+    for k, (time, _pushes, what) in enumerate(made):
         if not trajectory.size:
             break
         row = trajectory[min(np.searchsorted(trajectory[:, 0], time), len(trajectory) - 1)]

@@ -33,7 +33,13 @@ from drake_push.planning.cspace import CSpace
 from drake_push.planning.planner import Planner
 from drake_push.polygon import Polygon
 from drake_push.scenario import Obstacle, ObstacleChange, Scenario
-from drake_push.world_changes import Applied, WorldState, obstacles_after, with_obstacles, world_states
+from drake_push.world_changes import (
+    Applied,
+    WorldState,
+    obstacles_after,
+    with_obstacles,
+    world_states,
+)
 
 #: Sides of the polygon that stands for the pusher's disc when a change is
 #: checked against it (its vertices on the circle: within 2 % of the radius).
