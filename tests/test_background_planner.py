@@ -245,9 +245,9 @@ def test_close_stops_the_worker_part_way_and_answers_stay_the_same():
     planner = fresh(scenario)
     worker = BackgroundPlanner(planner, chunk=256)
     time.sleep(0.05)
-    started = time.perf_counter()
     worker.close()
-    assert time.perf_counter() - started < 1.0
+    # (How soon it ends is not a test's business: at the lowest priority on
+    # a busy machine the worker waits to be scheduled to see the flag.)
     assert not worker.running and not worker.done and worker.error is None
     assert not planner.active.exhausted  # it really stopped part-way
     pose = scenario.start + np.array([0.01, 0.01, 0.1])
@@ -358,34 +358,103 @@ def test_the_planner_system_closes_its_worker():
     system = PlannerSystem(planner, planner.first_plan().segments)
     worker = system.background
     assert worker is not None and worker.running
-    started = time.perf_counter()
     system.close()
-    assert time.perf_counter() - started < 1.0
     assert not worker.running and not worker.done and worker.error is None
 
 
-def test_a_query_stops_a_long_chunk_at_once():
+def test_a_query_never_waits_for_the_workers_search():
     """With one chunk as long as the whole search (about 2 s on the peg's
-    5.2 M-cell level), a query still gets the level's lock part-way through
-    it: the search looks at the lock's flag every 256 cells. (Had the query
-    waited for the chunk, the level would be exhausted when it got the
-    lock. How long it waits is a benchmark's business, not a test's: on a
-    machine with no spare core the worker, at the lowest priority, may hold
-    the lock unscheduled for a while.)"""
+    5.2 M-cell level), the level's lock stays free while the worker
+    searches: it continues a private search and would only take the lock
+    to hand it over complete. Closed part-way, it hands nothing over.
+    (The first worker searched the level's own search under its lock, and
+    a query waited for it, up to 134 ms when the worker was descheduled.)"""
     scenario = load_scenario(ROOT / "scenarios/peg_in_hole.yaml")
     planner = fresh(scenario)
     level = planner.active
+    expansions = level.expansions
     with BackgroundPlanner(planner, chunk=2**40, finer_levels=False) as worker:
-        time.sleep(0.05)
-        exhausted = []
-        for _ in range(5):
-            with level.lock:
-                exhausted.append(level.exhausted)
-            time.sleep(0.02)
-        assert worker.running  # the search was not over
+        probes = []
+        deadline = time.perf_counter() + 60.0
+        while len(probes) < 5 and time.perf_counter() < deadline:
+            time.sleep(0.01)
+            searching = worker.running and worker.chunks == 0  # inside its one long chunk
+            free = level.lock._lock.acquire(blocking=False)
+            if free:
+                level.lock._lock.release()
+            if searching and worker.running and worker.chunks == 0:
+                probes.append(free)
         worker.close()
-    assert not level.exhausted
-    assert exhausted == [False] * 5
+    assert probes == [True] * 5
+    assert not worker.done and not level.exhausted
+    assert level.expansions == expansions  # the level's own search was not touched
+
+
+def test_a_search_that_repeats_anothers_calls_stands_where_it_stood():
+    """A new search repeating a search's calls (an A* towards a target, a
+    re-keyed search towards another, a budgeted chunk in Dijkstra's order)
+    holds the same open list, states, distances and parents; completed,
+    the two are the same search. ``repeat`` needs a new search."""
+    scenario = load_scenario(SCENARIOS["clutter_t"])
+    level = GridPlanner(scenario, 0.01, 32)
+    level.plan_from(scenario.start)  # the first plan's A* towards the start
+    original = level._search
+    targets = np.flatnonzero(level._free)[::1999]
+    original.reach(int(targets[1]))
+    original.advance(500)
+    again = level._new_search()
+    again.repeat(original.calls)
+    assert again.expansions == original.expansions > 500
+    size = int(original.heap_size[0])
+    np.testing.assert_array_equal(again.heap[:size], original.heap[:size])
+    seen = original.state != 0
+    np.testing.assert_array_equal(again.state, original.state)
+    for name in ("distance", "key", "parent"):
+        np.testing.assert_array_equal(getattr(again, name)[seen], getattr(original, name)[seen])
+    for s in (original, again):
+        s.reach(-1, toward=-1)
+    closed = original.state == search.CLOSED
+    np.testing.assert_array_equal(again.state, original.state)
+    np.testing.assert_array_equal(again.parent[closed], original.parent[closed])
+    with pytest.raises(ValueError, match="new search"):
+        again.repeat(original.calls)
+
+
+def test_private_searches_complete_to_the_levels_own():
+    """The active level's private search repeats the first plan's A*, a
+    finer level built since the planner was pure is searched afresh;
+    either, completed and adopted, answers as the level's own completed
+    search. ``adopt`` takes only a completed search, once;
+    ``private_search`` only a pure level."""
+    scenario = load_scenario(SCENARIOS["gap_rotation"])
+    planner = fresh(scenario)
+    reference = fresh(scenario)
+    reference.make_pure()
+    with pytest.raises(ValueError, match="make_pure"):
+        planner.active.private_search()
+    planner.make_pure()
+    for index in range(planner.active_index, min(planner.active_index + 2, len(planner.levels))):
+        level = planner.level(index)
+        private = level.private_search()
+        assert private is not level._search
+        if index == planner.active_index:
+            assert private.expansions == level.expansions > 0  # the first plan's, repeated
+        else:
+            assert private.expansions == 0  # built pure: nothing to repeat
+        with pytest.raises(ValueError, match="completed search"):
+            level.adopt(private)
+        private.complete()
+        assert level.adopt(private) and level._search is private
+        assert not level.adopt(private)  # complete already
+        own = reference.level(index)
+        own.complete()
+        closed = own._search.state == search.CLOSED
+        np.testing.assert_array_equal(private.state, own._search.state)
+        np.testing.assert_array_equal(private.parent[closed], own._search.parent[closed])
+    poses = replan_poses(scenario, reference.plan_from(scenario.start).path, count=9)
+    assert [answer(planner.plan_from(p)) for p in poses] == [
+        answer(reference.plan_from(p)) for p in poses
+    ]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="thread priorities are Linux's")

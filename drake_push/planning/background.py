@@ -14,26 +14,41 @@ is. After the first plan, a :class:`BackgroundPlanner` makes the planner pure
    :data:`MAX_CELLS` cells are left to the foreground, which builds them on
    first use as before.
 
-The search kernels are compiled ``nogil=True`` (:mod:`drake_push.planning.kernels`),
-so the worker really runs on the spare core, at the lowest priority
-(:data:`NICENESS`): on a machine with no spare core it yields to everything
-else and only finishes later. It searches in chunks of
-:data:`CHUNK_EXPANSIONS` cells, each under the planner's
-:class:`~drake_push.planning.planner.PlannerLock` of the level it searches,
-which a query gets first: a query on that level stops the chunk under way
-within 256 cells (a tenth of a millisecond; the search looks at the lock's
-flag), a query on another level does not wait at all. A level is built
-outside every lock.
+The worker never searches the planner's own search. It continues a
+private one (:meth:`GridPlanner.private_search
+<drake_push.planning.planner.GridPlanner.private_search>`: a new search of
+the level that repeats the level's calls from before it was made pure, the
+first plan's A*), outside every lock, and hands it over complete
+(:meth:`GridPlanner.adopt <drake_push.planning.planner.GridPlanner.adopt>`,
+a swap under the level's lock). A query therefore never waits for the
+worker's search: meanwhile it continues the level's own search as far as
+it needs, as without a worker. (The first version searched the level's own
+search in chunks under its lock, stopped by a query's flag; on a machine
+with no spare core the worker, at the lowest priority, could be
+descheduled holding the lock, and a query waited up to 134 ms for it.) The
+price: a second search of the level in memory while the worker runs (29
+bytes a cell), and the worker repeating the first plan's expansions.
+
+The search kernels are compiled ``nogil=True``
+(:mod:`drake_push.planning.kernels`), so the worker really runs on the
+spare core, at the lowest priority (:data:`NICENESS`): on a machine with no
+spare core it yields to everything else and only finishes later. It
+searches in chunks of :data:`CHUNK_EXPANSIONS` cells, between which it
+looks at its stop flag (and the kernel looks at it every 256 cells). A
+level is built outside every lock.
 
 Nothing the worker does changes an answer: a pure planner's answers are
-those of its completed searches whatever has been explored, and a query
-continues the search itself, in the same order, as far as it needs. The
-worker only makes queries faster. So an episode is the same with the worker
+those of its completed searches whatever has been explored, a query
+continues the search itself, in the same order, as far as it needs, and
+the search handed over is that same search completed. The worker only
+makes queries faster (once it has handed a level over, every query on it
+is a parent walk). So an episode is the same with the worker
 on or off, and whatever the worker had reached when a query came.
 
 Shutdown: the worker ends when its work is done (bounded: a few searches
 to completion and a few levels built), at :meth:`BackgroundPlanner.close`
-(or leaving a ``with`` block; it stops after the chunk under way), and
+(or leaving a ``with`` block; its search stops within 256 cells, its
+private search is dropped), and
 before the interpreter exits (an ``atexit`` hook stops and joins every
 worker still running, so none is left inside a compiled call). An
 exception in the worker ends it and is kept in
@@ -49,17 +64,18 @@ import threading
 import time
 import weakref
 
+import numpy as np
+
 from drake_push.planning.cspace import make_grid
 from drake_push.planning.memory import GridTooLargeError
 from drake_push.planning.planner import Planner
 
 #: Cells expanded per chunk of background search, at most: about 10 ms
-#: (0.5-0.7 us a cell). A query does not wait for a chunk to end: the
-#: search returns within 256 cells of a query wanting the level's lock.
-#: Between chunks the worker takes the GIL back, and on a busy machine each
-#: hand-over may cost the simulation's thread a scheduler tick, so chunks
-#: are long (512-cell chunks, without the interrupt, put 5 ms on a tenth of
-#: gap_rotation's in-episode re-plans); the stop flag is read between them.
+#: (0.5-0.7 us a cell). Queries never wait for a chunk (it runs on a
+#: private search, holding no lock). Between chunks the worker takes the
+#: GIL back, and on a busy machine each hand-over may cost the simulation's
+#: thread a scheduler tick, so chunks are long (512-cell chunks put 5 ms on
+#: a tenth of gap_rotation's in-episode re-plans).
 CHUNK_EXPANSIONS = 16384
 #: Finer levels with more cells than this are not built in the background
 #: (the peg's 2.5 mm / 128-slice level has 5.2 M): they cost the memory and
@@ -111,7 +127,8 @@ class BackgroundPlanner:
 
     Args:
         planner: the planner; made pure here (call after its first plan).
-        chunk: cells searched per chunk (the most a query waits for).
+        chunk: cells searched per chunk, between which the worker looks at
+            its stop flag and gives the GIL back.
         max_cells: the largest finer level built in the background.
         finer_levels: build and complete the finer levels too (else only the
             active level's navigation function is completed).
@@ -124,7 +141,8 @@ class BackgroundPlanner:
         error: the exception that ended the worker, or ``None``.
         busy_s: wall seconds the worker spent working (building, searching).
         chunks: chunks of search it ran.
-        levels_completed: indices of the levels whose search it finished.
+        levels_completed: indices of the levels whose search it finished
+            (and handed over, unless a query had completed it first).
     """
 
     def __init__(
@@ -149,9 +167,9 @@ class BackgroundPlanner:
         self.chunks = 0
         self.levels_completed: list[int] = []
         self._stop = threading.Event()
+        self._interrupt = np.zeros(1, dtype=np.int8)  # the kernel's copy of the stop flag
         self._done = threading.Event()
         self._stopped_early = False
-        self._searching = None  # the lock of the level being searched
         self._thread: threading.Thread | None = None
         if start:
             self.start()
@@ -186,9 +204,7 @@ class BackgroundPlanner:
         """Stops the worker (its search within 256 cells, a level being built
         once built) and joins it."""
         self._stop.set()
-        lock = self._searching
-        if lock is not None:
-            lock.flags[1] = 1
+        self._interrupt[0] = 1
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout)
         _running.discard(self)
@@ -214,13 +230,15 @@ class BackgroundPlanner:
         except (AttributeError, OSError):  # not Linux: the thread keeps the process's
             pass
         try:
-            self._complete(self.planner.active_index)
-            if self.finer_levels:
-                for index in range(self.planner.active_index + 1, len(self.planner.levels)):
-                    if self._stop.is_set():
-                        break
-                    if self._build(index):
-                        self._complete(index)
+            first = self.planner.active_index
+            last = len(self.planner.levels) if self.finer_levels else first + 1
+            for index in range(first, last):
+                if self._stop.is_set():
+                    break
+                if self._build(index):
+                    private = self._private(index)
+                    if private is not None:
+                        self._complete(index, private)
         except BaseException as error:  # kept for the owner; the foreground is unaffected
             self.error = error
         finally:
@@ -246,24 +264,32 @@ class BackgroundPlanner:
                 self.busy_s += time.perf_counter() - started
         return True
 
-    def _complete(self, index: int) -> None:
-        """Completes level ``index``'s search, chunk by chunk under the lock."""
+    def _private(self, index: int):
+        """A private search of built level ``index``
+        (:meth:`GridPlanner.private_search`), or ``None`` if the level is
+        complete already or there is no memory for a second search."""
         level = self.planner.level(index)
-        lock = level.lock
-        self._searching = lock  # where close() raises the stop flag
+        if level.exhausted:
+            return None
+        started = time.perf_counter()
+        try:
+            return level.private_search(self._interrupt)  # None if closed meanwhile
+        except GridTooLargeError:
+            return None
+        finally:
+            self.busy_s += time.perf_counter() - started
+
+    def _complete(self, index: int, private) -> None:
+        """Completes ``private``, level ``index``'s private search, chunk by
+        chunk outside every lock, and hands it over to the level."""
         while not self._stop.is_set():
-            if not lock.background(timeout=0.1):
-                continue  # queries keep coming: look at the stop flag again
             started = time.perf_counter()
             try:
-                lock.flags[1] = 0
-                if self._stop.is_set():  # close() came before the flag was cleared
-                    break
-                finished = level.advance(self.chunk, lock.flags)
+                finished = private.advance(self.chunk, self._interrupt)
             finally:
-                lock.release_background()
                 self.busy_s += time.perf_counter() - started
             self.chunks += 1
             if finished:
+                self.planner.level(index).adopt(private)
                 self.levels_completed.append(index)
                 return

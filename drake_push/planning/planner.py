@@ -27,10 +27,11 @@ answer is the one a completed navigation function gives, whatever has been
 explored so far. That lets a worker thread
 (:mod:`drake_push.planning.background`) finish the searches and build finer
 levels while the part moves, without changing any answer: a query only
-waits for (or does itself) the part of the search it needs. A
+does itself the part of the search it needs, and the worker continues a
+private copy of the search (:meth:`GridPlanner.private_search`) that it
+hands over once complete (:meth:`GridPlanner.adopt`). A
 :class:`PlannerLock` per level (and one for the planner's own state) keeps
-the two threads apart, the foreground first: a query on one level never
-waits for the worker's chunk on another.
+the two threads apart, the foreground first.
 """
 
 from __future__ import annotations
@@ -82,33 +83,23 @@ CONNECT_BATCH = 1
 
 class PlannerLock:
     """A re-entrant lock that the foreground (a query) gets before the
-    background (the worker's next chunk of search).
+    background (the worker handing over a completed search).
 
     ``with lock:`` is the foreground's way in; :meth:`background` the
     worker's, which first waits while any foreground thread holds or wants
-    the lock. While one does, ``flags[0]`` is set: the worker's compiled
-    search looks at :attr:`flags` every 256 cells and returns when one is
-    set, so a query waits for a fraction of a millisecond however long the
-    worker's chunks are, and a worker that releases and re-takes the lock
-    between chunks cannot starve it.
-
-    Attributes:
-        flags: int8 ``[foreground wants the lock, stop the chunk]``: the
-            first kept by the lock, the second the worker's owner's
-            (:meth:`BackgroundPlanner.close
-            <drake_push.planning.background.BackgroundPlanner.close>`).
+    the lock. The worker searches a private copy outside every lock
+    (:meth:`GridPlanner.private_search`) and takes a lock only to hand the
+    copy over, so a query never waits for a search it did not ask for.
     """
 
     def __init__(self) -> None:
         self._lock = threading.RLock()
         self._condition = threading.Condition(threading.Lock())
         self._wanting = 0  # foreground entries holding or waiting for the lock
-        self.flags = np.zeros(2, dtype=np.int8)
 
     def __enter__(self) -> PlannerLock:
         with self._condition:
             self._wanting += 1
-            self.flags[0] = 1
         self._lock.acquire()
         return self
 
@@ -117,7 +108,6 @@ class PlannerLock:
         with self._condition:
             self._wanting -= 1
             if not self._wanting:
-                self.flags[0] = 0
                 self._condition.notify_all()
 
     def background(self, timeout: float | None = None) -> bool:
@@ -330,33 +320,30 @@ class GridPlanner:
         goal_cell = grid.cell_of(scenario.goal)
         self.goal_free = goal_cell is not None and bool(self.cspace.free[goal_cell])
         self.goal_connected = False
-        self._search = None
         if self.goal_free:
             self.goal_sources = np.array([grid.flat(goal_cell)], dtype=np.int64)
             self.goal_source_costs = np.zeros(1)
-            self._search = search.GridSearch(
-                self._free,
-                grid.shape,
-                grid.cell_size,
-                grid.dtheta,
-                self.rotation_weight,
-                grid.flat(goal_cell),
-            )
         else:
             flat, centres, lengths = self._nearby_free(scenario.goal)
             usable = _segments_clear(self._checker, scenario.goal, centres, floor=0.0)
             self.goal_sources, self.goal_source_costs = flat[usable], lengths[usable]
-            if len(self.goal_sources):
-                self.goal_connected = True
-                self._search = search.GridSearch(
-                    self._free,
-                    grid.shape,
-                    grid.cell_size,
-                    grid.dtheta,
-                    self.rotation_weight,
-                    self.goal_sources,
-                    self.goal_source_costs,
-                )
+            self.goal_connected = bool(len(self.goal_sources))
+        self._search = self._new_search()
+        # The search's calls before it was made pure (what private_search repeats).
+        self._calls_before_pure: tuple = ()
+        if self.pure and self._search is not None:
+            self._search.calls = None
+
+    def _new_search(self) -> search.GridSearch | None:
+        """A fresh search from the goal's cell or its connecting cells
+        (``None`` if the goal connects to no free cell)."""
+        grid = self.grid
+        metric = (grid.shape, grid.cell_size, grid.dtheta, self.rotation_weight)
+        if self.goal_free:
+            return search.GridSearch(self._free, *metric, int(self.goal_sources[0]))
+        if self.goal_connected:
+            return search.GridSearch(self._free, *metric, self.goal_sources, self.goal_source_costs)
+        return None
 
     def avoiding(self, cells: Sequence[Sequence[int]]) -> GridPlanner:
         """A copy of this level with ``cells`` (``(i, j, k)``) blocked too,
@@ -424,7 +411,56 @@ class GridPlanner:
         work done before (the first plan's A* towards the start) is part of
         that fixed order, as it was of :meth:`complete`'s.
         """
-        self.pure = True
+        if not self.pure:
+            self.pure = True
+            if self._search is not None:
+                self._calls_before_pure = tuple(self._search.calls)
+                self._search.calls = None  # pure from here: nothing more to repeat
+
+    def private_search(self, interrupt: np.ndarray | None = None) -> search.GridSearch | None:
+        """A search of this level for another thread to continue on its
+        own, outside every lock, and hand back with :meth:`adopt`: a new
+        search that has repeated this level's calls from before
+        :meth:`make_pure` (the first plan's A* towards the start;
+        :meth:`GridSearch.repeat <drake_push.planning.search.GridSearch.repeat>`),
+        so that, continued in Dijkstra's order, it closes the same cells in
+        the same order as this level's own search. It reads nothing a query
+        changes, so it needs no lock, and copies nothing (on this machine
+        page faults made copying the peg's 5 M-cell search cost 0.1-0.35 s).
+        ``None`` without a search, or if a flag of ``interrupt`` (an int8
+        array) was set before the repeat was over.
+
+        Raises:
+            ValueError: the level is not pure (a search continued in another
+                order would not be this level's).
+            GridTooLargeError: no memory for a second search.
+        """
+        if not self.pure:
+            raise ValueError("private_search needs a pure level: call make_pure() first")
+        private = self._new_search()
+        if private is None:
+            return None
+        private.calls = None
+        return private if private.repeat(self._calls_before_pure, interrupt) else None
+
+    @_locked
+    def adopt(self, private: search.GridSearch) -> bool:
+        """Takes ``private`` (from :meth:`private_search`, completed) as this
+        level's search, unless this level's own is complete already. The
+        two agree on every cell this level's had closed (the same order),
+        so no answer changes; every later query is a parent walk. True if
+        it was taken.
+
+        Raises:
+            ValueError: ``private`` is not exhausted (a partial search may
+                be behind this level's own).
+        """
+        if not private.exhausted:
+            raise ValueError("adopt takes a completed search (exhausted), not a partial one")
+        if self._search is None or self._search.exhausted:
+            return False
+        self._search = private
+        return True
 
     @_locked
     def complete(self) -> None:
@@ -438,8 +474,8 @@ class GridPlanner:
 
     def advance(self, budget: int, interrupt: np.ndarray | None = None) -> bool:
         """Continues the search by at most ``budget`` expansions in
-        Dijkstra's order, ending sooner once a flag of ``interrupt`` is set
-        (the lock's :attr:`PlannerLock.flags`): a bounded chunk of
+        Dijkstra's order, ending sooner once a flag of ``interrupt`` (an int8
+        array another thread may set) is set: a bounded chunk of
         :meth:`complete`, the same cells in the same order however it is cut
         into chunks. True once it is exhausted (or there is no search). The
         caller holds the lock."""

@@ -111,6 +111,9 @@ class GridSearch:
         self.heap_size = np.zeros(1, dtype=np.int64)
         self.counters = np.zeros(1, dtype=np.int64)
         self.target = -2  # no target keyed yet
+        #: ``(toward, stop, expanded)`` of every run so far, for :meth:`repeat`
+        #: (None: not recorded).
+        self.calls: list[tuple[int, int, int]] | None = []
         if np.ndim(source) == 0:
             seed(
                 int(source),
@@ -142,6 +145,28 @@ class GridSearch:
                 self.pos,
                 self.heap_size,
             )
+
+    def repeat(self, calls, interrupt: np.ndarray | None = None) -> bool:
+        """Makes ``calls`` (another search's :attr:`calls`, from the same
+        sources) on this new search, which then stands exactly where that
+        one stood: the kernels are deterministic, and each call is repeated
+        with the expansions it made as its budget (however it ended). A
+        thread can so rebuild a search privately instead of copying it
+        under a lock (:meth:`GridPlanner.private_search
+        <drake_push.planning.planner.GridPlanner.private_search>`).
+
+        Returns True; False if a flag of ``interrupt`` was set before the
+        calls were all made (the search is then partway, to be dropped).
+        """
+        if self.expansions:
+            raise ValueError("repeat() needs a new search, not one that has run")
+        interrupt = _NEVER if interrupt is None else interrupt
+        for toward, stop, expanded in calls:
+            before = self.expansions
+            self._run(int(toward), int(stop), int(expanded), interrupt)
+            if self.expansions - before < expanded:
+                return False
+        return True
 
     @property
     def expansions(self) -> int:
@@ -187,11 +212,15 @@ class GridSearch:
                 self.shape[1], self.shape[2], self.cell_size, self.wd,
             )  # fmt: skip
             self.target = toward
-        return run(
+        before = self.expansions
+        reached = run(
             self.free, self.shape, self.offsets, self.cost, toward, stop, budget, interrupt,
             self.distance, self.key, self.parent, self.state, self.heap, self.pos,
             self.heap_size, self.cell_size, self.wd, self.counters,
         )  # fmt: skip
+        if self.calls is not None:
+            self.calls.append((toward, stop, self.expansions - before))
+        return reached
 
     def complete(self) -> None:
         self.reach(-1)
