@@ -145,7 +145,9 @@ def measure(name: str, count: int) -> dict:
     bg = Planner(scenario)
     started = time.perf_counter()
     bg.first_plan()
-    worker = BackgroundPlanner(bg)
+    # At the default priority: only the finished worker's answers are timed
+    # here, and at nice 19 on a machine with no spare core it may never finish.
+    worker = BackgroundPlanner(bg, niceness=0)
     bg_first = time.perf_counter() - started
     worker.wait()
     bg_wait = time.perf_counter() - started - bg_first

@@ -300,3 +300,27 @@ def test_the_compiled_clearance_is_the_numpy_one(path, rng):
         for d, n in zip(deltas, steps)
     ]
     np.testing.assert_array_equal(checker.segments_clear(pose, deltas, steps, floor), expected)
+
+
+@pytest.mark.parametrize("path", SCENARIO_FILES, ids=[f.stem for f in SCENARIO_FILES])
+def test_segment_checks_skip_only_pairs_that_stay_clear(path, rng):
+    """``segments_clear`` leaves out (part piece, obstacle piece) pairs it
+    proves stay above the floor over a segment; its answers stay those of
+    every sample's full clearance, here on segments whose least clearance
+    is the floor itself, a hair above it and a hair below (where a skip
+    that was not sound would show), from poses near obstacles."""
+    scenario = load_scenario(path)
+    checker = CollisionChecker.from_scenario(scenario)
+    xmin, ymin, xmax, ymax = scenario.bounds
+    checked = 0
+    while checked < 300:
+        pose = np.array([rng.uniform(xmin, xmax), rng.uniform(ymin, ymax), rng.uniform(-3, 3)])
+        if not 0.0 <= checker.clearance(pose)[0] < 0.03:
+            continue
+        d = rng.normal(0.0, [0.03, 0.03, 0.4])
+        n = int(rng.integers(1, 60))
+        least = checker.clearance(pose + (np.arange(n + 1) / n)[:, None] * d).min()
+        for floor in (least, np.nextafter(least, np.inf), least + 1e-7, least - 1e-7):
+            got = checker.segments_clear(pose, d[None], np.array([n]), float(floor))[0]
+            assert got == (least >= floor), (pose, d, n, floor)
+        checked += 1

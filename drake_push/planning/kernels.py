@@ -368,10 +368,12 @@ def _fixed_gap(normals, high, b0, b1, q, q0, q1):
 
 @numba.njit(cache=True, nogil=True)
 def _clearance_at(x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
-                  normals, high, placed):  # fmt: skip
+                  normals, high, placed, near):  # fmt: skip
     """The part's clearance at one pose (see :func:`clearance_many`);
     ``normals`` and ``high`` the obstacles' :func:`_edge_supports`,
-    ``placed`` scratch space for the pieces' placed vertices."""
+    ``placed`` scratch space for the pieces' placed vertices. Only the
+    (part piece, obstacle piece) pairs where ``near`` is True count
+    (:func:`segments_clear` leaves out those it has proved far)."""
     c, s = np.cos(theta), np.sin(theta)
     x_low, x_high, y_low, y_high = np.inf, -np.inf, np.inf, -np.inf
     for v in range(vertices.shape[0]):
@@ -388,6 +390,8 @@ def _clearance_at(x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle
     for a in range(piece_ends.shape[0] - 1):
         a0, a1 = piece_ends[a], piece_ends[a + 1]
         for b in range(obstacle_ends.shape[0] - 1):
+            if not near[a, b]:
+                continue
             b0, b1 = obstacle_ends[b], obstacle_ends[b + 1]
             gap = max(
                 _gap(placed, a0, a1, obstacles, b0, b1),
@@ -406,10 +410,11 @@ def clearance_many(poses, vertices, pieces, piece_ends, obstacles, obstacle_ends
     of ``pieces``) and an obstacle piece (likewise), their separating-axis gap."""
     placed = np.empty((pieces.shape[0], 2))
     normals, high = _edge_supports(obstacles, obstacle_ends)
+    every = np.ones((piece_ends.shape[0] - 1, obstacle_ends.shape[0] - 1), dtype=np.bool_)
     for m in range(poses.shape[0]):
         out[m] = _clearance_at(
             poses[m, 0], poses[m, 1], poses[m, 2], vertices, pieces, piece_ends, obstacles,
-            obstacle_ends, bounds, normals, high, placed,
+            obstacle_ends, bounds, normals, high, placed, every,
         )  # fmt: skip
 
 
@@ -422,7 +427,10 @@ def segments_clear(pose, deltas, steps, floor, vertices, pieces, piece_ends, obs
     segment's first sample below it (the answer is the same)."""
     placed = np.empty((pieces.shape[0], 2))
     normals, high = _edge_supports(obstacles, obstacle_ends)
+    centres, radii = _piece_discs(pieces, piece_ends)
+    near = np.empty((piece_ends.shape[0] - 1, obstacle_ends.shape[0] - 1), dtype=np.bool_)
     for m in range(deltas.shape[0]):
+        _near_pairs(pose, deltas[m], floor, centres, radii, normals, high, obstacle_ends, near)
         clear = True
         n = steps[m]
         for t in range(n + 1):
@@ -432,12 +440,63 @@ def segments_clear(pose, deltas, steps, floor, vertices, pieces, piece_ends, obs
             theta = pose[2] + f * deltas[m, 2]
             c = _clearance_at(
                 x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
-                normals, high, placed,
+                normals, high, placed, near,
             )  # fmt: skip
             if not c >= floor:
                 clear = False
                 break
         out[m] = clear
+
+
+#: How much more than the floor a pair's bound must show to be skipped (m):
+#: far above the rounding of the few operations that separate the bound
+#: from the gap it bounds.
+_SKIP_MARGIN = 1e-9
+
+
+@numba.njit(cache=True, nogil=True)
+def _piece_discs(pieces, piece_ends):
+    """Each part piece's vertex centroid (part frame) and the radius about
+    it that holds all its vertices."""
+    count = piece_ends.shape[0] - 1
+    centres = np.zeros((count, 2))
+    radii = np.zeros(count)
+    for a in range(count):
+        a0, a1 = piece_ends[a], piece_ends[a + 1]
+        for v in range(a0, a1):
+            centres[a, 0] += pieces[v, 0] / (a1 - a0)
+            centres[a, 1] += pieces[v, 1] / (a1 - a0)
+        for v in range(a0, a1):
+            dx, dy = pieces[v, 0] - centres[a, 0], pieces[v, 1] - centres[a, 1]
+            radii[a] = max(radii[a], np.sqrt(dx * dx + dy * dy))
+    return centres, radii
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_pairs(pose, delta, floor, centres, radii, normals, high, obstacle_ends, near):
+    """``near[a, b]``: whether part piece ``a`` and obstacle piece ``b`` may
+    come closer than ``floor`` anywhere on the segment from ``pose`` by
+    ``delta``; False only where their gap provably stays above it, so that
+    skipping those pairs leaves every sample's ``clearance >= floor`` as it
+    was.
+
+    The bound: the pair's gap is at least its :func:`_fixed_gap`, whose term
+    for obstacle edge ``k`` is at least ``n_k . c - r - high_k`` for a
+    piece within radius ``r`` of ``c``; over the segment the piece's centre
+    moves by at most ``|delta_xy| + |centre| |delta_theta|`` (the sample's
+    translation, and an arc about the part's origin)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    travel = np.sqrt(delta[0] * delta[0] + delta[1] * delta[1])
+    for a in range(centres.shape[0]):
+        ox, oy = centres[a, 0], centres[a, 1]
+        x = c * ox - s * oy + pose[0]
+        y = s * ox + c * oy + pose[1]
+        reach = radii[a] + travel + np.sqrt(ox * ox + oy * oy) * abs(delta[2])
+        for b in range(obstacle_ends.shape[0] - 1):
+            bound = -np.inf
+            for k in range(obstacle_ends[b], obstacle_ends[b + 1]):
+                bound = max(bound, normals[k, 0] * x + normals[k, 1] * y - high[k])
+            near[a, b] = not (bound - reach >= floor + _SKIP_MARGIN)
 
 
 @numba.njit(cache=True, nogil=True)
