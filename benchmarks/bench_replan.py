@@ -113,6 +113,19 @@ def replans(planner: Planner, poses: np.ndarray) -> tuple[np.ndarray, list, list
     return np.array(times), answers, kinds
 
 
+def best_of(planner: Planner, poses: np.ndarray, repeats: int) -> np.ndarray:
+    """Each pose's fastest ``plan_from`` over ``repeats`` passes (ms): the
+    code's own cost, without the preemptions a loaded machine adds to
+    single timings."""
+    best = np.full(len(poses), np.inf)
+    for _ in range(repeats):
+        for m, pose in enumerate(poses):
+            started = time.perf_counter()
+            planner.plan_from(pose)
+            best[m] = min(best[m], 1e3 * (time.perf_counter() - started))
+    return best
+
+
 def stats(ms: np.ndarray) -> str:
     if not len(ms):
         return "-"
@@ -129,7 +142,7 @@ def by_kind(ms: np.ndarray, kinds: list) -> str:
     return ", ".join(parts)
 
 
-def measure(name: str, count: int) -> dict:
+def measure(name: str, count: int, repeats: int = 1) -> dict:
     from drake_push.scenario import load_scenario
 
     scenario = load_scenario(scenario_file(name))
@@ -152,6 +165,7 @@ def measure(name: str, count: int) -> dict:
     worker.wait()
     bg_wait = time.perf_counter() - started - bg_first
     bg_ms, bg_answers, bg_kinds = replans(bg, poses)
+    bg_best = best_of(bg, poses, repeats) if repeats > 1 else bg_ms
     worker.close()
     # What make_diagram did before: complete the active level before the run.
     old = Planner(scenario)
@@ -178,6 +192,7 @@ def measure(name: str, count: int) -> dict:
         },
         "foreground_ms": fg_ms.tolist(),
         "background_ms": bg_ms.tolist(),
+        "background_best_ms": bg_best.tolist(),
         "kinds": bg_kinds,
         "same": fg_answers == bg_answers and fg_kinds == bg_kinds,
     }
@@ -219,6 +234,11 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS))
     parser.add_argument("--poses", type=int, default=200)
     parser.add_argument("--episode", type=float, default=0.0, metavar="SECONDS")
+    parser.add_argument(
+        "--repeats", type=int, default=1,
+        help="also time each pose this many times on the finished worker's planner and report "
+        "the best (the code's own cost on a loaded machine)",
+    )  # fmt: skip
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     common.log(common.load())
@@ -228,7 +248,7 @@ def main() -> None:
     rows = []
     for name in args.scenarios:
         common.log(f"{name}: {common.load()}")
-        row = measure(name, args.poses)
+        row = measure(name, args.poses, args.repeats)
         if args.episode > 0:
             row["episode"] = episode(name, args.episode)
         rows.append(row)
@@ -249,6 +269,19 @@ def main() -> None:
             f"{stats(np.array(r['foreground_ms']))} | {stats(np.array(r['background_ms']))} | "
             f"{by_kind(np.array(r['background_ms']), r['kinds'])} | {r['same']} |"
         )
+    if args.repeats > 1:
+        print(
+            f"\nBest of {args.repeats} per pose, worker finished (ms):\n\n"
+            "| scenario | median / p90 / max | median / max by kind | poses over 1 ms |\n|---|---|---|---|"
+        )
+        for r in rows:
+            best, kinds = np.array(r["background_best_ms"]), np.array(r["kinds"])
+            per_kind = ", ".join(
+                f"{k} {np.median(best[kinds == k]):.3g} / {best[kinds == k].max():.3g}"
+                for k in ("free", "connected", "finer", "none")
+                if (kinds == k).any()
+            )
+            print(f"| {r['scenario']} | {stats(best)} | {per_kind} | {int((best > 1).sum())} |")
     if any("episode" in r for r in rows):
         print(
             "\n| scenario | episode re-plans | fg: median / p90 / max ms | bg: median / p90 / max ms | same result |"
