@@ -303,24 +303,32 @@ def shortcut(free, shape, x0, y0, theta0, s, dtheta, points, keep):
 
 
 @numba.njit(cache=True, nogil=True)
+def _edge_normal(p, p0, p1, k):
+    """The outward unit normal of edge ``k`` of the CCW polygon ``p[p0:p1]``
+    (from its vertex ``k`` to the next), and the polygon's support along it,
+    ``max n.p``."""
+    a = p0 + k
+    b = p0 + (k + 1) % (p1 - p0)
+    ex = p[b, 0] - p[a, 0]
+    ey = p[b, 1] - p[a, 1]
+    length = np.sqrt(ey * ey + ex * ex)
+    nx = ey / length
+    ny = -ex / length
+    high = -np.inf
+    for j in range(p0, p1):
+        high = max(high, nx * p[j, 0] + ny * p[j, 1])
+    return nx, ny, high
+
+
+@numba.njit(cache=True, nogil=True)
 def _gap(p, p0, p1, q, q0, q1):
     """The separating-axis gap of convex polygons ``p[p0:p1]`` and
     ``q[q0:q1]`` (CCW rows) along ``p``'s edge normals: the largest, over
     its edges, of ``min n.q - max n.p`` (as ``polygon.convex_separation``
     computes it, one polygon at a time)."""
-    n = p1 - p0
     best = -np.inf
-    for k in range(n):
-        a = p0 + k
-        b = p0 + (k + 1) % n
-        ex = p[b, 0] - p[a, 0]
-        ey = p[b, 1] - p[a, 1]
-        length = np.sqrt(ey * ey + ex * ex)
-        nx = ey / length
-        ny = -ex / length
-        high = -np.inf
-        for j in range(p0, p1):
-            high = max(high, nx * p[j, 0] + ny * p[j, 1])
+    for k in range(p1 - p0):
+        nx, ny, high = _edge_normal(p, p0, p1, k)
         low = np.inf
         for j in range(q0, q1):
             low = min(low, nx * q[j, 0] + ny * q[j, 1])
@@ -337,19 +345,8 @@ def _edge_supports(p, ends):
     high = np.empty(p.shape[0])
     for i in range(ends.shape[0] - 1):
         p0, p1 = ends[i], ends[i + 1]
-        n = p1 - p0
-        for k in range(n):
-            a = p0 + k
-            b = p0 + (k + 1) % n
-            ex = p[b, 0] - p[a, 0]
-            ey = p[b, 1] - p[a, 1]
-            length = np.sqrt(ey * ey + ex * ex)
-            nx = ey / length
-            ny = -ex / length
-            h = -np.inf
-            for j in range(p0, p1):
-                h = max(h, nx * p[j, 0] + ny * p[j, 1])
-            normals[a, 0], normals[a, 1], high[a] = nx, ny, h
+        for k in range(p1 - p0):
+            normals[p0 + k, 0], normals[p0 + k, 1], high[p0 + k] = _edge_normal(p, p0, p1, k)
     return normals, high
 
 
