@@ -161,17 +161,21 @@ def _numba_signature(result: str, args: tuple) -> str:
 
 
 def _matches(values: tuple, args: tuple) -> bool:
+    """Whether ``values`` fit a variant's argument types exactly. It runs
+    before every kernel call (a re-plan makes about 30), so the cheap tests
+    come first: a dtype is nearly always the canonical instance, and the
+    flags object is made once."""
     if len(values) != len(args):
         return False
     for value, a in zip(values, args):
         if a[0] == _ARRAY:
-            if (
-                type(value) is not np.ndarray
-                or value.dtype != _DTYPES[a[1]]
-                or value.ndim != a[2]
-                or not value.flags.c_contiguous
-                or not value.flags.writeable
-            ):
+            if type(value) is not np.ndarray or value.ndim != a[2]:
+                return False
+            dtype = _DTYPES[a[1]]
+            if value.dtype is not dtype and value.dtype != dtype:
+                return False
+            flags = value.flags
+            if not (flags.c_contiguous and flags.writeable):
                 return False
         elif a[1] == "f8":
             if type(value) is not float and type(value) is not np.float64:

@@ -415,13 +415,20 @@ def clearance_many(poses, vertices, pieces, piece_ends, obstacles, obstacle_ends
         )  # fmt: skip
 
 
+#: :func:`segments_clear` checks every this many samples first.
+SAMPLE_STRIDE = 4
+
+
 @numba.njit(cache=True, nogil=True)
 def segments_clear(pose, deltas, steps, floor, vertices, pieces, piece_ends, obstacles,
                    obstacle_ends, bounds, out):  # fmt: skip
     """``out[m]``: whether the part keeps a clearance of at least ``floor``
     at every sample ``pose + (t / steps[m]) deltas[m]``, t = 0 .. steps[m],
     of the straight segment from ``pose`` by ``deltas[m]``; stops at a
-    segment's first sample below it (the answer is the same)."""
+    segment's first sample found below it (the answer is the same), the
+    samples taken every :data:`SAMPLE_STRIDE`-th first. Pairs of pieces
+    proved to stay above ``floor`` over a segment are left out of its
+    samples (:func:`_near_pairs`)."""
     placed = np.empty((pieces.shape[0], 2))
     normals, high = _edge_supports(obstacles, obstacle_ends)
     centres, radii = _piece_discs(pieces, piece_ends)
@@ -430,17 +437,26 @@ def segments_clear(pose, deltas, steps, floor, vertices, pieces, piece_ends, obs
         _near_pairs(pose, deltas[m], floor, centres, radii, normals, high, obstacle_ends, near)
         clear = True
         n = steps[m]
-        for t in range(n + 1):
-            f = t / n
-            x = pose[0] + f * deltas[m, 0]
-            y = pose[1] + f * deltas[m, 1]
-            theta = pose[2] + f * deltas[m, 2]
-            c = _clearance_at(
-                x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
-                normals, high, placed, near,
-            )  # fmt: skip
-            if not c >= floor:
-                clear = False
+        # Every SAMPLE_STRIDE-th sample first, then the rest: the same
+        # samples, but a segment that fails has a run of failing samples,
+        # met about twice as soon (on clutter_t's connections, 4344 samples
+        # checked before the first failure against 8426 in order).
+        for coarse in (True, False):
+            for t in range(n + 1):
+                if (t % SAMPLE_STRIDE == 0) != coarse:
+                    continue
+                f = t / n
+                x = pose[0] + f * deltas[m, 0]
+                y = pose[1] + f * deltas[m, 1]
+                theta = pose[2] + f * deltas[m, 2]
+                c = _clearance_at(
+                    x, y, theta, vertices, pieces, piece_ends, obstacles, obstacle_ends, bounds,
+                    normals, high, placed, near,
+                )  # fmt: skip
+                if not c >= floor:
+                    clear = False
+                    break
+            if not clear:
                 break
         out[m] = clear
 

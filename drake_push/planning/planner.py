@@ -560,6 +560,12 @@ class GridPlanner:
         closed = self._search.state[flat] == search.CLOSED
         bound[closed] = lengths[closed] + self._search.distance[flat[closed]]
         order = np.lexsort((flat, bound))
+        if self._search.exhausted:
+            # Complete: a cell not closed cannot reach the goal at all, so
+            # its segment need not be checked (a pocket of free cells cut
+            # off from the goal: checking them all cost a pose that falls
+            # to a finer level a millisecond).
+            order = order[closed[order]]
         usable = np.zeros(len(flat), dtype=np.bool_)
         checked = 0  # candidates (in that order) whose segment has been checked
         batch_size = CONNECT_BATCH
