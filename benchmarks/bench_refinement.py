@@ -16,6 +16,7 @@ paper's) and ``true`` (each push a rule chose refines its row,
     python benchmarks/bench_refinement.py --task peg_in_hole --repeats 5
     python benchmarks/bench_refinement.py --same-part --repeats 8  # one part (seed 0) each time
     python benchmarks/bench_refinement.py --same-part --estimation raw --noise 0.001
+    python benchmarks/bench_refinement.py --same-part --refine-from resting  # rests' mean readings
 
 With ``--same-part`` every repetition has seed 0: the same part on the
 same feet (and the same sensor noise draws), as a user repeating a task
@@ -112,9 +113,11 @@ def main() -> None:
                         help="the estimate the rules are refined from (default filter)")
     parser.add_argument("--noise", type=float, default=None,
                         help="the sensor's position noise, m (default the scenario's)")
+    parser.add_argument("--refine-from", choices=("estimate", "resting"), default="estimate",
+                        help="what a push's displacement is measured from (context.refine_from)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    overrides = {"estimation.method": args.estimation}
+    overrides = {"estimation.method": args.estimation, "context.refine_from": args.refine_from}
     if args.noise is not None:
         overrides["noise.position"] = args.noise
     print(f"{args.task}: {args.repeats} repetitions per arm, the library carried over"

@@ -88,7 +88,14 @@ Optional keys added by this project (all with defaults):
     displacement the estimate saw (:meth:`ContextRule.refined
     <drake_push.control.context.ContextRule.refined>`; meant for
     ``estimation.method: filter``, whose estimate at rest is within a few
-    millimetres, where a raw reading's 1 cm would swamp a 2 cm push).
+    millimetres, where a raw reading's 1 cm would swamp a 2 cm push);
+    ``refine_from`` (default ``estimate``): what the displacement is
+    measured from: ``estimate``, the estimate when the push was chosen and
+    when the next is (the filter's estimate after a push leans on the very
+    row's prediction), or ``resting``, the mean of the sensor's readings
+    while the part rested before the push and after it, which holds no
+    prediction (needs ``estimation.method: filter``, whose estimator keeps
+    them; each push is then judged once the next one starts).
 
 ``actions``
     The learned controller's action set (also the context controller's,
@@ -639,6 +646,8 @@ class NoiseSettings:
 
 #: The pose estimators ``estimation.method`` may name.
 ESTIMATION_METHODS = ("raw", "filter")
+#: ``context.refine_from``: what a refining push's displacement is measured from.
+REFINE_SOURCES = ("estimate", "resting")
 
 
 @dataclass(frozen=True)
@@ -693,6 +702,7 @@ class ContextSettings:
     relearn: bool = True
     relearn_distance: float = 0.02
     refine: bool = False
+    refine_from: str = "estimate"
 
 
 @dataclass(frozen=True)
@@ -950,6 +960,10 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
     run = _run_settings(r, data.get("run") or {})
     context = _context_settings(r, data.get("context") or {})
     estimation = _estimation_settings(r, data.get("estimation") or {})
+    if context.refine_from == "resting" and estimation.method != "filter":
+        r.fail("context.refine_from",
+               "resting needs estimation.method: filter (its estimator keeps the resting "
+               f"readings), got estimation.method: {estimation.method}")  # fmt: skip
 
     scenario = Scenario(
         name=name,
@@ -1236,11 +1250,15 @@ def _context_settings(r: _Reader, c: Any) -> ContextSettings:
     if neighbourhood not in NEIGHBOURHOOD_NAMES:
         r.fail("context.neighbourhood",
                f"must be one of {', '.join(NEIGHBOURHOOD_NAMES)}, got {neighbourhood!r}")  # fmt: skip
-    numbers = {k: v for k, v in c.items() if k != "neighbourhood"}
+    refine_from = c.get("refine_from", ContextSettings.refine_from)
+    if refine_from not in REFINE_SOURCES:
+        r.fail("context.refine_from",
+               f"must be one of {', '.join(REFINE_SOURCES)}, got {refine_from!r}")  # fmt: skip
+    numbers = {k: v for k, v in c.items() if k not in ("neighbourhood", "refine_from")}
     settings = _dataclass_from(r, "context", numbers, ContextSettings)
     if settings.theta_slices < 4:
         r.fail("context.theta_slices", f"must be >= 4, got {settings.theta_slices!r}")
-    return dataclasses.replace(settings, neighbourhood=neighbourhood)
+    return dataclasses.replace(settings, neighbourhood=neighbourhood, refine_from=refine_from)
 
 
 def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bool = False):

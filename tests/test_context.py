@@ -31,6 +31,7 @@ from drake_push.control.monitor import EpisodeLog, StuckState
 from drake_push.control.records import ExecutorState, PushRecord
 from drake_push.planning.cspace import Grid
 from drake_push.planning.types import Segment
+from drake_push.polygon import displacement_in_frame
 from drake_push.scenario import scenario_from_dict
 from drake_push.shapes import shape
 from drake_push.sim.switching_controller import LearningLog, SwitchingController
@@ -689,6 +690,8 @@ def test_context_settings_default_and_read():
         ({"context": {"cell": 0.01}}, r"context\.cell: unknown key \(did you mean 'cell_size'\?\)"),
         ({"planner": {"replan": "sometimes"}}, r"planner\.replan: must be tube or continual"),
         ({"run": {"max_traps": 0}}, r"run\.max_traps"),
+        ({"context": {"refine_from": "truth"}}, r"context\.refine_from: must be one of estimate, resting"),
+        ({"context": {"refine_from": "resting"}}, r"context\.refine_from: resting needs estimation\.method: filter"),
     ],
 )
 def test_bad_context_settings_get_one_clear_error(extra, message):
@@ -751,6 +754,55 @@ def test_a_push_refines_the_rule_that_chose_it_by_what_the_estimate_saw():
     # The same push is not used twice.
     again, log_again = system.refined(library, log, pushed("5", 3, 0.5, start), end)
     assert again is library and log_again is log
+
+
+def test_from_rests_a_push_is_judged_by_the_mean_readings_about_it_once_the_next_starts():
+    """``refine_from="resting"``: push 0 refines its row by the move of the
+    mean reading from the rest before it to the rest after it, in the part
+    frame at the first, once push 1 has started pressing (that rest is then
+    over); the estimate plays no part."""
+    from drake_push.sim.pose_estimator import EstimatorState
+
+    key = ContextKey(SIGNATURE, "orthogonal", 5)
+    rule = ContextRule(key, FREE.table, tuple(POSE))
+    library = RuleLibrary((rule,))
+    system = SwitchingController(
+        {"learned": FREE}, "learned", 3, period=0.01, context_controller=controller(),
+        learner=CountingLearner(), library=library, refine=True, refine_from="resting",
+    )  # fmt: skip
+    assert system.HasInputPort("estimator_state")
+
+    def push(time, rule_name, row, pressing):
+        return PushRecord(
+            time=time, action=Action(0.0, 0.0, 0.01, 0.0), controller="context", context=5,
+            pose_estimate=(9.0, 9.0, 9.0), direction_error=0.0, contact_point=(0.0, 0.0),
+            direction=(1.0, 0.0), rule=rule_name, row=row, scale=1.0, pressing=pressing,
+        )  # fmt: skip
+
+    before, after = np.array([0.20, 0.12, 0.5]), np.array([0.2084, 0.1230, 0.54])
+    rests = EstimatorState(resting=(
+        (*(3 * before), 3), (*(5 * after), 5),
+    ))  # fmt: skip
+    first = push(0.0, "5", 3, (0.1, 0.8))
+    far = np.array([5.0, 5.0, 0.0])  # the estimate: not what judges
+    # Push 0 over, push 1 not yet commanded: its rest after may go on.
+    one = ExecutorState(((1.0, 0.0, 0.0, 0.0),), 1, False, (first,))
+    same, log = system.refined(library, LearningLog(), one, far, 0.9, rests)
+    assert same is library and log.judged == 0
+    # Push 1 commanded and over: push 0 is judged now.
+    two = ExecutorState(((1.0, 0.0, 0.0, 0.0),), 2, False, (first, push(0.85, "", -1, (0.9, 1.6))))
+    refined, log = system.refined(library, log, two, far, 1.7, rests)
+    assert log.judged == 1 and [entry[0] for entry in log.refinements] == [0]
+    moved = displacement_in_frame(before, after)
+    samples = FREE.table.samples.shape[1]
+    expected = rule.table.mean[3] + (moved - rule.table.mean[3]) / (samples + 1)
+    np.testing.assert_allclose(refined.find_control(key).table.mean[3], expected, atol=1e-12)
+    ((started, judged, *_),) = log.checks
+    assert (started, judged) == (0.0, 0.9)  # from the push's choice to the next one's pressing
+    # A rest without a reading judges nothing.
+    empty = EstimatorState(resting=((*(3 * before), 3), (0.0, 0.0, 0.0, 0)))
+    same, log = system.refined(library, LearningLog(), two, far, 1.7, empty)
+    assert same is library and log.judged == 1 and log.refinements == ()
 
 
 @pytest.mark.parametrize(

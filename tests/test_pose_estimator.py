@@ -15,7 +15,12 @@ from drake_push.planning.collision import CollisionChecker
 from drake_push.scenario import ScenarioError, load_scenario, with_overrides
 from drake_push.sim.diagram import make_diagram
 from drake_push.sim.episode import errors_at_rest, run_episode
-from drake_push.sim.pose_estimator import EstimatorState, PoseEstimator, resting_at
+from drake_push.sim.pose_estimator import (
+    EstimatorState,
+    PoseEstimator,
+    resting_at,
+    resting_mean,
+)
 
 from .conftest import ROOT
 
@@ -86,6 +91,32 @@ def test_a_reading_of_a_moving_part_is_not_fused(scenario, estimator):
     later = estimator.step(state, reading_near(pose + [0.01, 0, 0], rng), pushing, 0.525)
     assert later.fused == 1 and later.predicted == 0
     assert later.belief is state.belief  # nothing fused, nothing predicted
+
+
+def test_each_rest_keeps_the_mean_of_its_readings_and_no_prediction(scenario, estimator):
+    """Rest j (before push j) sums the readings fused in it, and only
+    those: not the readings while a push presses, nor any prediction."""
+    pose = np.array(scenario.start, dtype=float)
+    rng = np.random.default_rng(1)
+    push = record(0.1, (0.2, 0.9), outcomes=((0.02, 0.0, 0.0),))
+    state, readings = EstimatorState(), {0: [], 1: []}
+    for k in range(24):  # readings every 50 ms, taken 25 ms before each update
+        taken = 0.05 * k
+        moved = pose + ([0.02, 0.0, 0.0] if taken >= 0.9 else 0.0)
+        reading = reading_near(moved, rng)
+        log = executor(push) if taken >= 0.1 else executor()
+        state = estimator.step(state, reading, log, taken + 0.025)
+        if not 0.2 <= taken < 0.9:
+            readings[0 if taken < 0.2 else 1].append(reading)
+    assert [entry[3] for entry in state.resting] == [4, 6]
+    for rest in (0, 1):
+        mean, count = resting_mean(state, rest)
+        assert count == len(readings[rest])
+        np.testing.assert_allclose(mean, np.mean(readings[rest], axis=0), atol=1e-15)
+    assert resting_mean(state, 2) is None  # no reading there (yet)
+    # The means are the sensor's alone: 2 cm apart, as the true poses, up to its error.
+    moved = resting_mean(state, 1)[0] - resting_mean(state, 0)[0]
+    assert abs(moved[0] - 0.02) < 0.01 and abs(moved[2]) < 1e-12
 
 
 def test_a_push_moves_the_belief_by_its_predicted_outcome(scenario, estimator):

@@ -409,6 +409,7 @@ def make_diagram(
             ),
             refine=local_context and settings.refine,
             in_world=in_world,
+            refine_from=settings.refine_from,
         ),
     )
     monitor = builder.AddNamedSystem(
@@ -445,6 +446,8 @@ def make_diagram(
         builder.Connect(sensor.estimated_pose_output, estimator.reading_input)
         builder.Connect(executor.executor_state_output, estimator.executor_state_input)
         pose, context_bits = estimator.estimated_pose_output, estimator.context_output
+        if hasattr(switching, "estimator_state_input"):  # context.refine_from: resting
+            builder.Connect(estimator.belief_output, switching.estimator_state_input)
     for system in (sensor, planner_system, executor, switching, monitor):
         builder.Connect(schedule.world_output, system.world_input)
     builder.Connect(pose, planner_system.estimated_pose_input)

@@ -63,6 +63,12 @@ class EstimatorState:
         updates: update events so far (the random stream's index).
         fused: readings fused.
         estimate: the belief's estimate (cached: the output ports read it).
+        resting: per rest of the part, ``(sum x, sum y, sum theta, count)``
+            of the readings fused during it: entry ``j`` is the rest before
+            push ``j`` (after push ``j - 1``), ``count`` 0 for a rest with
+            no reading. Their means (:func:`resting_mean`) measure where the
+            part rested with the sensor alone, no push's prediction in them
+            (``context.refine_from: resting``).
     """
 
     belief: PoseBelief | None = None
@@ -71,9 +77,29 @@ class EstimatorState:
     updates: int = 0
     fused: int = 0
     estimate: tuple[float, float, float] | None = None
+    resting: tuple[tuple[float, float, float, int], ...] = ()
 
     def __deepcopy__(self, memo: dict):
         return self  # immutable; Drake copies abstract state on every update
+
+
+def resting_mean(state: EstimatorState, rest: int) -> tuple[np.ndarray, int] | None:
+    """The mean reading ``(x, y, theta)`` of rest ``rest`` (the part at rest
+    before push ``rest``; see :attr:`EstimatorState.resting`) and how many
+    readings it is of; ``None`` if none was taken then."""
+    if rest >= len(state.resting) or state.resting[rest][3] == 0:
+        return None
+    *sums, count = state.resting[rest]
+    return np.array(sums) / count, count
+
+
+def _with_reading(resting: tuple, rest: int, reading: np.ndarray) -> tuple:
+    """``resting`` (see :attr:`EstimatorState.resting`) with ``reading``
+    added to rest ``rest``."""
+    resting = resting + ((0.0, 0.0, 0.0, 0),) * (rest + 1 - len(resting))
+    x, y, theta, count = resting[rest]
+    entry = (x + float(reading[0]), y + float(reading[1]), theta + float(reading[2]), count + 1)
+    return resting[:rest] + (entry,) + resting[rest + 1 :]
 
 
 def resting_at(log: tuple[PushRecord, ...], predicted: int, time: float) -> bool:
@@ -195,7 +221,7 @@ class PoseEstimator(LeafSystem):
                 belief = belief.predicted(record.outcomes, rng, checker)
             else:
                 lost = True
-        fused = state.fused
+        fused, resting = state.fused, state.resting
         if resting_at(log, predicted, taken):
             if belief is None or lost:
                 belief = PoseBelief.initial(reading, self._settings, rng)
@@ -204,8 +230,9 @@ class PoseEstimator(LeafSystem):
                 belief = belief.updated(reading, rng)
             belief = belief.constrained(checker, rng)
             fused += 1
+            resting = _with_reading(resting, predicted, reading)
         estimate = state.estimate if belief is None else self._estimate(belief, checker)
-        return EstimatorState(belief, predicted, lost, state.updates + 1, fused, estimate)
+        return EstimatorState(belief, predicted, lost, state.updates + 1, fused, estimate, resting)
 
     def _estimate(self, belief: PoseBelief, checker: CollisionChecker) -> tuple[float, float, float]:
         """The belief's mean, or, when the mean penetrates an obstacle (the

@@ -29,6 +29,7 @@ from drake_push.control.records import ExecutorState, PushCommand
 from drake_push.planning.types import Segment
 from drake_push.polygon import displacement_in_frame
 from drake_push.sim.context_sensor import context_code
+from drake_push.sim.pose_estimator import EstimatorState, resting_mean
 from drake_push.sim.worlds import declare_world_input, world_index
 from drake_push.streams import Stream, stream_rng
 
@@ -113,6 +114,10 @@ class SwitchingController(LeafSystem):
             context mode only, read for its stuck states when
             ``relearning`` is given; may be left unconnected otherwise).
         input ``world``: which world the run is in (optional).
+        input ``estimator_state``: the pose estimator's
+            :class:`~drake_push.sim.pose_estimator.EstimatorState` (abstract;
+            only with ``refine`` and ``refine_from="resting"``): the mean
+            readings of the part's rests that pushes are judged by.
         output ``push_command``: a :class:`PushCommand` (abstract), computed
             when the executor asks for it (pull-driven). In local-context
             mode it is empty (``action=None``: the executor waits one period)
@@ -145,9 +150,13 @@ class SwitchingController(LeafSystem):
         availability: Callable[[ActionSet, np.ndarray], np.ndarray] | None = None,
         refine: bool = False,
         in_world: Callable[[int], tuple] | None = None,
+        refine_from: str = "estimate",
     ):
         super().__init__()
+        if refine_from not in ("estimate", "resting"):
+            raise ValueError(f"refine_from must be 'estimate' or 'resting', got {refine_from!r}")
         self._refine = bool(refine)
+        self._refine_from = refine_from
         self._relearning = relearning
         self._availability = availability
         self._in_world = in_world
@@ -190,6 +199,10 @@ class SwitchingController(LeafSystem):
                 "episode_log", AbstractValue.Make(EpisodeLog())
             )
             self._learning_state = self.DeclareAbstractState(AbstractValue.Make(LearningLog()))
+            if self._refine and refine_from == "resting":
+                self.estimator_state_input = self.DeclareAbstractInputPort(
+                    "estimator_state", AbstractValue.Make(EstimatorState())
+                )
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, period / 2, self._learn)
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
             self.rule_library_output = self.DeclareStateOutputPort(
@@ -300,39 +313,70 @@ class SwitchingController(LeafSystem):
         state.get_mutable_abstract_state(self._learning_state).set_value(LearningLog())
 
     def refined(self, library: RuleLibrary, log: LearningLog, executor: ExecutorState,
-                estimate: np.ndarray, time: float = 0.0) -> tuple[RuleLibrary, LearningLog]:  # fmt: skip
-        """The library and log once the push just over has refined its rule
+                estimate: np.ndarray, time: float = 0.0,
+                resting: EstimatorState | None = None) -> tuple[RuleLibrary, LearningLog]:  # fmt: skip
+        """The library and log once the pushes over have refined their rules
         (``time``: now, recorded in :attr:`LearningLog.checks`).
 
         Called when no push is under way, so the executor's last push
         (busy until its next update) is over and ``estimate`` (at rest) is
-        where it left the part. Its observed displacement is the estimate's
-        move from the pose the push was chosen for, in the part frame there
-        (angles aligned); it refines the rule's row
-        (:meth:`RuleLibrary.refined`). Pushes of the free-space table, of a
-        behaviour, blocked ones, and any earlier push not judged in time
+        where it left the part. How a push's observed displacement is
+        measured (``refine_from``):
+
+        * ``estimate``: the estimate's move from the pose the push was
+          chosen for to ``estimate``, judged at once;
+        * ``resting``: the move of the mean sensor reading from the rest
+          before the push to the rest after it (``resting``, the pose
+          estimator's state: :func:`~drake_push.sim.pose_estimator.resting_mean`),
+          judged once the rest after it is over (the next push has started
+          pressing), so a push is judged one push later. Neither mean holds
+          a prediction; with the paper's 1 cm sensor and about eight
+          readings a rest, each is within about 2 mm per axis.
+
+        Either way, in the part frame at the push's start (angles aligned),
+        it refines the rule's row (:meth:`RuleLibrary.refined`). Pushes of
+        the free-space table, of a behaviour, blocked ones, and any earlier
+        push not judged in time (or, from rests, a rest without a reading)
         are not used.
         """
         done = executor.pushes + (1 if executor.busy else 0)
-        if done <= log.judged:
+        if self._refine_from == "resting":
+            # Push j's rest after it is over once push j + 1 has started.
+            judge, judged_now = list(range(log.judged, done - 1)), done - 1
+        else:
+            judge, judged_now = [done - 1], done
+        if judged_now <= log.judged:
             return library, log
-        log = dataclasses.replace(log, judged=done)
-        record = executor.log[done - 1]
-        if record.blocked or record.row < 0 or not record.rule:
-            return library, log
-        rule = next((r for r in library.rules if str(r.key) == record.rule), None)
-        if rule is None or record.row >= len(rule.table.actions):
-            return library, log
-        observed = displacement_in_frame(record.pose_estimate, estimate)
-        weight = self._context_controller.free.rotation_weight
-        error = prediction_error(rule, record.row, observed, record.scale, rotation_weight=weight)
-        predicted = record.scale * rule.table.mean[record.row]
-        library = library.refined(rule.key, record.row, observed, record.scale)
-        entry = (done - 1, record.rule, int(record.row), float(error))
-        check = (float(record.time), float(time), *map(float, predicted))
-        return library, dataclasses.replace(
-            log, refinements=log.refinements + (entry,), checks=log.checks + (check,)
-        )
+        log = dataclasses.replace(log, judged=judged_now)
+        for j in judge:
+            record = executor.log[j]
+            if record.blocked or record.row < 0 or not record.rule:
+                continue
+            rule = next((r for r in library.rules if str(r.key) == record.rule), None)
+            if rule is None or record.row >= len(rule.table.actions):
+                continue
+            if self._refine_from == "resting":
+                before = None if resting is None else resting_mean(resting, j)
+                after = None if resting is None else resting_mean(resting, j + 1)
+                if before is None or after is None:
+                    continue
+                observed = displacement_in_frame(before[0], after[0])
+                judged = float(executor.log[j + 1].pressing[0])
+            else:
+                observed = displacement_in_frame(record.pose_estimate, estimate)
+                judged = float(time)
+            weight = self._context_controller.free.rotation_weight
+            error = prediction_error(
+                rule, record.row, observed, record.scale, rotation_weight=weight
+            )
+            predicted = record.scale * rule.table.mean[record.row]
+            library = library.refined(rule.key, record.row, observed, record.scale)
+            entry = (j, record.rule, int(record.row), float(error))
+            check = (float(record.time), judged, *map(float, predicted))
+            log = dataclasses.replace(
+                log, refinements=log.refinements + (entry,), checks=log.checks + (check,)
+            )
+        return library, log
 
     def _learn(self, context, state) -> None:
         """``learn_rule`` for the sensed context if it has no rule, or if
@@ -347,7 +391,12 @@ class SwitchingController(LeafSystem):
         library = self.library(context)
         log = self.learning_log(context)
         if self._refine:
-            library, log = self.refined(library, log, executor, estimate, context.get_time())
+            resting = (
+                self.estimator_state_input.Eval(context) if self._refine_from == "resting" else None
+            )
+            library, log = self.refined(
+                library, log, executor, estimate, context.get_time(), resting
+            )
             state.get_mutable_abstract_state(self._library_state).set_value(library)
             state.get_mutable_abstract_state(self._learning_state).set_value(log)
         if self._context_controller.needs_rule(library, key):
