@@ -646,7 +646,7 @@ class GridPlanner:
             path = np.concatenate([pose[None], self._shorten(points[1:])])
         else:
             path = self._shorten(points)
-        if len(path) > 1 and np.allclose(path[0], path[1]):
+        if len(path) > 1 and _close(path[0], path[1]):
             path = path[1:]
         if self.goal_connected:
             goal = self.scenario.goal
@@ -777,6 +777,12 @@ def warm_up() -> float:
     return time.perf_counter() - started
 
 
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    """``np.allclose(a, b)`` for finite vectors (its tolerances, without
+    its generality's cost: a re-plan asks once)."""
+    return bool((np.abs(a - b) <= 1e-8 + 1e-5 * np.abs(b)).all())
+
+
 def _metric_length(path: np.ndarray, rotation_weight: float) -> float:
     d = np.diff(path, axis=0)
     return float(np.hypot(d[:, 0], d[:, 1]).sum() + rotation_weight * np.abs(d[:, 2]).sum())
@@ -786,6 +792,19 @@ def _metric(poses: np.ndarray, pose: Sequence[float], rotation_weight: float) ->
     """(M,) the planner's metric from each of ``poses`` (M, 3) to ``pose``."""
     d = np.asarray(poses, dtype=np.float64) - np.asarray(pose, dtype=np.float64)
     return np.hypot(d[:, 0], d[:, 1]) + rotation_weight * np.abs(wrap_angle(d[:, 2]))
+
+
+@functools.cache
+def _window(r: int, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets ``(di, dj, dk)`` of the cells within ``r`` cells and ``q``
+    slices, in ``meshgrid``'s ``ij`` order (read-only: they are shared)."""
+    offsets = np.meshgrid(
+        np.arange(-r, r + 1), np.arange(-r, r + 1), np.arange(-q, q + 1), indexing="ij"
+    )
+    out = tuple(a.ravel() for a in offsets)
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def _nearby_cells(
@@ -804,13 +823,7 @@ def _nearby_cells(
     i = int(np.floor((pose[0] - grid.x0) / s + 0.5))
     j = int(np.floor((pose[1] - grid.y0) / s + 0.5))
     k = int(np.floor((pose[2] - grid.theta0) / grid.dtheta + 0.5))
-    r, q = CONNECT_CELLS, min(CONNECT_SLICES, (nk - 1) // 2)
-    di, dj, dk = (
-        a.ravel()
-        for a in np.meshgrid(
-            np.arange(-r, r + 1), np.arange(-r, r + 1), np.arange(-q, q + 1), indexing="ij"
-        )
-    )
+    di, dj, dk = _window(CONNECT_CELLS, min(CONNECT_SLICES, (nk - 1) // 2))
     ci, cj, ck = i + di, j + dj, (k + dk) % nk
     inside = (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny)
     ci, cj, ck = ci[inside], cj[inside], ck[inside]
