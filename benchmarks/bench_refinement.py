@@ -103,6 +103,46 @@ def arm(task: str, repeats: int, refine: bool, same_part: bool = False,
     return rows, curve
 
 
+def plot(plain: list[dict], refined: list[dict], curve: list, out: Path, title: str) -> None:
+    """The learning curve as a figure: pushes per repetition for both arms,
+    and the refined arm's prediction error, against the measured move that
+    refined the row and against the true one, by pushes the row had seen
+    (points, and the bins' medians)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for rows, label, marker in ((plain, "as learnt", "o"), (refined, "refined", "s")):
+        left.plot([r["repetition"] + 1 for r in rows], [r["pushes"] for r in rows],
+                  marker=marker, label=label)  # fmt: skip
+    left.set(xlabel="repetition", ylabel="pushes to the goal", title="pushes per run")
+    left.legend()
+    seen = np.array([c[0] for c in curve], dtype=float)
+    jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(seen))
+    for index, label, colour in ((2, "against the measured move", "#adb5bd"),
+                                 (3, "against the true move", "#1c7ed6")):  # fmt: skip
+        error = 1000 * np.array([c[index] for c in curve])
+        right.scatter(seen + jitter, error, s=10, color=colour, alpha=0.6)
+        centres, medians = [], []
+        for low, high in BINS:
+            mask = (seen >= low) & (seen <= high)
+            if mask.any():
+                centres.append(np.median(seen[mask]))
+                medians.append(np.median(error[mask]))
+        right.plot(centres, medians, color=colour, marker="D", label=f"{label} (median)")
+    right.set(xlabel="pushes the row had seen before", ylabel="prediction error (mm)",
+              title="a row's error as it is refined")  # fmt: skip
+    right.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    print(f"wrote {out}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="wall_slide")
@@ -116,7 +156,17 @@ def main() -> None:
     parser.add_argument("--refine-from", choices=("estimate", "resting"), default="estimate",
                         help="what a push's displacement is measured from (context.refine_from)")
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--plot", type=Path, metavar="OUT.png",
+                        help="also draw the learning curve and the pushes per run")
+    parser.add_argument("--replot", type=Path, metavar="RUN.json",
+                        help="only draw --plot from a run's --json, without running")
     args = parser.parse_args()
+    if args.replot:
+        if not args.plot:
+            parser.error("--replot needs --plot OUT.png")
+        data = json.loads(args.replot.read_text())
+        plot(data["plain"], data["refined"], data["curve"], args.plot, args.replot.stem)
+        return
     overrides = {"estimation.method": args.estimation, "context.refine_from": args.refine_from}
     if args.noise is not None:
         overrides["noise.position"] = args.noise
@@ -154,6 +204,9 @@ def main() -> None:
               f"(p = {p:.3f}, n = {len(curve)})")
     if args.json:
         args.json.write_text(json.dumps({"plain": plain, "refined": refined, "curve": curve}))
+    if args.plot:
+        plot(plain, refined, curve, args.plot,
+             f"{args.task}, {args.repeats} runs, " + ", ".join(f"{k} {v}" for k, v in overrides.items()))  # fmt: skip
 
 
 if __name__ == "__main__":
