@@ -20,11 +20,14 @@ from drake_push.evaluation.report import (
     QUALIFIED,
     ResultsError,
     breakdown_rows,
+    chain_seconds,
     claims,
     controller_rows,
+    cost_rows,
     gallery_choices,
     load_results,
     load_results_files,
+    projection_rows,
     rules_rows,
     wilson_interval,
     write_report,
@@ -267,6 +270,30 @@ def test_claim_2_and_3_verdicts_follow_the_rates_and_counts():
     assert rules_rows(few)[0]["rules"] == 6
     many = chain([[str(k) for k in range(30)], [], [], []])
     assert claims(many)[2]["verdict"] == NOT_HOLDING
+
+
+def test_the_cost_adds_up_the_wall_times_and_the_projection_is_floored_by_the_chain():
+    """Worker time per controller and in all; trials from the context
+    rules; a part's context chain (one seed) summed; and the projection
+    max(total / (W efficiency), longest chain)."""
+    library = {"part": "abc", "known_at_start": 0}
+    records = [_record("learned", f"t{i}", "wall", True, 0, wall_time_s=10.0) for i in range(4)]
+    records += [
+        _record("context", f"t{i}", "wall", True, seed, wall_time_s=30.0,
+                rule_library=library, context_rules={"learning_time_s": 20.0})  # fmt: skip
+        for i in range(4)
+        for seed in (0, 1)
+    ]
+    records.append(_record("learned", "t9", "wall", False, 0, wall_time_s=None))  # crashed: no time
+    cost = {r["controller"]: r for r in cost_rows(records)}
+    assert cost["learned"]["worker_s"] == 40.0 and cost["learned"]["episodes"] == 5
+    assert cost["context"]["worker_s"] == 240.0 and cost["context"]["learning_s"] == 160.0
+    assert cost["all"]["worker_s"] == 280.0 and cost["all"]["mean_s"] == pytest.approx(280 / 13)
+    assert chain_seconds(records) == {"rect1 (abc) seed 0": 120.0, "rect1 (abc) seed 1": 120.0}
+    rows = {r["workers"]: r for r in projection_rows(records, efficiency=0.5, workers=(1, 2, 8))}
+    assert rows[1]["projected_s"] == 560.0 and rows[1]["bound_by"] == "work"
+    assert rows[2]["projected_s"] == 280.0
+    assert rows[8]["projected_s"] == 120.0 and rows[8]["bound_by"] == "the longest chain"
 
 
 def test_the_cli_writes_the_report(tmp_path, capsys):

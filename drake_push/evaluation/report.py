@@ -396,6 +396,76 @@ def learning_curve_rows(results: Sequence[dict]) -> list[dict]:
 # ------------------------------------------------------------ the gallery
 
 
+#: Parallel efficiency of a sweep's workers, measured: 2 workers ran 1.70x
+#: as fast as 1 on this project's 2-core machines (``docs/benchmarks.md``).
+WORKER_EFFICIENCY = 0.85
+#: Workers the projection is given for (machines x cores).
+PROJECTED_WORKERS = (1, 2, 4, 8, 16, 32, 64, 128)
+
+
+def _wall(record: dict) -> float:
+    value = record.get("wall_time_s")
+    return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else 0.0
+
+
+def cost_rows(results: Sequence[dict]) -> list[dict]:
+    """What the sweep cost, per controller and in all: episodes, worker
+    seconds (the episodes' wall times summed), of which the context rules'
+    trials, and the mean per episode. Wall times were measured on the
+    sweep's own workers, with whatever shared their machine."""
+    rows = []
+    groups = [
+        (c, [r for r in results if r["key"]["controller"] == c]) for c in controller_order(results)
+    ]
+    groups.append(("all", list(results)))
+    for name, records in groups:
+        wall = sum(_wall(r) for r in records)
+        learning = sum(float((r.get("context_rules") or {}).get("learning_time_s") or 0.0)
+                       for r in records)  # fmt: skip
+        rows.append({
+            "controller": name, "episodes": len(records), "worker_s": wall,
+            "learning_s": learning, "mean_s": wall / len(records) if records else 0.0,
+        })  # fmt: skip
+    return rows
+
+
+def chain_seconds(results: Sequence[dict]) -> dict[str, float]:
+    """Per part and seed, the context episodes' wall time summed: a part's
+    tasks carry its rule library one to the next, so they run one after
+    another whatever the workers (:mod:`drake_push.evaluation.sweep`).
+    Named ``shape (part id) seed s``."""
+    chains: dict[str, float] = {}
+    for record in results:
+        if record["key"]["controller"] != CONTEXT_CONTROLLER:
+            continue
+        shape = (record.get("suite") or {}).get("shape")
+        part = (record.get("rule_library") or {}).get("part")
+        label = " ".join(
+            str(v) if i == 0 else f"({v})" for i, v in enumerate(x for x in (shape, part) if x)
+        )
+        name = f"{label or 'the part'} seed {record['key']['seed']}"
+        chains[name] = chains.get(name, 0.0) + _wall(record)
+    return chains
+
+
+def projection_rows(results: Sequence[dict], efficiency: float = WORKER_EFFICIENCY,
+                    workers: Sequence[int] = PROJECTED_WORKERS) -> list[dict]:  # fmt: skip
+    """The sweep's projected wall time on ``W`` workers (machines x cores):
+    ``max(total / (W efficiency), longest chain)``. The first term is the
+    measured worker seconds shared out; the second is the floor that a
+    part's chain of context episodes sets, since they run in order."""
+    total = sum(_wall(r) for r in results)
+    longest = max(chain_seconds(results).values(), default=0.0)
+    return [
+        {
+            "workers": w,
+            "projected_s": max(total / (w * efficiency), longest),
+            "bound_by": "the longest chain" if longest >= total / (w * efficiency) else "work",
+        }
+        for w in workers
+    ]
+
+
 def find_scenario_file(record: dict, roots: Sequence[Path] = ()) -> Path | None:
     """The record's scenario file, if it exists: ``key.scenario_file`` as
     given, or under one of ``roots`` (the results' folder, say)."""
@@ -963,6 +1033,36 @@ def _breakdown_columns(by: str) -> tuple:
             ("crashed", "crashed"), ("failed", "failed"), ("success (95 % CI)", "success_rate"))  # fmt: skip
 
 
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds / 60:.1f} min"
+
+
+def _cost_section(cost: list[dict], projection: list[dict], results: Sequence[dict]) -> list[str]:
+    chains = chain_seconds(results)
+    longest = max(chains.items(), key=lambda item: item[1], default=None)
+    md = ["## What the sweep cost", "",
+          "Worker time is the episodes' wall times summed, as measured on the sweep's workers "
+          "(with whatever shared their machine); the trials are the context rules' learning.", "",
+          markdown_table(
+              [{**r, "worker": _hours(r["worker_s"]), "learning": _hours(r["learning_s"]),
+                "mean": f"{r['mean_s']:.1f} s"} for r in cost],
+              (("controller", "controller"), ("episodes", "episodes"), ("worker time", "worker"),
+               ("of it trials", "learning"), ("mean per episode", "mean")),
+          )]  # fmt: skip
+    if longest is not None:
+        md += [f"The longest chain of context episodes (one part's tasks, one after another: "
+               f"its rules carry over) is {longest[0]}'s, {_hours(longest[1])}: no number of "
+               "workers runs the sweep faster.", ""]  # fmt: skip
+    md += [f"Projected wall time on W workers (machines x cores), "
+           f"max(worker time / (W x {WORKER_EFFICIENCY:g}), longest chain), {WORKER_EFFICIENCY:g} "
+           "being the efficiency measured with 2 workers against 1:", "",
+           markdown_table(
+               [{**r, "projected": _hours(r["projected_s"])} for r in projection],
+               (("workers", "workers"), ("projected", "projected"), ("bound by", "bound_by")),
+           )]  # fmt: skip
+    return md
+
+
 def write_report(
     results: Sequence[dict],
     out_dir: str | os.PathLike,
@@ -999,6 +1099,8 @@ def write_report(
         "by_scenario": breakdown_rows(results, "scenario"),
         "rules": rules_rows(results),
         "learning_curve": learning_curve_rows(results),
+        "cost": cost_rows(results),
+        "projection": projection_rows(results),
     }
     gallery = gallery_choices(results, search)
     verdicts = claims(results)
@@ -1079,6 +1181,7 @@ def write_report(
         ]
     else:
         md += ["Not measured: no context-controller episodes with a rule library.", ""]
+    md += _cost_section(tables["cost"], tables["projection"], results)
     md += ["## Gallery of execution trails", "",
            "The first plan (dashed), the last path followed (dotted) and the part's true path "
            "(solid). Each episode's Meshcat playback is made by the command beside it (with the "
