@@ -420,6 +420,27 @@ def test_a_search_that_repeats_anothers_calls_stands_where_it_stood():
         again.repeat(original.calls)
 
 
+def test_a_search_queried_too_often_before_it_was_pure_is_left_to_the_foreground(monkeypatch):
+    """A search records at most ``MAX_CALLS`` runs for repeating; past that
+    it records none, the level gives no private search, and the worker
+    leaves the level to the queries (which answer as ever)."""
+    monkeypatch.setattr(search, "MAX_CALLS", 3)
+    scenario = load_scenario(SCENARIOS["clutter_t"])
+    planner = fresh(scenario)  # the first plan: one call
+    level = planner.active
+    for _ in range(5):
+        level._search.advance(1)  # five more runs: past the limit
+    assert level._search.calls is None
+    with BackgroundPlanner(planner, finer_levels=False, niceness=0) as worker:
+        assert worker.wait(600)
+    assert worker.done and worker.levels_completed == []
+    assert level.private_search() is None and not level.exhausted
+    reference = fresh(scenario)
+    reference.active.complete()
+    pose = scenario.start + np.array([0.01, 0.01, 0.1])
+    assert answer(planner.plan_from(pose)) == answer(reference.active.plan_from(pose))
+
+
 def test_private_searches_complete_to_the_levels_own():
     """The active level's private search repeats the first plan's A*, a
     finer level built since the planner was pure is searched afresh;

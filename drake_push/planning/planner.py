@@ -329,8 +329,9 @@ class GridPlanner:
             self.goal_sources, self.goal_source_costs = flat[usable], lengths[usable]
             self.goal_connected = bool(len(self.goal_sources))
         self._search = self._new_search()
-        # The search's calls before it was made pure (what private_search repeats).
-        self._calls_before_pure: tuple = ()
+        # The search's calls before it was made pure (what private_search
+        # repeats; None: too many were made to keep).
+        self._calls_before_pure: tuple | None = ()
         if self.pure and self._search is not None:
             self._search.calls = None
 
@@ -414,7 +415,8 @@ class GridPlanner:
         if not self.pure:
             self.pure = True
             if self._search is not None:
-                self._calls_before_pure = tuple(self._search.calls)
+                calls = self._search.calls
+                self._calls_before_pure = None if calls is None else tuple(calls)
                 self._search.calls = None  # pure from here: nothing more to repeat
 
     def private_search(self, interrupt: np.ndarray | None = None) -> search.GridSearch | None:
@@ -427,8 +429,10 @@ class GridPlanner:
         the same order as this level's own search. It reads nothing a query
         changes, so it needs no lock, and copies nothing (on this machine
         page faults made copying the peg's 5 M-cell search cost 0.1-0.35 s).
-        ``None`` without a search, or if a flag of ``interrupt`` (an int8
-        array) was set before the repeat was over.
+        ``None`` without a search, if a flag of ``interrupt`` (an int8
+        array) was set before the repeat was over, or if the search made
+        more calls before it was pure than it records
+        (:data:`~drake_push.planning.search.MAX_CALLS`).
 
         Raises:
             ValueError: the level is not pure (a search continued in another
@@ -437,6 +441,8 @@ class GridPlanner:
         """
         if not self.pure:
             raise ValueError("private_search needs a pure level: call make_pure() first")
+        if self._calls_before_pure is None:
+            return None
         private = self._new_search()
         if private is None:
             return None

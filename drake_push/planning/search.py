@@ -30,6 +30,9 @@ from drake_push.planning.memory import check_memory, search_bytes
 #: Cell states in ``state`` (the values :mod:`drake_push.planning.kernels` writes).
 OPEN = 1
 CLOSED = 2
+#: Runs a search records for :meth:`GridSearch.repeat`, at most: a planner
+#: queried this often before it is made pure is not worth repeating.
+MAX_CALLS = 100_000
 #: An interrupt flag nothing sets.
 _NEVER = np.zeros(2, dtype=np.int8)
 
@@ -219,7 +222,10 @@ class GridSearch:
             self.heap_size, self.cell_size, self.wd, self.counters,
         )  # fmt: skip
         if self.calls is not None:
-            self.calls.append((toward, stop, self.expansions - before))
+            if len(self.calls) < MAX_CALLS:
+                self.calls.append((toward, stop, self.expansions - before))
+            else:
+                self.calls = None  # too long a history to keep: it cannot be repeated
         return reached
 
     def complete(self) -> None:
