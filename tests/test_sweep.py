@@ -188,6 +188,35 @@ def fake_episode(task: EpisodeTask, library=None):
             "success": True, "plan": {"feasible": True}}, None  # fmt: skip
 
 
+def test_an_episode_process_is_replaced_after_its_episodes_or_past_its_memory(monkeypatch):
+    """A child that has run ``max_episodes`` episodes, or whose resident
+    memory passed ``max_rss_mb``, is closed after its episode and the next
+    starts a fresh one; the outcomes are the same whichever process ran
+    them. The limits may come from the environment, and a bad one is one
+    clear error."""
+    tasks = [EpisodeTask(f"/x/t{i}.yaml", "learned", i) for i in range(5)]
+
+    def outcomes(process):
+        try:
+            return [process.run(fake_episode, task, None) for task in tasks]
+        finally:
+            process.close()
+
+    unlimited = sweep.EpisodeProcess(max_episodes=0, max_rss_mb=0)
+    reference = outcomes(unlimited)
+    assert unlimited.started == 1
+    every_two = sweep.EpisodeProcess(max_episodes=2, max_rss_mb=0)
+    assert outcomes(every_two) == reference and every_two.started == 3
+    assert sweep.resident_mb(os.getpid()) > 1  # (Linux: /proc tells)
+    tiny = sweep.EpisodeProcess(max_episodes=0, max_rss_mb=1)  # any child is past 1 MiB
+    assert outcomes(tiny) == reference and tiny.started == 5
+    monkeypatch.setenv("DRAKE_PUSH_CHILD_EPISODES", "4")
+    assert sweep.EpisodeProcess().max_episodes == 4
+    monkeypatch.setenv("DRAKE_PUSH_CHILD_EPISODES", "many")
+    with pytest.raises(ValueError, match="DRAKE_PUSH_CHILD_EPISODES: must be an integer"):
+        sweep.EpisodeProcess()
+
+
 def test_episodes_run_part_by_part_each_chain_first(tmp_path):
     """A sweep cut short holds whole parts: every episode of the first
     part (by file name) runs before any of the next, its chain first."""

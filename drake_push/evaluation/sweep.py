@@ -466,13 +466,64 @@ def _death(code: int) -> str:
     return f"exit status {code}"
 
 
+#: Episodes an :class:`EpisodeProcess` runs before it is replaced by a fresh
+#: one (``DRAKE_PUSH_CHILD_EPISODES``; 0: never), and the resident memory
+#: past which it is replaced after its episode (MiB,
+#: ``DRAKE_PUSH_CHILD_MAX_RSS_MB``; 0: no limit). A long-lived episode
+#: process grows: the paper's sweep, at 6dcb62b, had its two grow to 12 and
+#: 9 GB after about 270 episodes each, and the memory left made the
+#: planner's budget refuse a grid (a failed episode). Episodes are pure
+#: functions of their task, so a fresh process changes no result.
+CHILD_EPISODES = 50
+CHILD_MAX_RSS_MB = 4096
+
+
+def _setting(name: str, default: int) -> int:
+    value = os.environ.get(name, "")
+    try:
+        return int(value) if value.strip() else default
+    except ValueError:
+        raise ValueError(f"{name}: must be an integer >= 0, got {value!r}") from None
+
+
+def resident_mb(pid: int) -> float | None:
+    """A process's resident memory (MiB), or ``None`` where ``/proc`` does
+    not tell (not Linux, or the process is gone)."""
+    try:
+        with open(f"/proc/{pid}/statm") as stream:
+            return int(stream.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 class EpisodeProcess:
     """A child process that runs episodes one at a time, so that an episode
     that aborts (a C++ abort in Drake) kills it and nothing else. Started
-    when first needed and again after a death."""
+    when first needed, again after a death, and afresh after
+    ``max_episodes`` episodes or once its resident memory passes
+    ``max_rss_mb`` (see :data:`CHILD_EPISODES`), so that what an episode
+    leaves behind in memory cannot pile up over a sweep.
 
-    def __init__(self) -> None:
+    Attributes:
+        started: child processes started so far.
+    """
+
+    def __init__(self, max_episodes: int | None = None, max_rss_mb: float | None = None) -> None:
         self._process: subprocess.Popen | None = None
+        self.max_episodes = (
+            _setting("DRAKE_PUSH_CHILD_EPISODES", CHILD_EPISODES)
+            if max_episodes is None
+            else int(max_episodes)
+        )
+        self.max_rss_mb = (
+            _setting("DRAKE_PUSH_CHILD_MAX_RSS_MB", CHILD_MAX_RSS_MB)
+            if max_rss_mb is None
+            else float(max_rss_mb)
+        )
+        if self.max_episodes < 0 or self.max_rss_mb < 0:
+            raise ValueError("max_episodes and max_rss_mb must be >= 0 (0: no limit)")
+        self._episodes = 0  # run by the current child
+        self.started = 0
 
     def run(self, episode: EpisodeFunction, task: EpisodeTask, library) -> dict:
         import cloudpickle
@@ -487,6 +538,8 @@ class EpisodeProcess:
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
             )
+            self._episodes = 0
+            self.started += 1
         process = self._process
         reply = None
         try:
@@ -498,7 +551,18 @@ class EpisodeProcess:
             code = process.wait()
             self._process = None
             return _outcome_error("crashed", f"the episode's process died ({_death(code)})")
+        self._episodes += 1
+        if self._worn_out(process):
+            self.close()  # the next episode starts a fresh one
         return cloudpickle.loads(reply)
+
+    def _worn_out(self, process: subprocess.Popen) -> bool:
+        if self.max_episodes and self._episodes >= self.max_episodes:
+            return True
+        if self.max_rss_mb:
+            rss = resident_mb(process.pid)
+            return rss is not None and rss > self.max_rss_mb
+        return False
 
     def close(self) -> None:
         if self._process is not None and self._process.poll() is None:
