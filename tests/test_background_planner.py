@@ -18,7 +18,7 @@ import pytest
 from drake_push.planning import search
 from drake_push.planning.background import BackgroundPlanner
 from drake_push.planning.collision import CollisionChecker
-from drake_push.planning.planner import GridPlanner, Planner, PlannerLock
+from drake_push.planning.planner import GridPlanner, Planner
 from drake_push.scenario import (
     ScenarioError,
     load_scenario,
@@ -202,19 +202,6 @@ def test_chunks_add_up_to_the_complete_search():
         np.testing.assert_array_equal(s.distance[closed], whole.distance[closed])
         np.testing.assert_array_equal(s.parent[closed], whole.parent[closed])
         assert s.expansions == whole.expansions
-
-
-def test_the_foreground_gets_the_lock_first():
-    """The worker waits while a query holds or wants the lock."""
-    lock = PlannerLock()
-    with lock:
-        got = []
-        thread = threading.Thread(target=lambda: got.append(lock.background(timeout=0.05)))
-        thread.start()
-        thread.join()
-        assert got == [False]
-    assert lock.background(timeout=1.0)
-    lock.release_background()
 
 
 def test_the_kernels_release_the_gil():

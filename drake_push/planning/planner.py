@@ -28,10 +28,10 @@ explored so far. That lets a worker thread
 (:mod:`drake_push.planning.background`) finish the searches and build finer
 levels while the part moves, without changing any answer: a query only
 does itself the part of the search it needs, and the worker continues a
-private copy of the search (:meth:`GridPlanner.private_search`) that it
+private search of its own (:meth:`GridPlanner.private_search`) that it
 hands over once complete (:meth:`GridPlanner.adopt`). A
 :class:`PlannerLock` per level (and one for the planner's own state) keeps
-the two threads apart, the foreground first.
+the threads apart.
 """
 
 from __future__ import annotations
@@ -82,50 +82,25 @@ CONNECT_BATCH = 1
 
 
 class PlannerLock:
-    """A re-entrant lock that the foreground (a query) gets before the
-    background (the worker handing over a completed search).
-
-    ``with lock:`` is the foreground's way in; :meth:`background` the
-    worker's, which first waits while any foreground thread holds or wants
-    the lock. The worker searches a private copy outside every lock
-    (:meth:`GridPlanner.private_search`) and takes a lock only to hand the
-    copy over, so a query never waits for a search it did not ask for.
+    """The re-entrant lock that every method reading or advancing a level's
+    search holds (``with lock:``). The background worker searches a private
+    search outside it and takes it only to hand that search over
+    (:meth:`GridPlanner.adopt`), so a query waits at most for a swap.
     """
 
     def __init__(self) -> None:
         self._lock = threading.RLock()
-        self._condition = threading.Condition(threading.Lock())
-        self._wanting = 0  # foreground entries holding or waiting for the lock
 
     def __enter__(self) -> PlannerLock:
-        with self._condition:
-            self._wanting += 1
         self._lock.acquire()
         return self
 
     def __exit__(self, *exc) -> None:
         self._lock.release()
-        with self._condition:
-            self._wanting -= 1
-            if not self._wanting:
-                self._condition.notify_all()
-
-    def background(self, timeout: float | None = None) -> bool:
-        """Takes the lock once no foreground thread holds or wants it (or
-        after ``timeout`` s, returning False without it); release with
-        :meth:`release_background`."""
-        with self._condition:
-            if not self._condition.wait_for(lambda: not self._wanting, timeout):
-                return False
-        self._lock.acquire()
-        return True
-
-    def release_background(self) -> None:
-        self._lock.release()
 
 
 def _locked(method):
-    """Runs a planner method holding its :class:`PlannerLock` (foreground)."""
+    """Runs a planner method holding its :class:`PlannerLock`."""
 
     @functools.wraps(method)
     def locked(self, *args, **kwargs):
