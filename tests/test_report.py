@@ -289,6 +289,10 @@ def test_the_cost_adds_up_the_wall_times_and_the_projection_is_floored_by_the_ch
     assert cost["learned"]["worker_s"] == 40.0 and cost["learned"]["episodes"] == 5
     assert cost["context"]["worker_s"] == 240.0 and cost["context"]["learning_s"] == 160.0
     assert cost["all"]["worker_s"] == 280.0 and cost["all"]["mean_s"] == pytest.approx(280 / 13)
+    # Per push, the trials left out, over the pushes of the episodes that were timed.
+    assert cost["learned"]["pushes"] == 40 and cost["learned"]["per_push_s"] == 1.0
+    assert cost["context"]["pushes"] == 80 and cost["context"]["per_push_s"] == 1.0
+    assert cost["all"]["per_push_s"] == pytest.approx(120 / 120)
     assert chain_seconds(records) == {"rect1 (abc) seed 0": 120.0, "rect1 (abc) seed 1": 120.0}
     rows = {r["workers"]: r for r in projection_rows(records, efficiency=0.5, workers=(1, 2, 8))}
     assert rows[1]["projected_s"] == 560.0 and rows[1]["bound_by"] == "work"

@@ -411,8 +411,10 @@ def _wall(record: dict) -> float:
 def cost_rows(results: Sequence[dict]) -> list[dict]:
     """What the sweep cost, per controller and in all: episodes, worker
     seconds (the episodes' wall times summed), of which the context rules'
-    trials, and the mean per episode. Wall times were measured on the
-    sweep's own workers, with whatever shared their machine."""
+    trials, the mean per episode, the pushes, and the worker seconds per
+    push with the trials left out (what a faster simulation would have to
+    cut). Wall times were measured on the sweep's own workers, with
+    whatever shared their machine."""
     rows = []
     groups = [
         (c, [r for r in results if r["key"]["controller"] == c]) for c in controller_order(results)
@@ -422,9 +424,11 @@ def cost_rows(results: Sequence[dict]) -> list[dict]:
         wall = sum(_wall(r) for r in records)
         learning = sum(float((r.get("context_rules") or {}).get("learning_time_s") or 0.0)
                        for r in records)  # fmt: skip
+        pushes = sum(int(r.get("pushes") or 0) for r in records if _wall(r) > 0)
         rows.append({
             "controller": name, "episodes": len(records), "worker_s": wall,
             "learning_s": learning, "mean_s": wall / len(records) if records else 0.0,
+            "pushes": pushes, "per_push_s": (wall - learning) / pushes if pushes else 0.0,
         })  # fmt: skip
     return rows
 
@@ -1042,12 +1046,15 @@ def _cost_section(cost: list[dict], projection: list[dict], results: Sequence[di
     longest = max(chains.items(), key=lambda item: item[1], default=None)
     md = ["## What the sweep cost", "",
           "Worker time is the episodes' wall times summed, as measured on the sweep's workers "
-          "(with whatever shared their machine); the trials are the context rules' learning.", "",
+          "(with whatever shared their machine); the trials are the context rules' learning; "
+          "per push is the worker time less the trials, over the pushes made.", "",
           markdown_table(
               [{**r, "worker": _hours(r["worker_s"]), "learning": _hours(r["learning_s"]),
-                "mean": f"{r['mean_s']:.1f} s"} for r in cost],
+                "mean": f"{r['mean_s']:.1f} s", "per_push": f"{r['per_push_s']:.2f} s"}
+               for r in cost],
               (("controller", "controller"), ("episodes", "episodes"), ("worker time", "worker"),
-               ("of it trials", "learning"), ("mean per episode", "mean")),
+               ("of it trials", "learning"), ("mean per episode", "mean"), ("pushes", "pushes"),
+               ("per push, trials aside", "per_push")),
           )]  # fmt: skip
     if longest is not None:
         md += [f"The longest chain of context episodes (one part's tasks, one after another: "
