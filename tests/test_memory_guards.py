@@ -1,25 +1,31 @@
 """Memory guards (issue 13): every grid's bytes are estimated before it is
 allocated, the estimate bounds what building it takes, and a grid over the
-budget is refused in one line before anything is allocated."""
+budget is refused in one line before anything is allocated; and what an
+episode built is let go when it ends (session 11)."""
 
 from __future__ import annotations
 
+import gc
 import subprocess
 import sys
 import time
 import tracemalloc
+import weakref
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from drake_push.planning import memory
+from drake_push.planning.background import background_for
 from drake_push.planning.cspace import build_cspace, build_surely_blocked, make_grid
 from drake_push.planning.memory import GridTooLargeError, check_memory, cspace_bytes
 from drake_push.planning.planner import GridTooLargeError as PlannerGridTooLargeError
-from drake_push.planning.planner import Planner
+from drake_push.planning.planner import GridPlanner, Planner, plan
 from drake_push.planning.search import GridSearch
 from drake_push.scenario import load_scenario
+from drake_push.sim.diagram import make_diagram
+from drake_push.sim.episode import run_episode
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ["corner_trap", "clutter_t", "peg_in_hole", "suite/clutter_dense__bar"]
@@ -156,3 +162,45 @@ def test_a_refused_run_ends_in_under_5_s_in_one_line(tmp_path, case, command):
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert f"drake-push {command}: error: " in done.stderr
     assert elapsed < 5.0
+
+
+def _alive(kind) -> int:
+    gc.collect()
+    return sum(isinstance(o, kind) for o in gc.get_objects())
+
+
+def test_an_episode_leaves_no_planner_behind():
+    """pydrake never frees a Python system added to a builder (drake#23161);
+    ``run_episode`` drops what its own diagram's systems hold, so that a
+    process running episodes one after another (a sweep's worker) keeps
+    none of their planners, grids or searches."""
+    scenario = load_scenario(ROOT / "scenarios" / "suite" / "wall_slide__rect1.yaml")
+    before = _alive(GridPlanner), _alive(GridSearch)
+    run_episode(scenario, "learned", seed=0, max_pushes=2)
+    assert (_alive(GridPlanner), _alive(GridSearch)) <= before
+
+
+def test_released_handles_let_go_of_the_planner_and_the_learner():
+    scenario = load_scenario(ROOT / "scenarios" / "suite" / "wall_slide__rect1.yaml")
+    handles = make_diagram(scenario, controller="context", seed=0)
+    planner, learner = weakref.ref(handles.planner), weakref.ref(handles.learner)
+    handles.release()
+    del handles
+    gc.collect()
+    assert planner() is None and learner() is None
+
+
+def test_a_closed_background_worker_lets_go_of_its_planner():
+    """The registry of one worker per planner holds its workers weakly: a
+    finished worker, and with it its planner, can go."""
+    scenario = load_scenario(ROOT / "scenarios" / "clutter_t.yaml")
+    _, planner = plan(scenario)
+    worker = background_for(planner)
+    assert background_for(planner) is worker  # one worker per planner
+    worker.close()
+    assert background_for(planner) is not worker  # a stopped worker is replaced
+    background_for(planner).close()
+    ref = weakref.ref(planner)
+    del worker, planner
+    gc.collect()
+    assert ref() is None

@@ -92,7 +92,10 @@ NICENESS = 19
 JOIN_TIMEOUT = 30.0
 
 _running: weakref.WeakSet[BackgroundPlanner] = weakref.WeakSet()
-_by_planner: weakref.WeakKeyDictionary[Planner, BackgroundPlanner] = weakref.WeakKeyDictionary()
+# By the planner's id, holding the workers weakly: a worker holds its
+# planner, so while an entry lives its id cannot be reused. (Keyed weakly
+# by the planner instead, the entry could never go: its value holds its key.)
+_by_planner: weakref.WeakValueDictionary[int, BackgroundPlanner] = weakref.WeakValueDictionary()
 
 
 @atexit.register
@@ -108,10 +111,10 @@ def background_for(planner: Planner, **settings) -> BackgroundPlanner:
     ``settings`` (:class:`BackgroundPlanner`'s): one worker per planner,
     however many systems share it (two would only search the same cells in
     turn)."""
-    worker = _by_planner.get(planner)
-    if worker is None or not worker.running:
+    worker = _by_planner.get(id(planner))
+    if worker is None or worker.planner is not planner or not worker.running:
         worker = BackgroundPlanner(planner, **settings)
-        _by_planner[planner] = worker
+        _by_planner[id(planner)] = worker
     return worker
 
 

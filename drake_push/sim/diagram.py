@@ -215,6 +215,26 @@ class PushingDiagram:
     def episode_monitor(self) -> EpisodeMonitor:
         return self.subsystem("episode_monitor")
 
+    def release(self) -> None:
+        """Drops what this diagram's own systems hold (the planner and its
+        grids and searches, the worlds, the C-spaces, the controllers, the
+        rule learner and its trial world), once the diagram will not run
+        again: the handles cannot be used after it.
+
+        pydrake 1.51 never frees a Python ``LeafSystem`` once it was added
+        to a builder, nor the ``Diagram`` with it (drake#23161), so without
+        this every diagram built in a process keeps all its systems reach:
+        a ``gap_turn`` episode left about 130 MB behind. :func:`run_episode`
+        calls it on the handles it built itself. Only the attributes of
+        this package's systems are dropped (pydrake's own bookkeeping,
+        ``_pydrake_*``, stays); Drake's C++ systems are not touched.
+        """
+        self.planner_system.close()
+        for system in self.diagram.GetSystems():
+            if type(system).__module__.startswith("drake_push."):
+                for name in [n for n in vars(system) if not n.startswith("_pydrake")]:
+                    delattr(system, name)
+
     def create_context(self) -> Context:
         """A context with the part at the scenario's start, resting on its
         supports, and the pusher lifted above it."""

@@ -457,15 +457,27 @@ def run_episode(
     wall_start = time.perf_counter()
     if handles is not None:
         _check_handles(handles, scenario, controller, seed, html)
-        controller, seed = handles.controller, handles.seed
         meshcat = handles.meshcat if meshcat is None else meshcat
-    else:
-        controller = "learned" if controller is None else controller
-        seed = 0 if seed is None else int(seed)
-        if html is not None and meshcat is None:
-            meshcat = Meshcat()
-        handles = make_diagram(scenario, meshcat, controller=controller, seed=seed, library=library)
+        return _run(scenario, handles, meshcat, html, progress, max_pushes, max_sim_time,
+                    wall_start, time.perf_counter() - wall_start)  # fmt: skip
+    controller = "learned" if controller is None else controller
+    seed = 0 if seed is None else int(seed)
+    if html is not None and meshcat is None:
+        meshcat = Meshcat()
+    handles = make_diagram(scenario, meshcat, controller=controller, seed=seed, library=library)
     build_time = time.perf_counter() - wall_start
+    try:
+        return _run(scenario, handles, meshcat, html, progress, max_pushes, max_sim_time,
+                    wall_start, build_time)  # fmt: skip
+    finally:
+        # Nobody else holds these handles; pydrake would keep their systems
+        # (and all they hold) alive for the rest of the process.
+        handles.release()
+
+
+def _run(scenario: Scenario, handles: PushingDiagram, meshcat: Meshcat | None, html, progress,
+         max_pushes, max_sim_time, wall_start: float, build_time: float) -> EpisodeResult:  # fmt: skip
+    """:func:`run_episode` on built handles."""
     if handles.learner is not None:
         handles.learner.progress = progress  # learning a rule takes seconds: say so
     max_sim_time = scenario.run.max_sim_time if max_sim_time is None else float(max_sim_time)
