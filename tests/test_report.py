@@ -9,6 +9,8 @@ import csv
 import json
 import re
 import shutil
+import warnings
+from io import BytesIO
 
 import pytest
 
@@ -25,9 +27,11 @@ from drake_push.evaluation.report import (
     controller_rows,
     cost_rows,
     gallery_choices,
+    learning_curve_figure,
     load_results,
     load_results_files,
     projection_rows,
+    rules_figure,
     rules_rows,
     wilson_interval,
     write_report,
@@ -369,3 +373,28 @@ def test_several_results_files_make_one_report_and_may_not_repeat_an_episode(tmp
     assert main(["report", str(first), str(second), "--out", str(out)]) == 2
     error = capsys.readouterr().err
     assert "give each episode once" in error and len(error.splitlines()) == 1
+
+
+@pytest.mark.parametrize("parts", [2, 30])
+def test_the_rules_figures_stay_readable_at_the_papers_30_parts(parts):
+    """30 parts once collapsed the learning curve's axes under its legend
+    (matplotlib only warned): the figures draw with no warning, axes of a
+    readable size, and the median over the parts once there are many."""
+    curve = [
+        {"part": f"p{p:02d}", "shape": f"s{p}", "tasks_done": t, "rules_learnt": t + p % 5,
+         "rules": t + p % 5}  # fmt: skip
+        for p in range(parts)
+        for t in range(1, 20)
+    ]
+    rules = [{"part": f"p{p:02d}", "shapes": f"s{p}", "contexts_met": 40, "rules": 39}
+             for p in range(parts)]  # fmt: skip
+    for figure in (learning_curve_figure(curve), rules_figure(rules)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            figure.savefig(BytesIO(), format="png", dpi=60)
+        (ax,) = figure.axes
+        box = ax.get_position()
+        assert box.height > 0.4 and box.width > 0.4
+    labels = [t.get_text() for t in learning_curve_figure(curve).axes[0].get_legend().get_texts()]
+    assert ("median part" in labels) == (parts > 8)
+    assert len(labels) == (4 if parts > 8 else parts + 2)

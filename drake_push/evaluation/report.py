@@ -842,45 +842,73 @@ def heatmap_figure(rows: Sequence[dict], by: str) -> Figure:
 
 def rules_figure(rows: Sequence[dict]) -> Figure:
     """Per part: contexts met and rules learnt, against 2^n and 2^(2n)
-    (``rows`` from :func:`rules_rows`)."""
-    figure = Figure(figsize=(max(5, 1 + 0.9 * len(rows)), 3.5), layout="constrained")
+    (``rows`` from :func:`rules_rows`), a pair of horizontal bars per part,
+    so that the paper's 30 parts stay readable."""
+    figure = Figure(figsize=(6.5, 1.6 + 0.32 * len(rows)), layout="constrained")
     ax = figure.add_subplot()
-    x = np.arange(len(rows))
-    ax.bar(x - 0.2, [r["contexts_met"] for r in rows], 0.4, label="contexts met", color="#8da0cb")
-    ax.bar(x + 0.2, [r["rules"] for r in rows], 0.4, label="rules (library size)", color="#fc8d62")
-    ax.axhline(RULES_CLAIMED, color="green", linestyle="--", label=f"2^n = {RULES_CLAIMED}")
-    ax.axhline(RULES_POSSIBLE, color="red", linestyle=":", label=f"2^(2n) = {RULES_POSSIBLE}")
-    ax.set_xticks(x, [r["shapes"] or r["part"] for r in rows], rotation=30, ha="right")
-    ax.set_yscale("symlog", linthresh=1)
-    ax.set_ylim(0, RULES_POSSIBLE * 1.5)
+    y = np.arange(len(rows))
+    ax.barh(y - 0.2, [r["contexts_met"] for r in rows], 0.4, label="contexts met", color="#8da0cb")
+    ax.barh(y + 0.2, [r["rules"] for r in rows], 0.4, label="rules (library size)", color="#fc8d62")
+    ax.axvline(RULES_CLAIMED, color="green", linestyle="--", label=f"2^n = {RULES_CLAIMED}")
+    ax.axvline(RULES_POSSIBLE, color="red", linestyle=":", label=f"2^(2n) = {RULES_POSSIBLE}")
+    ax.set_yticks(y, [r["shapes"] or r["part"] for r in rows])
+    ax.invert_yaxis()  # the table's order, top to bottom
+    ax.set_xscale("symlog", linthresh=1)
+    ax.set_xlim(0, RULES_POSSIBLE * 1.5)
     ticks = [0, 1, 2, 4, 8, 16, 32, 64]
-    ax.set_yticks(ticks, [str(t) for t in ticks])
-    ax.set_ylabel("count")
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.set_xlabel("count")
     ax.set_title("Context rules per part")
-    ax.legend(fontsize=8)
+    figure.legend(fontsize=8, loc="outside lower center", ncol=4)
     return figure
+
+
+#: Parts up to which the learning curve names each in its legend; beyond,
+#: their lines are drawn faint and the median and range across parts bold.
+LEGEND_PARTS = 8
 
 
 def learning_curve_figure(rows: Sequence[dict]) -> Figure:
     """Rules against tasks done, one line per part, from the rules known at
-    the start of its chain (``rows`` from :func:`learning_curve_rows`)."""
+    the start of its chain (``rows`` from :func:`learning_curve_rows`).
+    With more than :data:`LEGEND_PARTS` parts, the lines go unnamed and the
+    median and range across the parts are drawn over them."""
     from matplotlib.ticker import MaxNLocator
 
-    figure = Figure(figsize=(6, 3.5), layout="constrained")
+    figure = Figure(figsize=(6.5, 4), layout="constrained")
     ax = figure.add_subplot()
-    for part in sorted({r["part"] for r in rows}):
+    parts = sorted({r["part"] for r in rows})
+    named = len(parts) <= LEGEND_PARTS
+    curves = []
+    for part in parts:
         mine = [r for r in rows if r["part"] == part]
         start = mine[0]["rules"] - mine[0]["rules_learnt"]
-        ax.plot([0] + [r["tasks_done"] for r in mine], [start] + [r["rules"] for r in mine],
-                marker="o", label=f"{mine[0]['shape']} ({part})")  # fmt: skip
+        x = [0] + [r["tasks_done"] for r in mine]
+        y = [start] + [r["rules"] for r in mine]
+        curves.append(y)
+        if named:
+            ax.plot(x, y, marker="o", label=f"{mine[0]['shape']} ({part})")
+        else:
+            ax.plot(x, y, color="#8da0cb", alpha=0.45, linewidth=0.9)
+    if not named:
+        longest = max(len(c) for c in curves)
+        x = np.arange(longest)
+        # Per tasks done, over the parts whose chains are that long.
+        values = [[c[i] for c in curves if len(c) > i] for i in x]
+        ax.fill_between(x, [min(v) for v in values], [max(v) for v in values], color="#8da0cb",
+                        alpha=0.2, label=f"range over {len(parts)} parts")  # fmt: skip
+        ax.plot(x, [float(np.median(v)) for v in values], color="#1f3a93", linewidth=2.2,
+                label="median part")  # fmt: skip
     ax.axhline(RULES_CLAIMED, color="green", linestyle="--", label=f"2^n = {RULES_CLAIMED}")
+    ax.axhline(RULES_POSSIBLE, color="red", linestyle=":", label=f"2^(2n) = {RULES_POSSIBLE}")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylim(0, RULES_POSSIBLE * 1.1)
     ax.set_xlabel("tasks done (chain order)")
     ax.set_ylabel("rules (library size)")
     ax.set_title("Learning curve: rules as tasks accumulate")
     if rows:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper left", ncol=2 if named and len(parts) > 4 else 1)
     return figure
 
 
