@@ -223,7 +223,7 @@ class PushingDiagram:
 
         pydrake 1.51 never frees a Python ``LeafSystem`` once it was added
         to a builder, nor the ``Diagram`` with it (drake#23161), so without
-        this every diagram built in a process keeps all its systems reach:
+        this every diagram built in a process keeps all that its systems hold:
         a ``gap_turn`` episode left about 130 MB behind. :func:`run_episode`
         calls it on the handles it built itself. Only the attributes of
         this package's systems are dropped (pydrake's own bookkeeping,
