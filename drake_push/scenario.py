@@ -259,6 +259,9 @@ RANGES: dict[str, Range] = {
     "pusher.radius": Range(5e-4, 0.05, "m", "a rod 1 mm to 10 cm across"),
     "pusher.push_speed": Range(1e-3, 1.0, "m/s", "1 mm/s to 1 m/s: quasi-static pushing"),
     "pusher.travel_speed": Range(1e-3, 5.0, "m/s", "1 mm/s to 5 m/s"),
+    "pusher.approach_speed": Range(
+        1e-3, 1.0, "m/s", "1 mm/s to 1 m/s: the last stretch before contact"
+    ),
     "pusher.max_force": Range(0.01, 10_000.0, "N", "a finger's push to a robot arm's"),
     "estimation.particles": Range(10, 100_000, "", "a filter's particles: 10 to 100,000"),
     "estimation.dwell": Range(0.0, 10.0, "s", "a pause of up to 10 s after each push"),
@@ -507,16 +510,27 @@ PLANT_CONFIG_FIELDS: dict[str, type] = {
     "adjacent_bodies_collision_filters": bool,
     "use_sampled_output_ports": bool,
 }
-#: This project's defaults for ``physics.plant``, over Drake's own (see
-#: ``../shared/drake-notes.md``: the "lagged" approximation kept the part's
-#: normal force steady; 5 ms steps stayed within 0.7 mm of 0.5 ms ones while
-#: sliding along a wall; strict hydroelastic contact refuses a geometry
-#: without hydroelastic properties instead of falling back to points).
+#: This project's defaults for ``physics.plant``, over Drake's own. The
+#: "lagged" approximation kept the part's normal force steady where "sap"
+#: and "similar" made it jump (and, with point-contact feet, moved push
+#: outcomes 2-10x further from the fine reference). 10 ms steps with the
+#: point-contact feet cost a quarter of 5 ms hydroelastic ones per push and
+#: stay within the episodes' noise spread of 2 ms hydroelastic pushes in
+#: free space, on a gap's edge, in a slot and in a corner, and within 1.3x
+#: of it sliding along a wall (``benchmarks/bench_world_cost.py``; the
+#: figures are in ``docs/benchmarks.md``, "The world's cost"). Strict
+#: hydroelastic contact refuses a geometry without hydroelastic properties
+#: instead of falling back to points; point-contact feet switch the
+#: default to the fallback model (:attr:`PhysicsSettings.plant_config`).
 PLANT_CONFIG_DEFAULTS: dict[str, Any] = {
-    "time_step": 0.005,
+    "time_step": 0.01,
     "discrete_contact_approximation": "lagged",
     "contact_model": "hydroelastic",
 }
+#: How the support feet meet the table (``physics.foot_contact``):
+#: ``hydroelastic`` contact surfaces, or ``point`` contact (Drake's
+#: point-pair model on each foot; every other pair stays hydroelastic).
+FOOT_CONTACTS = ("hydroelastic", "point")
 #: The text values Drake accepts (checked here so that ``drake-push plan``
 #: refuses them too; a test builds a plant with each).
 _PLANT_CHOICES = {
@@ -568,6 +582,7 @@ class PhysicsSettings:
     plant: tuple[tuple[str, Any], ...] = ()
     supports: str = "three_point"
     foot_radius: float = 0.003
+    foot_contact: str = "point"
     friction: Friction = field(default_factory=Friction)
     hydroelastic_modulus: HydroelasticModuli = field(default_factory=HydroelasticModuli)
     dissipation: float = 5.0
@@ -576,10 +591,22 @@ class PhysicsSettings:
     support_sets: int = 8
 
     @property
+    def point_feet(self) -> bool:
+        """The part stands on feet that meet the table by point contact."""
+        return self.supports == "three_point" and self.foot_contact == "point"
+
+    @property
     def plant_config(self) -> dict[str, Any]:
         """The fields that differ from Drake's defaults: this project's
-        defaults with the scenario's settings over them."""
-        return {**PLANT_CONFIG_DEFAULTS, **dict(self.plant)}
+        defaults with the scenario's settings over them. Point-contact feet
+        need Drake's ``hydroelastic_with_fallback`` model (strict
+        ``hydroelastic`` refuses a geometry without hydroelastic
+        properties); every other pair is still hydroelastic, as
+        :func:`drake_push.sim.world.add_world` builds them."""
+        defaults = dict(PLANT_CONFIG_DEFAULTS)
+        if self.point_feet:
+            defaults["contact_model"] = "hydroelastic_with_fallback"
+        return {**defaults, **dict(self.plant)}
 
     # Equal when they build the same world: ``plant`` compares as applied,
     # so a default written out is the default, and its order is no physics.
@@ -611,6 +638,14 @@ class PusherSettings:
     push_speed: float = 0.05
     travel_speed: float = 0.3
     max_force: float | None = None
+    approach_speed: float | None = None
+
+    @property
+    def closing_speed(self) -> float:
+        """The speed (m/s) of the last stretch before the estimated contact,
+        where the true part may already be met: ``approach_speed``, or the
+        push speed when it is not set."""
+        return self.push_speed if self.approach_speed is None else float(self.approach_speed)
 
 
 @dataclass(frozen=True)
@@ -1348,6 +1383,22 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     supports = p.get("supports", defaults.supports)
     if supports not in ("three_point", "uniform"):
         r.fail("physics.supports", f"must be three_point or uniform, got {supports!r}")
+    foot_contact = p.get("foot_contact", defaults.foot_contact)
+    if foot_contact not in FOOT_CONTACTS:
+        r.fail(
+            "physics.foot_contact",
+            f"must be one of {', '.join(FOOT_CONTACTS)}; got {foot_contact!r}",
+        )
+    if (
+        foot_contact == "point"
+        and supports == "three_point"
+        and plant.get("contact_model") == "hydroelastic"
+    ):
+        r.fail(
+            "physics.plant.contact_model",
+            "hydroelastic (strict) refuses the point-contact feet of physics.foot_contact: "
+            "point; use hydroelastic_with_fallback, or physics.foot_contact: hydroelastic",
+        )
     friction = _dataclass_from(r, "physics.friction", p.get("friction") or {}, Friction)
     moduli = _dataclass_from(
         r, "physics.hydroelastic_modulus", p.get("hydroelastic_modulus") or {}, HydroelasticModuli
@@ -1355,6 +1406,7 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     return PhysicsSettings(
         plant=tuple(plant.items()),
         supports=supports,
+        foot_contact=foot_contact,
         foot_radius=r.number(
             "physics.foot_radius", p.get("foot_radius", defaults.foot_radius), True
         ),

@@ -72,7 +72,10 @@ class PusherPathSettings:
         pusher_radius: the pusher rod's radius (m).
         push_height: the pusher's bottom above the table when pushing (m).
         lift_height: the pusher's bottom when lifted clear of everything (m).
-        push_speed: speed from the sensing margin on (m/s).
+        push_speed: speed of the push from the estimated contact on (m/s).
+        approach_speed: speed of the closing-in within the sensing margin,
+            up to the estimated contact, where the true part may be met
+            already (m/s; ``None``: ``push_speed``).
         travel_speed: speed of every other move (m/s).
         direction_noise: bound of the push-direction error (rad).
         clearance: a low move keeps this much more than the sensing margin
@@ -103,6 +106,7 @@ class PusherPathSettings:
     sensing_margin: float = 0.012
     low_transit: bool = True
     end_dwell: float = DWELL
+    approach_speed: float | None = None
 
     def __post_init__(self):
         set_field = object.__setattr__  # normalised once, in the constructor
@@ -113,10 +117,12 @@ class PusherPathSettings:
                      "end_dwell"):  # fmt: skip
             set_field(self, name, float(getattr(self, name)))
         set_field(self, "low_transit", bool(self.low_transit))
+        closing = self.push_speed if self.approach_speed is None else self.approach_speed
+        set_field(self, "approach_speed", float(closing))
         if len(self.bounds) != 4:
             raise ValueError(f"bounds must be (xmin, ymin, xmax, ymax), got {self.bounds}")
-        if self.push_speed <= 0 or self.travel_speed <= 0:
-            raise ValueError("push_speed and travel_speed must be positive")
+        if self.push_speed <= 0 or self.travel_speed <= 0 or self.approach_speed <= 0:
+            raise ValueError("push_speed, approach_speed and travel_speed must be positive")
 
     @property
     def retract_distance(self) -> float:
@@ -219,7 +225,14 @@ def plan_pusher_path(
         t += max(fast / settings.travel_speed, 0.02)
         waypoints.append((t, float(p_WSlow[0]), float(p_WSlow[1]), low))
         pressing_from = t
-    t += (back - fast + length) / settings.push_speed
+    closing = back - fast  # within the sensing margin, short of the estimated contact
+    if settings.approach_speed != settings.push_speed and closing > 1e-9:
+        p_WTouch = estimate[:2] + R_WP @ p_PTouch
+        t += closing / settings.approach_speed
+        waypoints.append((t, float(p_WTouch[0]), float(p_WTouch[1]), low))
+        t += length / settings.push_speed
+    else:
+        t += (closing + length) / settings.push_speed
     waypoints.append((t, float(p_WEnd[0]), float(p_WEnd[1]), low))
     pressing_to = t + min(SETTLE, settings.end_dwell)
     t += settings.end_dwell

@@ -48,9 +48,9 @@ def plant_config(scenario: Scenario) -> MultibodyPlantConfig:
     Raises:
         ScenarioError: naming ``physics.plant`` when Drake refuses a value.
     """
-    fields = dict(scenario.physics.plant)
+    fields = scenario.physics.plant_config  # the project's defaults with the file's over them
     return _load_typed(
-        MultibodyPlantConfig, fields, default_plant_config(), "physics.plant", scenario.source
+        MultibodyPlantConfig, fields, MultibodyPlantConfig(), "physics.plant", scenario.source
     )
 
 

@@ -370,6 +370,7 @@ def make_diagram(
                 push_height=PUSH_HEIGHT,
                 lift_height=lift,
                 push_speed=scenario.pusher.push_speed,
+                approach_speed=scenario.pusher.closing_speed,
                 travel_speed=scenario.pusher.travel_speed,
                 direction_noise=scenario.noise.direction,
                 sensing_margin=scenario.noise.position + SENSING_MARGIN_EXTRA,

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_push.control.monitor import EpisodeLog, EpisodeSettings
 from drake_push.control.records import ExecutorState
@@ -128,10 +128,12 @@ class EpisodeMonitor(LeafSystem):
             log = log.pushed(pushes, executor.log[:pushes], pose, cell, distance, settings)
         output.set_value(log)
 
-    def _update(self, context, state) -> None:
+    def _update(self, context, state) -> EventStatus:
         log = self.episode_log_output.Eval(context)
-        if log is not context.get_abstract_state(self._state).get_value():
-            state.get_mutable_abstract_state(self._state).set_value(log)
+        if log is context.get_abstract_state(self._state).get_value():
+            return EventStatus.DidNothing()  # most steps: nothing to record
+        state.get_mutable_abstract_state(self._state).set_value(log)
+        return EventStatus.Succeeded()
 
 
 __all__ = ["EpisodeMonitor"]

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from drake_push.angles import align_angle
 from drake_push.control.controllers import advance_segment, segment_progress
@@ -203,21 +203,26 @@ class PlannerSystem(LeafSystem):
         return PlanState(plan.segments, plan.index, plan.replans, plan.failed_replans + 1,
                          frozenset(), plan.recoveries, world)  # fmt: skip
 
-    def _recover(self, context, state) -> None:
+    def _recover(self, context, state) -> EventStatus:
         plan = self.plan_state_output.Eval(context)
-        if plan is not context.get_abstract_state(self._state).get_value():
-            state.get_mutable_abstract_state(self._state).set_value(plan)
+        if plan is context.get_abstract_state(self._state).get_value():
+            return EventStatus.DidNothing()  # most steps: no stuck state to plan around
+        state.get_mutable_abstract_state(self._state).set_value(plan)
+        return EventStatus.Succeeded()
 
-    def _update(self, context, state) -> None:
+    def _update(self, context, state) -> EventStatus:
         plan: PlanState = state.get_abstract_state(self._state).get_value()
         if not plan.segments:
-            return
+            return EventStatus.DidNothing()
         estimate = self.estimated_pose_input.Eval(context)
         new = self.advance(plan, estimate)
-        if new is not plan:
-            if new.recoveries != plan.recoveries:
-                new = dataclasses.replace(new, recoveries=plan.recoveries)
-            state.get_mutable_abstract_state(self._state).set_value(new)
+        if new is plan:
+            # (Drake applies the state if this step's recovery changed it.)
+            return EventStatus.DidNothing()
+        if new.recoveries != plan.recoveries:
+            new = dataclasses.replace(new, recoveries=plan.recoveries)
+        state.get_mutable_abstract_state(self._state).set_value(new)
+        return EventStatus.Succeeded()
 
     def advance(self, plan: PlanState, estimate: np.ndarray) -> PlanState:
         """The state after seeing ``estimate``: the next segments taken, or a

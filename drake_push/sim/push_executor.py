@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from drake_push.control.pusher_path import PusherPathSettings, interpolate, plan_pusher_path
 from drake_push.control.records import ExecutorState, PushCommand, PushRecord, Waypoint
@@ -154,15 +154,16 @@ class PushExecutor(LeafSystem):
             interpolate(self.executor_state(context).waypoints, context.get_time())
         )
 
-    def _update(self, context, state) -> None:
+    def _update(self, context, state) -> EventStatus | None:
         current: ExecutorState = context.get_abstract_state(self._state).get_value()
         time = context.get_time()
         if time < current.end_time - 1e-9:
-            if self.guard_trips(context, current, time):
-                state.get_mutable_abstract_state(self._state).set_value(
-                    self.cut_short(current, time)
-                )
-            return
+            if not self.guard_trips(context, current, time):
+                # Most ticks: a push under way. Saying so spares Drake
+                # copying the state back (about 10 us a tick).
+                return EventStatus.DidNothing()
+            state.get_mutable_abstract_state(self._state).set_value(self.cut_short(current, time))
+            return None
         pushes = current.pushes + (1 if current.busy else 0)
         command: PushCommand = self.push_command_input.Eval(context)
         if command.action is None:

@@ -44,6 +44,8 @@ import numpy as np
 from pydrake.common import MemoryFile
 from pydrake.geometry import (
     AddCompliantHydroelasticProperties,
+    CollisionFilterDeclaration,
+    GeometrySet,
     AddContactMaterial,
     AddRigidHydroelasticProperties,
     Box,
@@ -105,6 +107,13 @@ PUSHER_TIP_LENGTH = 0.008
 #: Uniform support: the base slabs' thickness and inset from the sides (m).
 BASE_THICKNESS = 0.001
 BASE_INSET = 0.001
+#: A hydroelastic foot's mesh resolution hint, as a fraction of its radius.
+FOOT_RESOLUTION = 0.5
+#: The pusher tip's mesh resolution hint, as a fraction of its radius.
+PUSHER_RESOLUTION = 0.5
+#: How far (m) a point-contact foot sinks into the table under its share
+#: of the part's weight (:func:`foot_stiffness`).
+FOOT_SINK = 1e-4
 #: The part starts this far above its resting height (a face exactly on a
 #: compliant surface at t = 0 aborted Drake).
 START_CLEARANCE = 1e-5
@@ -138,6 +147,27 @@ class World:
     #: geometry ids; only the world's current obstacles have roles.
     obstacle_geometry: tuple[tuple[Obstacle, tuple[GeometryId, ...], tuple[GeometryId, ...]], ...] = ()
     obstacle_properties: ProximityProperties | None = None
+    #: The rims', obstacles' and pusher's collision geometry: the feet never
+    #: meet them (:meth:`filter_feet`).
+    walls: tuple[GeometryId, ...] = ()
+
+    def filter_feet(self, root_context=None) -> None:
+        """Keeps the feet from touching anything but the table, in the model
+        (``root_context`` None) or in ``root_context``. A foot is the
+        paper's point of support under the part, not a body of its own; a
+        sphere on a foot drawn near the part's edge pokes out of the part's
+        side (by up to the foot's radius) and met a slot's mouth or the
+        pusher before the part did. A role given back in a context drops its
+        filters, so every role change calls this again."""
+        if not self.feet_sets or not self.walls:
+            return
+        feet = GeometrySet([gid for ids in self.foot_collision_ids for gid in ids])
+        declaration = CollisionFilterDeclaration().ExcludeBetween(feet, GeometrySet(list(self.walls)))
+        if root_context is None:
+            self.scene_graph.collision_filter_manager().Apply(declaration)
+        else:
+            context = self.scene_graph.GetMyMutableContextFromRoot(root_context)
+            self.scene_graph.collision_filter_manager(context).Apply(declaration)
 
     def start_transform(self, pose: np.ndarray) -> RigidTransform:
         """``X_WP`` of the part released at planar ``pose``: its resting height
@@ -171,6 +201,7 @@ class World:
                 scene_graph.AssignRole(
                     context, source, gid, self.obstacle_properties, RoleAssign.kNew
                 )
+        self.filter_feet(root_context)
 
     def obstacle_visual_names(self, obstacle: Obstacle) -> tuple[str, ...]:
         """The names of ``obstacle``'s visual geometries (a Meshcat path's
@@ -200,6 +231,7 @@ class World:
             scene_graph.AssignRole(
                 context, source, gid, MakePhongIllustrationProperties(FOOT_COLOUR), RoleAssign.kNew
             )
+        self.filter_feet(root_context)
 
 
 def prism_inertia(polygon: Polygon, height: float, mass: float) -> SpatialInertia:
@@ -313,6 +345,27 @@ def _proximity(
     return props
 
 
+def _point_proximity(friction: float, dissipation: float, stiffness: float) -> ProximityProperties:
+    """Point-contact properties: no hydroelastic ones, so that Drake's
+    ``hydroelastic_with_fallback`` model meets this geometry by point pairs."""
+    props = ProximityProperties()
+    AddContactMaterial(
+        dissipation=dissipation,
+        point_stiffness=stiffness,
+        friction=CoulombFriction(friction, friction),
+        properties=props,
+    )
+    return props
+
+
+def foot_stiffness(scenario: Scenario) -> float:
+    """The stiffness (N/m) of a point-contact foot on the table: a third of
+    the part's weight sinks it :data:`FOOT_SINK`, whatever the part weighs,
+    so the feet stay as stiff relative to the load as the paper's point
+    supports, and the table is as soft as a hydroelastic foot's sink."""
+    return scenario.object.mass * GRAVITY / 3.0 / FOOT_SINK
+
+
 def pusher_max_force(scenario: Scenario) -> float:
     """The most force (N) the pusher presses with in the plane: the x and y
     joints' effort limit.
@@ -374,6 +427,10 @@ def add_world(
     size_x, size_y, depth = xmax - xmin + 2 * margin, ymax - ymin + 2 * margin, 0.04
     centre = RigidTransform([(xmin + xmax) / 2, (ymin + ymax) / 2, -depth / 2])
     table_props = _proximity(friction.part_table, moduli.table, dissipation, 0.02)
+    if physics.point_feet:
+        # Point-contact feet meet the table with half its stiffness and half
+        # their own in series (Drake combines k1 k2 / (k1 + k2)).
+        table_props.AddProperty("material", "point_contact_stiffness", 2 * foot_stiffness(scenario))
     plant.RegisterCollisionGeometry(
         world_body, centre, Box(size_x, size_y, depth), "table", table_props
     )
@@ -387,11 +444,12 @@ def add_world(
         "rim_east": (xmax + RIM_THICKNESS / 2, (ymin + ymax) / 2, RIM_THICKNESS, ymax - ymin),
     }  # fmt: skip
     obstacle_props = _proximity(mu_obstacle, moduli.obstacles, dissipation, 0.01)
+    walls: list[GeometryId] = []  # what the feet never touch: rims, obstacles, the pusher
     for name, (cx, cy, sx, sy) in rims.items():
         X = RigidTransform([cx, cy, RIM_HEIGHT / 2])
-        plant.RegisterCollisionGeometry(
+        walls.append(plant.RegisterCollisionGeometry(
             world_body, X, Box(sx, sy, RIM_HEIGHT), name, obstacle_props
-        )
+        ))  # fmt: skip
         plant.RegisterVisualGeometry(world_body, X, Box(sx, sy, RIM_HEIGHT), name, RIM_COLOUR)
     obstacle_geometry = []
     taken: dict[str, int] = {}
@@ -412,6 +470,7 @@ def add_world(
                 plant.RegisterVisualGeometry(world_body, RigidTransform(), shape, name, OBSTACLE_COLOUR)
             )
         obstacle_geometry.append((obstacle, tuple(collision), tuple(visual)))
+        walls += collision
 
     part = plant.AddModelInstance("part")
     pushed = scenario.object
@@ -447,7 +506,14 @@ def add_world(
     if not uniform:
         feet_sets = (feet,) if isinstance(feet, SupportDistribution) else tuple(feet)
         feet = feet_sets[0]
-        foot_props = _proximity(friction.part_table, None, dissipation, physics.foot_radius / 2)
+        if physics.point_feet:
+            foot_props = _point_proximity(
+                friction.part_table, dissipation, 2 * foot_stiffness(scenario)
+            )
+        else:
+            foot_props = _proximity(
+                friction.part_table, None, dissipation, physics.foot_radius * FOOT_RESOLUTION
+            )
         for s, feet_set in enumerate(feet_sets):
             collision, visual = [], []
             for k, (x, y) in enumerate(feet_set.points):
@@ -489,10 +555,10 @@ def add_world(
     # spread the contact up the part's side and tip it over its feet.
     X_rod_cylinder = RigidTransform([0, 0, length / 2])
     X_rod_tip = RigidTransform([0, 0, PUSHER_TIP_LENGTH / 2])
-    pusher_props = _proximity(mu_part, moduli.pusher, dissipation, radius / 2)
-    plant.RegisterCollisionGeometry(
+    pusher_props = _proximity(mu_part, moduli.pusher, dissipation, radius * PUSHER_RESOLUTION)
+    walls.append(plant.RegisterCollisionGeometry(
         rod, X_rod_tip, Cylinder(radius, PUSHER_TIP_LENGTH), "rod", pusher_props
-    )
+    ))  # fmt: skip
     plant.RegisterVisualGeometry(
         rod, X_rod_cylinder, Cylinder(radius, length), "rod", PUSHER_COLOUR
     )
@@ -516,11 +582,13 @@ def add_world(
             scene_graph.RemoveRole(source, gid, Role.kProximity)
         for gid in visual:
             scene_graph.RemoveRole(source, gid, Role.kPerception)
-    return World(
+    world = World(
         plant, scene_graph, part, pusher, body, part_z, length, feet, feet_sets,
         tuple(collision_ids), tuple(visual_ids), foot_props, tuple(obstacle_geometry),
-        obstacle_props,
+        obstacle_props, tuple(walls),
     )  # fmt: skip
+    world.filter_feet()
+    return world
 
 
 def part_pose_transform(pose: np.ndarray, part_z: float) -> RigidTransform:
