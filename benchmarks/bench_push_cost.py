@@ -35,6 +35,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -53,10 +54,16 @@ WORKER = r"""
 import json, sys, time
 from drake_push import load_scenario
 from drake_push.sim.episode import run_episode
-libraries = {}
+from drake_push.sim.diagram import make_diagram
+libraries, warm = {}, set()
 for line in sys.stdin:
     job = json.loads(line)
     scenario = load_scenario(job["path"])
+    if job["part"] not in warm:
+        # Untimed: the part's free-space table (cached on disk, as a sweep's
+        # later episodes find it) and, the first time, the compiled kernels.
+        make_diagram(scenario, None, controller="learned", seed=0).release()
+        warm.add(job["part"])
     chain = (job["part"], job["seed"])
     library = libraries.get(chain) if job["controller"] == "context" else None
     wall, cpu = time.perf_counter(), time.process_time()
@@ -100,8 +107,9 @@ def jobs(parts, classes, controllers, seeds: int, assign: str) -> list[dict]:
     return out
 
 
-def run_tree(tree: Path, todo: list[dict], label: str, out: list) -> None:
-    env = dict(os.environ, PYTHONPATH=str(tree))
+def run_tree(tree: Path, todo: list[dict], label: str, out: list, cache: Path) -> None:
+    # A cache of its own: the trees' tables and rules never mix.
+    env = dict(os.environ, PYTHONPATH=str(tree), DRAKE_PUSH_CACHE_DIR=str(cache / label))
     env.pop("DRAKE_PUSH_TRIAL_WORKERS", None)
     worker = subprocess.Popen([sys.executable, "-c", WORKER], stdin=subprocess.PIPE,
                               stdout=subprocess.PIPE, text=True, env=env, cwd=tree)  # fmt: skip
@@ -211,10 +219,11 @@ def main(argv=None) -> int:
                     args.controllers.split(","), args.seeds, args.assign)  # fmt: skip
         log(f"{len(todo)} episodes per tree, both trees at once ({load()})")
         records = {"baseline": [], "new": []}
+        cache = Path(tempfile.mkdtemp(prefix="bench-push-cost-"))
         threads = [
             threading.Thread(target=run_tree, args=(args.baseline.resolve(), todo, "baseline",
-                                                    records["baseline"])),
-            threading.Thread(target=run_tree, args=(ROOT, todo, "new", records["new"])),
+                                                    records["baseline"], cache)),
+            threading.Thread(target=run_tree, args=(ROOT, todo, "new", records["new"], cache)),
         ]  # fmt: skip
         started = time.perf_counter()
         for thread in threads:
