@@ -182,21 +182,38 @@ def settle(scenario, seed: int, duration: float):
     return world, plant_context, X0
 
 
-def foot_loads(world, plant_context) -> np.ndarray:
-    """Normal force (N) of the table on each foot, from the contact results."""
+def foot_contacts(world, plant_context) -> list[tuple[str, float]]:
+    """``(foot name, normal force N)`` of each contact of the table with the
+    feet, point pairs (point-contact feet) or surfaces (hydroelastic feet):
+    the only contacts of a resting part."""
     plant = world.plant
     inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
     results = plant.get_contact_results_output_port().Eval(plant_context)
-    assert results.num_point_pair_contacts() == 0
-    loads = np.zeros(3)
+    contacts = []
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        pair = info.point_pair()
+        contacts.append(((pair.id_A, pair.id_B), abs(info.contact_force()[2])))
     for i in range(results.num_hydroelastic_contacts()):
         info = results.hydroelastic_contact_info(i)
         surface = info.contact_surface()
-        names = {inspector.GetName(surface.id_M()), inspector.GetName(surface.id_N())}
+        contacts.append(((surface.id_M(), surface.id_N()), abs(info.F_Ac_W().translational()[2])))
+    out = []
+    for ids, force in contacts:
+        names = {inspector.GetName(g) for g in ids}
         assert "table" in names, names
         (foot,) = names - {"table"}
-        k = int(foot.removeprefix("part::foot_"))
-        loads[k] += abs(info.F_Ac_W().translational()[2])
+        out.append((foot, force))
+    if world.plant.get_contact_model() == ContactModel.kHydroelastic:
+        assert results.num_point_pair_contacts() == 0
+    return out
+
+
+def foot_loads(world, plant_context) -> np.ndarray:
+    """Normal force (N) of the table on each foot of the first set."""
+    loads = np.zeros(3)
+    for foot, force in foot_contacts(world, plant_context):
+        loads[int(foot.removeprefix("part::foot_"))] += force
     return loads
 
 
@@ -263,15 +280,10 @@ def test_swapped_feet_carry_the_part_with_their_own_shares():
         plant_context, np.concatenate([lifted, np.zeros(3)])
     )
     Simulator(diagram, context).AdvanceTo(0.5)
-    inspector = plant.get_geometry_query_input_port().Eval(plant_context).inspector()
-    results = plant.get_contact_results_output_port().Eval(plant_context)
-    ids = {g: k for k, g in enumerate(world.foot_collision_ids[2])}
     loads = np.zeros(3)
-    for i in range(results.num_hydroelastic_contacts()):
-        info = results.hydroelastic_contact_info(i)
-        surface = info.contact_surface()
-        (foot,) = {surface.id_M(), surface.id_N()} & set(ids)  # only set 2 touches
-        loads[ids[foot]] += abs(info.F_Ac_W().translational()[2])
+    for foot, force in foot_contacts(world, plant_context):  # only set 2 touches
+        assert foot.endswith("_set_2"), foot
+        loads[int(foot.removeprefix("part::foot_").removesuffix("_set_2"))] += force
     assert loads.sum() == pytest.approx(scenario.object.mass * GRAVITY, rel=0.01)
     expected = barycentric_weights(feet[2].points, (0.0, 0.0))
     np.testing.assert_allclose(loads / loads.sum(), expected, atol=0.02)
@@ -287,15 +299,22 @@ def test_swapped_feet_carry_the_part_with_their_own_shares():
     assert active == [[True] * 3, [False] * 3, [False] * 3]
 
 
-# --- Strict hydroelastic contact while pushing -----------------------------
+# --- Hydroelastic contact while pushing (point pairs only at the feet) ------
 
 
-@pytest.fixture(scope="module", params=["three_point", "uniform"])
+@pytest.fixture(
+    scope="module",
+    params=[("three_point", "point"), ("three_point", "hydroelastic"), ("uniform", "point")],
+    ids=["point_feet", "hydroelastic_feet", "uniform"],
+)
 def first_push(request):
     """Steps a whole pushing diagram until 0.4 s after the pusher first
-    touches the part; per step: point-pair count, hydroelastic pairs (by
+    touches the part; per step: point pairs and hydroelastic pairs (by
     geometry name), the part's pose."""
-    scenario = scenario_variant("l_shape_free_a", physics={"supports": request.param})
+    supports, foot_contact = request.param
+    scenario = scenario_variant(
+        "l_shape_free_a", physics={"supports": supports, "foot_contact": foot_contact}
+    )
     handles = make_diagram(scenario, controller="handcoded", seed=0)
     context = handles.create_context()
     plant = handles.world.plant
@@ -310,7 +329,10 @@ def first_push(request):
         for i in range(results.num_hydroelastic_contacts()):
             surface = results.hydroelastic_contact_info(i).contact_surface()
             pairs.add(frozenset(inspector.GetName(g) for g in (surface.id_M(), surface.id_N())))
-        record["point_pairs"].append(results.num_point_pair_contacts())
+        record["point_pairs"].append({
+            frozenset(inspector.GetName(g) for g in (info.point_pair().id_A, info.point_pair().id_B))
+            for info in map(results.point_pair_contact_info, range(results.num_point_pair_contacts()))
+        })  # fmt: skip
         record["pairs"].append(pairs)
         record["poses"].append(plant.EvalBodyPoseInWorld(plant_context, handles.world.part_body))
         t = root_context.get_time()
@@ -330,18 +352,29 @@ def first_push(request):
     return handles, record
 
 
-def test_contact_is_strictly_hydroelastic_while_pushing(first_push):
+def test_contact_is_hydroelastic_while_pushing_but_at_point_feet(first_push):
     handles, record = first_push
-    assert handles.scenario.physics.plant_config["contact_model"] == "hydroelastic"
-    assert handles.world.plant.get_contact_model() == ContactModel.kHydroelastic
+    physics = handles.scenario.physics
+    model = handles.world.plant.get_contact_model()
     assert record["first_touch"] is not None, "the pusher never touched the part in 5 s"
-    assert max(record["point_pairs"]) == 0
-    # Released 10 um above the table, the part stands on it from the second step on.
-    assert all(p for t, p in zip(record["times"], record["pairs"]) if t >= 0.01)
+    feet = {frozenset({f"part::foot_{k}", "table"}) for k in range(3)}
+    # Released 10 um above the table, the part is seen standing on it from the
+    # second step on (the first step falls through the clearance, unseen).
+    landed = 1.5 * physics.time_step
+    if physics.point_feet:
+        # Point pairs only where the feet meet the table: all three, every
+        # step once landed.
+        assert model == ContactModel.kHydroelasticWithFallback
+        assert all(p == feet for t, p in zip(record["times"], record["point_pairs"]) if t > landed)
+    else:
+        assert physics.plant_config["contact_model"] == "hydroelastic"
+        assert model == ContactModel.kHydroelastic
+        assert all(not p for p in record["point_pairs"])
+        assert all(p for t, p in zip(record["times"], record["pairs"]) if t > landed)
     rod_pairs = [q for pairs in record["pairs"] for q in pairs if "pusher::rod" in q]
-    # 0.4 s of pushing at 5 ms steps, hydroelastic throughout; the rod, riding
-    # 2 mm above the table, touches only the part.
-    assert len(rod_pairs) >= 60
+    # 0.4 s of pushing, hydroelastic throughout; the rod, riding 2 mm above
+    # the table, touches only the part.
+    assert len(rod_pairs) >= 0.4 / physics.time_step * 0.75
     assert all(next(iter(q - {"pusher::rod"})).startswith("part::part_") for q in rod_pairs)
 
 
@@ -448,9 +481,11 @@ def test_the_built_plant_has_the_projects_settings():
     scenario = scenario_variant("l_shape_free_a")
     assert scenario.physics.plant == ()  # the file sets none
     config = plant_config(scenario)
-    assert config.time_step == 0.005
+    assert config.time_step == 0.01
     assert config.discrete_contact_approximation == "lagged"
-    assert config.contact_model == "hydroelastic"
+    # Point-contact feet (the default) need the fallback model.
+    assert scenario.physics.foot_contact == "point"
+    assert config.contact_model == "hydroelastic_with_fallback"
     # The rest are Drake's own defaults, not copies of them.
     for name in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold",
                  "contact_surface_representation", "adjacent_bodies_collision_filters",
@@ -459,8 +494,8 @@ def test_the_built_plant_has_the_projects_settings():
     builder = DiagramBuilder()
     world = add_world(builder, scenario, sample_feet(scenario.part, 0))
     plant = world.plant
-    assert plant.time_step() == 0.005
-    assert plant.get_contact_model() == ContactModel.kHydroelastic
+    assert plant.time_step() == 0.01
+    assert plant.get_contact_model() == ContactModel.kHydroelasticWithFallback
     assert plant.get_discrete_contact_approximation() == DiscreteContactApproximation.kLagged
     assert plant.get_contact_surface_representation() == HydroelasticContactRepresentation.kPolygon
 
@@ -524,7 +559,7 @@ def test_the_scenarios_plant_fields_go_over_the_defaults():
     )
     config = plant_config(scenario)
     assert (config.time_step, config.penetration_allowance) == (0.002, 0.002)
-    assert config.contact_model == "hydroelastic"
+    assert config.contact_model == "hydroelastic_with_fallback"  # the point feet's
     world = add_world(DiagramBuilder(), scenario, sample_feet(scenario.part, 0))
     assert world.plant.time_step() == 0.002
 
@@ -533,7 +568,11 @@ def test_the_scenarios_plant_fields_go_over_the_defaults():
     "name, value", [(name, value) for name, values in _PLANT_CHOICES.items() for value in values]
 )
 def test_drake_accepts_every_text_value_the_loader_accepts(name, value):
-    scenario = scenario_variant("l_shape_free_a", physics={"plant": {name: value}})
+    # Strict hydroelastic contact needs hydroelastic feet (the loader says so).
+    feet = "hydroelastic" if value == "hydroelastic" else "point"
+    scenario = scenario_variant(
+        "l_shape_free_a", physics={"plant": {name: value}, "foot_contact": feet}
+    )
     assert getattr(plant_config(scenario), name) == value
 
 

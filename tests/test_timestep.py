@@ -1,22 +1,20 @@
-"""The plant step chosen on evidence (issue 10): one contact push at the
-recommended step against the same push at 2 ms.
+"""The plant step chosen on evidence: one contact push in the default world
+at the recommended step against the same push in the fine reference world.
 
-``benchmarks/bench_timestep.py`` pushes the part in contact (along a wall,
-about a gap's edge, into a slot, into a corner) at 2, 5, 10 and 20 ms and
-compares every outcome with 2 ms, against the spread that the episodes' noise
-(feet sets, +/-10 deg push-direction error) already gives the same push at
-2 ms. 5 ms is the largest step that matched in every situation (see the
-section "Time step in contact (issue 10)" of ``docs/benchmarks.md``).
+``benchmarks/bench_world_cost.py`` pushes the part in free space and in
+contact (along a wall, about a gap's edge, into a slot, into a corner) in
+candidate worlds (the feet's contact, Drake's approximation, the step) and
+compares every outcome with hydroelastic feet at 2 ms, against the spread
+that the episodes' noise already gives the same push there. Point-contact
+feet at 10 ms stayed within it everywhere but along a wall, where they are
+1.15-1.33 times it (the section "The world's cost" of ``docs/benchmarks.md``).
 
 The push checked here is the benchmark's gap-turn push "23 deg, bottom face
 near the end, up": the 10 x 5 cm block of ``gap_turn`` turned 0.4 rad with
 its top face 1 mm below the gap's left edge, pushed 2 cm up near its right
 end, so that it turns about the edge (by about 28 deg). Over five feet sets
-and direction errors its outcome at 2 ms spreads by a std of 1.7 mm and
-0.9 deg. The tolerance is that spread: at the recommended step the outcome
-must be within 1.7 mm and 0.9 deg of 2 ms (it is 0.2 mm and 0.6 deg off at
-5 ms; at 10 ms the turn is 1.2 deg off, more than the noise, and at 20 ms
-1.5 deg). Not timed.
+and direction errors its outcome in the reference spreads by a std of 1.7 mm
+and 0.9 deg: the tolerance. Not timed.
 """
 
 from __future__ import annotations
@@ -31,11 +29,11 @@ from drake_push.sim.trials import TrialWorld
 
 from .conftest import ROOT
 
-#: The largest plant step whose contact outcomes matched 2 ms (bench_timestep).
-RECOMMENDED_STEP = 0.005
+#: The largest plant step whose outcomes matched the reference (bench_world_cost).
+RECOMMENDED_STEP = 0.01
 FINEST_STEP = 0.002
-#: The noise spread of this push at 2 ms (std over feet sets and direction
-#: errors, bench_timestep): the tolerance.
+#: The noise spread of this push in the reference (std over feet sets and
+#: direction errors): the tolerance.
 TOLERANCE_MM = 1.7
 TOLERANCE_DEG = 0.9
 
@@ -44,8 +42,8 @@ POINT = np.array([0.0375, -0.025])  # bottom face, 12.5 mm from the right end
 VECTOR = np.array([0.0, 0.02])  # 2 cm along the face's inward normal
 
 
-def push_at(dt: float) -> np.ndarray:
-    scenario = load_scenario(ROOT / "scenarios" / "gap_turn.yaml")
+def push_at(dt: float, overrides=()) -> np.ndarray:
+    scenario = load_scenario(ROOT / "scenarios" / "gap_turn.yaml", overrides=list(overrides))
     scenario = dataclasses.replace(
         scenario, context=dataclasses.replace(scenario.context, trial_time_step=dt)
     )
@@ -58,8 +56,8 @@ def push_at(dt: float) -> np.ndarray:
 
 
 def test_gap_turn_push_at_the_recommended_step_matches_2_ms_within_the_noise():
-    fine = push_at(FINEST_STEP)
-    coarse = push_at(RECOMMENDED_STEP)
+    fine = push_at(FINEST_STEP, ["physics.foot_contact=hydroelastic"])  # the reference
+    coarse = push_at(RECOMMENDED_STEP)  # the default world
     # The push does what it is meant to: the block turns about the edge.
     assert math.degrees(fine[2]) > 15.0, fine
     position_mm = 1e3 * float(np.hypot(*(coarse[:2] - fine[:2])))
