@@ -24,11 +24,17 @@ Optional keys added by this project (all with defaults):
     The simulated world (``drake-push run``). ``plant``: fields of Drake's
     ``MultibodyPlantConfig``, applied by Drake in the sim layer
     (``drake_push.sim.config``) over this project's defaults
-    (:data:`PLANT_CONFIG_DEFAULTS`: ``time_step: 0.005``,
+    (:data:`PLANT_CONFIG_DEFAULTS`: ``time_step: 0.01``,
     ``discrete_contact_approximation: lagged``, ``contact_model:
-    hydroelastic``) and Drake's own for the rest; ``supports``: ``three_point`` (three stiff feet at
-    positions drawn from the episode's seed, the default) or ``uniform`` (the
-    part's finely meshed bottom face on the table); ``foot_radius`` (m);
+    hydroelastic``, read as ``hydroelastic_with_fallback`` under point-contact
+    feet) and Drake's own for the rest; ``supports``: ``three_point`` (three
+    stiff feet at positions drawn from the episode's seed, the default) or
+    ``uniform`` (the part's finely meshed bottom face on the table);
+    ``foot_contact``: how the three feet meet the table, ``point`` (Drake's
+    point contact, the default: the paper's three-point support, a third of
+    the cost of a step) or ``hydroelastic`` (contact surfaces, as
+    before); every other pair is hydroelastic either way;
+    ``foot_radius`` (m);
     ``friction``: the pair coefficients ``pusher_part``, ``part_table``,
     ``part_obstacle`` (default 0.3 each); ``hydroelastic_modulus`` (Pa) of the
     compliant ``table``, ``pusher`` and ``obstacles``; ``dissipation``

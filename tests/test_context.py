@@ -701,9 +701,15 @@ def test_bad_context_settings_get_one_clear_error(extra, message):
         scenario_from_dict({**WALL_PEG, **extra}, source="bad.yaml")
 
 
-def test_the_trial_world_steps_at_its_own_time_step(trial_world):
-    assert trial_world.scenario.physics.time_step == 0.01
-    assert scenario_from_dict(WALL_PEG).physics.time_step == 0.005  # the episode's, untouched
+def test_the_trial_world_steps_at_its_own_time_step():
+    from drake_push.sim.trials import TrialWorld
+
+    fine = scenario_from_dict({**WALL_PEG, "physics": {"plant": {"time_step": 0.002}},
+                               "context": {"trial_time_step": 0.008}})  # fmt: skip
+    world = TrialWorld(fine, samples=1)
+    assert world.scenario.physics.time_step == 0.008
+    assert world.world.plant.time_step() == 0.008
+    assert fine.physics.time_step == 0.002  # the episode's, untouched
 
 
 # --- Rules refined by the pushes they choose (context.refine) --------------------

@@ -91,7 +91,8 @@ def with_plant(scenario: Scenario, **fields) -> Scenario:
         lambda s: replaced(s, "physics.supports", "uniform"),
         lambda s: replaced(s, "physics.foot_radius", 0.002),
         lambda s: replaced(s, "physics.obstacle_height", 0.02),
-        lambda s: with_plant(s, time_step=0.01),
+        lambda s: with_plant(s, time_step=0.005),
+        lambda s: replaced(s, "physics.foot_contact", "hydroelastic"),
         lambda s: with_plant(s, contact_model="point"),
         lambda s: with_plant(s, penetration_allowance=0.001),
         lambda s: replaced(s, "pusher.radius", 0.006),
@@ -167,7 +168,8 @@ def test_the_key_reads_the_plant_config_as_a_mapping_and_the_same_file_the_same_
     assert physics_key(load_scenario(PEG_FILE)) == physics_key(PEG)
     # A setting written out at its default is the default.
     data = yaml.safe_load(PEG_FILE.read_text())
-    data["physics"] = {"plant": {"time_step": 0.005}, "friction": {"pusher_part": 0.3}}
+    data["physics"] = {"plant": {"time_step": 0.01}, "friction": {"pusher_part": 0.3},
+                       "foot_contact": "point"}  # fmt: skip
     assert physics_key(scenario_from_dict(data)) == physics_key(PEG)
     # The seated peg is another task of the same part.
     seated = load_scenario(ROOT / "scenarios" / "peg_in_hole_seated.yaml")

@@ -345,15 +345,20 @@ def test_with_overrides_changes_a_loaded_scenario_and_only_what_it_names():
 def test_physics_plant_keeps_what_the_file_gives_and_reads_the_defaults_under_it():
     scenario = scenario_from_dict(copy.deepcopy(VALID))
     assert scenario.physics.plant == ()
-    assert scenario.physics.plant_config == PLANT_CONFIG_DEFAULTS
-    assert scenario.physics.time_step == 0.005
+    # The default point-contact feet read the fallback model under the defaults.
+    fallback = {**PLANT_CONFIG_DEFAULTS, "contact_model": "hydroelastic_with_fallback"}
+    assert scenario.physics.plant_config == fallback
+    assert scenario.physics.time_step == PLANT_CONFIG_DEFAULTS["time_step"] == 0.01
     data = {**copy.deepcopy(VALID), "physics": {"plant": {"penetration_allowance": 0.002,
                                                           "time_step": 0.002}}}  # fmt: skip
     scenario = scenario_from_dict(data)
     assert scenario.physics.plant == (("penetration_allowance", 0.002), ("time_step", 0.002))
-    assert scenario.physics.plant_config == {**PLANT_CONFIG_DEFAULTS, "time_step": 0.002,
+    assert scenario.physics.plant_config == {**fallback, "time_step": 0.002,
                                              "penetration_allowance": 0.002}  # fmt: skip
     assert scenario.physics.time_step == 0.002
+    # Hydroelastic feet keep the strict model of the defaults.
+    data = {**copy.deepcopy(VALID), "physics": {"foot_contact": "hydroelastic"}}
+    assert scenario_from_dict(data).physics.plant_config == PLANT_CONFIG_DEFAULTS
 
 
 @pytest.mark.parametrize(
@@ -380,8 +385,10 @@ def test_the_simulator_settings_are_kept_as_given():
 
 def test_physics_with_a_default_written_out_is_the_default_physics():
     plain = scenario_from_dict(copy.deepcopy(VALID)).physics
-    stated = {**copy.deepcopy(VALID), "physics": {"plant": {"contact_model": "hydroelastic",
-                                                            "time_step": 0.005}}}  # fmt: skip
+    stated = {**copy.deepcopy(VALID), "physics": {
+        "foot_contact": "point",
+        "plant": {"contact_model": "hydroelastic_with_fallback", "time_step": 0.01},
+    }}  # fmt: skip
     assert scenario_from_dict(stated).physics == plain
     assert hash(scenario_from_dict(stated).physics) == hash(plain)
     other = {**copy.deepcopy(VALID), "physics": {"plant": {"time_step": 0.002}}}

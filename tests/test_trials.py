@@ -5,9 +5,13 @@ made faster (a C++ pusher source, a context per feet set, worker processes).
 three scenarios, with the outcomes 9415d43 computed (recorded before the
 trials changed; ``benchmarks/bench_trials.py`` compares with that commit).
 ``tests/data/trials_recorded.json`` holds the same pushes' outcomes under
-today's physics (recorded at 6dcb62b with the old computation, both levers
-off: the pusher's force limit and the stable feet moved them from
-9415d43's by up to 2.7 mm and 0.07 rad).
+today's physics, recorded with the old computation, both levers off
+(``python -m tests.record_trials``). Last recorded for issue 24: the feet
+kept off the walls and the pusher, point-contact feet and 10 ms steps moved
+them by up to 1.4 mm and 1.8 deg (sliding along the wall), 0.3 mm and
+0.01 deg (the corner), 0.7 mm and 0.8 deg (the seated peg); before that, at
+6dcb62b, the pusher's force limit and the stable feet had moved them from
+9415d43's by up to 2.7 mm and 0.07 rad.
 """
 
 from __future__ import annotations

@@ -71,8 +71,10 @@ from drake_push.scenario import Scenario
 
 #: Bump when the trial code (``drake_push/sim/trials.py``, the world it
 #: builds, the executor's push or the learner) changes what a trial measures:
-#: every cached rule is then learnt again.
-TRIAL_MODEL_VERSION = 2
+#: every cached rule is then learnt again. 3: the feet meet only the table
+#: (they used to touch walls and the pusher where they poked out of the
+#: part's side), with point-contact feet and 10 ms steps by default.
+TRIAL_MODEL_VERSION = 3
 
 #: Environment variable naming the cache's root folder.
 CACHE_DIR_VARIABLE = "DRAKE_PUSH_CACHE_DIR"

@@ -24,10 +24,10 @@ pusher and walls, and the SAP solve); no Python runs per step (the push is a
 its feet set, and worker processes (``DRAKE_PUSH_TRIAL_WORKERS``, off by
 default, see :func:`trial_workers`) can share a rule's trials.
 
-Trials step the plant at ``context.trial_time_step`` (10 ms by default, the
-episode's 5 ms would double the cost: at 10 ms trial outcomes differ from
-5 ms ones by a median 0.1 mm and 0.1 deg, at most 0.9 mm and 1.3 deg, in
-contact with a wall, a corner and a slot).
+Trials step the plant at ``context.trial_time_step`` (10 ms by default, as
+the episode now does; the step's convergence against a 2 ms hydroelastic
+reference, trial by trial, is in ``docs/benchmarks.md``, "The world's
+cost"), on the episode's support model (point-contact feet by default).
 
 What a trial does not know: the episode's true feet (each sample stands the
 part on feet drawn from a separate random stream) and the true pose (the
