@@ -14,8 +14,10 @@ Parts (``--parts``):
   ``0 .. --seeds - 1``, one process at a time: wall time, simulated time,
   simulated time per push.
 * ``ablation``: the same free episodes with this tree's changes turned off
-  one by one through scenario keys: ``run.skip_transit`` and
-  ``physics.plant.time_step`` (5 ms, the old default).
+  (or the optional ones on) one by one through scenario keys:
+  ``physics.foot_contact`` (hydroelastic, the old feet),
+  ``physics.plant.time_step`` (5 ms, the old default), both,
+  ``pusher.approach_speed`` (off by default) and ``run.skip_transit``.
 * ``context``: ``--controller context`` on contact tasks, one process at a
   time. First with an empty rule file (``--rules`` naming a file that does
   not exist: both trees learn every rule); then, for seed 1, both trees are
@@ -191,11 +193,13 @@ def part_free(base: Path, new: Path, seeds: int, work: Path) -> dict:
 
 
 def part_ablation(base: Path, new: Path, seeds: int, work: Path) -> dict:
+    hydro_5 = {"physics.foot_contact": "hydroelastic", "physics.plant.time_step": 0.005}
     variants = {
-        "new, as is": {},
-        "new, no skipping (low transits), dt 5 ms": {"run.skip_transit": False,
-                                                     "physics.plant.time_step": 0.005},
-        "new, skipping, dt 5 ms": {"physics.plant.time_step": 0.005},
+        "new, as is (point feet, 10 ms)": {},
+        "new, hydroelastic feet, 5 ms (the old world)": hydro_5,
+        "new, hydroelastic feet, 10 ms": {"physics.foot_contact": "hydroelastic"},
+        "new, point feet, 5 ms": {"physics.plant.time_step": 0.005},
+        "new, closing in at 0.15 m/s": {"pusher.approach_speed": 0.15},
         "new, no skipping (low transits)": {"run.skip_transit": False},
     }  # fmt: skip
     rows = {"baseline": [], **{k: [] for k in variants}}
