@@ -30,7 +30,7 @@ overrides) are measured two ways, in this one process:
 
 Usage:
     python benchmarks/bench_world_cost.py [--parts pushes,episodes]
-        [--variants today,point_lagged_10,...] [--samples 5]
+        [--variants hydro_5,point_lagged_10,...] [--samples 5]
         [--situations free,wall_slide,gap_turn,slot,corner]
         [--episodes l_shape_free_a,wall_slide,gap_turn] [--seeds 2] [--json OUT]
 
@@ -62,15 +62,18 @@ run_from_this_tree()
 
 #: name -> (what it is, overrides). ``physics.plant.time_step`` also sets
 #: the trial world's step here (the pushes part measures in the trial world).
+HYDRO = {"physics.foot_contact": "hydroelastic"}
 VARIANTS: dict[str, tuple[str, dict]] = {
-    "reference": ("hydroelastic feet, 2 ms", {"physics.plant.time_step": 0.002}),
-    "today": ("hydroelastic feet, 5 ms (episodes) / 10 ms (trials)", {}),
-    "hydro_5": ("hydroelastic feet, 5 ms (today's episodes)", {"physics.plant.time_step": 0.005}),
-    "hydro_10": ("hydroelastic feet, 10 ms", {"physics.plant.time_step": 0.01}),
-    "hydro_1": ("hydroelastic feet, 1 ms", {"physics.plant.time_step": 0.001}),
+    "reference": ("hydroelastic feet, 2 ms", {**HYDRO, "physics.plant.time_step": 0.002}),
+    "default": ("the defaults: point feet, lagged, 10 ms", {}),
+    "hydro_5": ("hydroelastic feet, 5 ms (8c45f01's episodes)",
+                {**HYDRO, "physics.plant.time_step": 0.005}),  # fmt: skip
+    "hydro_10": ("hydroelastic feet, 10 ms (8c45f01's trials)",
+                 {**HYDRO, "physics.plant.time_step": 0.01}),  # fmt: skip
+    "hydro_1": ("hydroelastic feet, 1 ms", {**HYDRO, "physics.plant.time_step": 0.001}),
     "hydro_coarse_10": (
         "hydroelastic feet, 4x coarser foot mesh, 10 ms",
-        {"physics.plant.time_step": 0.01, "_foot_resolution": 2.0},
+        {**HYDRO, "physics.plant.time_step": 0.01, "_foot_resolution": 2.0},
     ),
     "point_lagged_5": (
         "point feet, lagged, 5 ms",
@@ -153,7 +156,7 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     ),  # fmt: skip
 }
 DEFAULT_VARIANTS = (
-    "today", "hydro_10", "hydro_coarse_10", "point_lagged_5", "point_lagged_10",
+    "hydro_5", "hydro_10", "hydro_coarse_10", "point_lagged_5", "point_lagged_10",
     "point_lagged_20", "point_lagged_40", "point_similar_10", "point_sap_10",
     "point_lagged_10_v10", "point_lagged_20_v10",
 )  # fmt: skip
@@ -382,7 +385,7 @@ def print_pushes(results: dict, variants, title: str) -> dict:
                   f"| {c['noise_mm']:.2f} / {c['noise_deg']:.2f} | {c['worst_pos']:.2f} / {c['worst_ang']:.2f} "
                   f"| {'yes' if variant == 'reference' or c['matches'] else 'NO'}"
                   + (f" ({len(r['failures'])} failed)" if r["failures"] else "") + " |")  # fmt: skip
-    base = next((b for b in ("hydro_5", "today") if b in cost), "reference")
+    base = next((b for b in ("hydro_5",) if b in cost), "reference")
     print(f"\n| variant | what | CPU per push: {base} / variant (median over situations) "
           "| matches everywhere |")
     print("|---|---|---|---|")

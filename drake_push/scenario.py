@@ -1389,7 +1389,12 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
     supports = p.get("supports", defaults.supports)
     if supports not in ("three_point", "uniform"):
         r.fail("physics.supports", f"must be three_point or uniform, got {supports!r}")
-    foot_contact = p.get("foot_contact", defaults.foot_contact)
+    # A file that asks for strict hydroelastic contact and says nothing of
+    # the feet (every file written before physics.foot_contact existed, when
+    # strict hydroelastic was the default) keeps the world it asked for:
+    # hydroelastic feet.
+    strict = plant.get("contact_model") == "hydroelastic"
+    foot_contact = p.get("foot_contact", "hydroelastic" if strict else defaults.foot_contact)
     if foot_contact not in FOOT_CONTACTS:
         r.fail(
             "physics.foot_contact",

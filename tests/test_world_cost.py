@@ -8,6 +8,7 @@ Not timed: ``benchmarks/bench_world_cost.py`` measures the cost.
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -95,6 +96,19 @@ def test_point_feet_under_strict_hydroelastic_contact_are_refused_in_one_line():
         )
     message = str(error.value)
     assert "physics.plant.contact_model" in message and "\n" not in message
+
+
+def test_a_file_asking_for_strict_hydroelastic_contact_keeps_hydroelastic_feet():
+    """Files written when strict hydroelastic was the default, and said so,
+    still load, and get the world they asked for."""
+    scenario = load_scenario(
+        SCENARIOS / "l_shape_free_a.yaml", overrides=["physics.plant.contact_model=hydroelastic"]
+    )
+    assert scenario.physics.foot_contact == "hydroelastic" and not scenario.physics.point_feet
+    assert scenario.physics.plant_config["contact_model"] == "hydroelastic"
+    plain = load_scenario(SCENARIOS / "l_shape_free_a.yaml")
+    assert plain.physics.point_feet
+    assert plain.physics.plant_config["contact_model"] == "hydroelastic_with_fallback"
 
 
 @pytest.mark.parametrize("value", ["points", "", 3])
@@ -237,3 +251,36 @@ def test_a_contact_push_in_the_default_world_matches_the_fine_reference(name):
     millimetres, degrees = SPREAD[name]
     assert 1e3 * np.hypot(*(got[:2] - reference[:2])) < millimetres
     assert abs(np.degrees(got[2] - reference[2])) < degrees
+
+
+# --- The stop rules stop where they did --------------------------------------
+
+#: Episodes recorded before this issue (``tests/data/episodes.json`` as it was
+#: at 8c45f01): a stuck state's stop (``trapped`` after 36 pushes) and the
+#: budget's (``max_sim_time`` after 11 pushes).
+BEFORE = json.loads((ROOT / "tests" / "data" / "stops_8c45f01.json").read_text())["episodes"]
+
+
+@pytest.mark.parametrize("key", sorted(BEFORE))
+def test_the_stop_rules_stop_where_they_did_in_the_world_they_were_recorded_in(key, monkeypatch):
+    """The sensor, the monitor and the planner now skip their idle ticks
+    (``EventStatus.DidNothing``). In the world the episodes were recorded
+    in (hydroelastic feet, 5 ms, the feet free to meet walls) every stop
+    falls at the same push, on the same trajectory bit for bit."""
+    from drake_push.sim.episode import run_episode
+    from drake_push.sim.world import World
+
+    from .golden import SHORT_RUN, summary
+
+    monkeypatch.setattr(World, "filter_feet", lambda self, root_context=None: None)
+    name, controller = key.rsplit("-", 1)
+    scenario = load_scenario(
+        SCENARIOS / f"{name}.yaml",
+        overrides=["physics.foot_contact=hydroelastic", "physics.plant.time_step=0.005"],
+    )
+    got = summary(run_episode(scenario, controller, 0, max_sim_time=SHORT_RUN))
+    recorded = BEFORE[key]
+    assert (got["stop_reason"], got["pushes"]) == (recorded["stop_reason"], recorded["pushes"])
+    for field in ("replans", "skips", "blocked_pushes", "traps_met", "limit_cycles"):
+        assert got[field] == recorded[field], field
+    np.testing.assert_array_equal(got["trajectory"], recorded["trajectory"])
