@@ -385,6 +385,18 @@ def print_pushes(results: dict, variants, title: str) -> dict:
                   f"| {c['noise_mm']:.2f} / {c['noise_deg']:.2f} | {c['worst_pos']:.2f} / {c['worst_ang']:.2f} "
                   f"| {'yes' if variant == 'reference' or c['matches'] else 'NO'}"
                   + (f" ({len(r['failures'])} failed)" if r["failures"] else "") + " |")  # fmt: skip
+    names = list(results)
+    print("\nWorst push's RMS difference over its noise std, position / angle "
+          "(<= 1 matches), per situation:\n")
+    print(f"| variant | {' | '.join(names)} |\n|---|{'---|' * len(names)}")
+    for variant in variants:
+        cells = []
+        for name in names:
+            ref = np.asarray(results[name]["reference"]["outcomes"])
+            c = compare(ref, np.asarray(results[name][variant]["outcomes"]))
+            cell = f"{c['worst_pos']:.2f} / {c['worst_ang']:.2f}"
+            cells.append(cell if c["matches"] else f"**{cell}**")
+        print(f"| {variant} | {' | '.join(cells)} |")
     base = next((b for b in ("hydro_5",) if b in cost), "reference")
     print(f"\n| variant | what | CPU per push: {base} / variant (median over situations) "
           "| matches everywhere |")
@@ -449,7 +461,25 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", default="l_shape_free_a,wall_slide,gap_turn")
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--from-json", default=None, help="print the tables of a saved run")
     args = parser.parse_args(argv)
+    if args.from_json:
+        with open(args.from_json) as handle:
+            saved = json.load(handle)
+        variants = [v for v in saved["variants"] if v != "reference"]
+        for v, spec in saved["variants"].items():
+            VARIANTS.setdefault(v, tuple(spec))
+        print("# The world's cost (a saved run)")
+        if "pushes" in saved:
+            print_pushes(saved["pushes"], variants, "Trial pushes (feet and push-direction "
+                         "noise) against the reference (hydroelastic feet, 2 ms)")  # fmt: skip
+        if "sensed" in saved:
+            print_pushes(saved["sensed"], variants, "Episode pushes (the pusher placed by a "
+                         "pose estimate 1 cm off, closing in through the sensing margin; feet "
+                         "and direction noise) against the reference")  # fmt: skip
+        if "episodes" in saved:
+            print_episodes(saved["episodes"])
+        return 0
     variants = [v for v in args.variants.split(",") if v]
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
