@@ -25,7 +25,7 @@ Prints, as Markdown, three parts (``--parts`` picks some of them; a fourth,
   mean, and the quasi-static model (``simulate_push`` on
   ``uniform_supports(square, 20)``, as in ``bench_mechanics.py``).
 * ``timestep``: the learned controller's episodes on both L tasks at plant
-  steps of 5 ms (the default) and 10 ms, same seeds: success, pushes, speed,
+  steps of 5 ms and 10 ms (the default), same seeds: success, pushes, speed,
   tilt and final error.
 * ``speed``: whole ``l_shape_free_a`` episodes with the learned controller, in
   this one process, one at a time (nothing else of this script runs
@@ -75,6 +75,7 @@ run_from_this_tree()
 from bench_mechanics import YU_2016  # noqa: E402
 
 from drake_push.registry import FREE_SPACE_CONTROLLERS  # noqa: E402
+from drake_push.scenario import PLANT_CONFIG_DEFAULTS  # noqa: E402
 
 L_TASKS = ("l_shape_free_a", "l_shape_free_b")
 CONTROLLERS = FREE_SPACE_CONTROLLERS
@@ -235,7 +236,7 @@ def bench_yu(time_steps: list[float]) -> dict:
         f"| {model[2]:.1f} |"
     )
     for run in runs:
-        bold = "**" if run["time_step"] == 0.005 else ""
+        bold = "**" if run["time_step"] == PLANT_CONFIG_DEFAULTS["time_step"] else ""  # the default
         print(
             f"| {bold}Drake, dt {run['time_step'] * 1e3:g} ms{bold} | {bold}{run['dx_mm']:.1f}{bold} "
             f"| {bold}{run['dy_mm']:.1f}{bold} | {bold}{run['dtheta_deg']:.1f}{bold} |"
@@ -522,7 +523,7 @@ def main() -> None:
         parser.error(f"unknown parts: {', '.join(sorted(unknown))}")
     if args.quick:
         args.seeds, args.speed_seeds = 2, 1
-    time_steps = [0.005] if args.quick else [0.002, 0.005, 0.01]
+    time_steps = [PLANT_CONFIG_DEFAULTS["time_step"]] if args.quick else [0.002, 0.005, 0.01]
     started = time.perf_counter()
     header()
     out: dict = {"args": {k: str(v) for k, v in vars(args).items()}}
