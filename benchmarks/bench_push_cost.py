@@ -19,7 +19,8 @@ Usage:
     git worktree add /tmp/base24 8c45f01
     python benchmarks/bench_push_cost.py --baseline /tmp/base24
         [--parts l,rect1,tri2,pusht] [--classes CLASS,...] [--controllers ...]
-        [--assign round_robin|all] [--seeds 1] [--json OUT] [--from-json SAVED]
+        [--assign round_robin|all] [--seeds 1] [--json OUT] [--stream OUT.jsonl]
+        [--from-json SAVED]  (SAVED: a --json file, or a --stream file, whole or cut short)
 
 ``--assign round_robin`` (the default) gives each task one controller in
 turn, so every controller runs on a quarter of the tasks; ``all`` runs
@@ -107,7 +108,8 @@ def jobs(parts, classes, controllers, seeds: int, assign: str) -> list[dict]:
     return out
 
 
-def run_tree(tree: Path, todo: list[dict], label: str, out: list, cache: Path) -> None:
+def run_tree(tree: Path, todo: list[dict], label: str, out: list, cache: Path,
+             stream: Path | None = None) -> None:  # fmt: skip
     # A cache of its own: the trees' tables and rules never mix.
     env = dict(os.environ, PYTHONPATH=str(tree), DRAKE_PUSH_CACHE_DIR=str(cache / label))
     env.pop("DRAKE_PUSH_TRIAL_WORKERS", None)
@@ -121,11 +123,30 @@ def run_tree(tree: Path, todo: list[dict], label: str, out: list, cache: Path) -
             raise RuntimeError(f"{label}: the worker died at {job['task']} {job['controller']}")
         record = json.loads(line)
         out.append(record)
+        if stream is not None:  # each record as it comes: a cut-short run keeps what it made
+            with _STREAM_LOCK, stream.open("a") as handle:
+                handle.write(json.dumps({"tree": label, **record}) + "\n")
         log(f"{label} {i + 1}/{len(todo)} {job['task']} {job['controller']}: "
             f"{record.get('pushes', '-')} pushes, {record['wall_s']:.1f} s"
             + (f" ERROR {record['error']}" if record["error"] else ""))  # fmt: skip
     worker.stdin.close()
     worker.wait()
+
+
+_STREAM_LOCK = threading.Lock()
+
+
+def read_records(path: Path) -> dict[str, list[dict]]:
+    """A saved run: the ``--json`` file, or the ``--stream`` file of one,
+    whole or cut short."""
+    if path.suffix == ".jsonl":
+        records: dict[str, list[dict]] = {"baseline": [], "new": []}
+        for line in path.read_text().splitlines():
+            if line.strip():
+                record = json.loads(line)
+                records[record.pop("tree")].append(record)
+        return records
+    return json.loads(path.read_text())
 
 
 def mcnemar(b: int, c: int) -> float:
@@ -139,7 +160,12 @@ def mcnemar(b: int, c: int) -> float:
 
 
 def summarise(records: dict[str, list[dict]]) -> None:
-    base, new = records["baseline"], records["new"]
+    # Only the episodes both trees ran (all of them, unless the run was cut short).
+    key = lambda r: (r["task"], r["controller"], r["seed"])  # noqa: E731
+    both = {key(r) for r in records["baseline"]} & {key(r) for r in records["new"]}
+    base = [r for r in records["baseline"] if key(r) in both]
+    new = [r for r in records["new"] if key(r) in both]
+    print(f"{len(both)} episodes run by both trees.")
     controllers = [c for c in CONTROLLERS if any(r["controller"] == c for r in base)]
     print("\n## Worker time per push, trials aside (both trees at once, same episodes)\n")
     print("| controller | episodes | tree | worker s | of it learning | pushes "
@@ -162,6 +188,16 @@ def summarise(records: dict[str, list[dict]]) -> None:
             w, c, wall, learning, pushes, n = per[label]
             print(f"| {controller} | {n} | {label} | {wall:.0f} | {learning:.0f} | {pushes} "
                   f"| {w:.3f} | {c:.3f} | {f'{ratio:.2f}' if label == 'new' else ''} |")  # fmt: skip
+    worker = {label: sum(r["wall_s"] for r in rows if not r["error"])
+              for label, rows in (("baseline", base), ("new", new))}  # fmt: skip
+    if worker["baseline"] and worker["new"]:
+        # The whole sweep (2400 episodes, the four controllers alike, as in
+        # this sample) cost 10.5 h on 2 cores at 8c45f01 (docs/evaluation/full).
+        share = worker["new"] / worker["baseline"]
+        print(f"\nWorker time, all of it (learning included): baseline {worker['baseline']:.0f} s, "
+              f"new {worker['new']:.0f} s ({1 / share:.2f}x less). Projected whole sweep "
+              f"(one seed, 2400 episodes): 10.5 h x {share:.2f} = **{10.5 * share:.1f} h** "
+              "on 2 cores (the sample's mix of tasks, not the sweep's).")  # fmt: skip
     rules = {}
     for label, rows in (("baseline", base), ("new", new)):
         rows = [r for r in rows if r["controller"] == "context" and not r["error"]]
@@ -208,10 +244,11 @@ def main(argv=None) -> int:
     parser.add_argument("--assign", choices=("round_robin", "all"), default="round_robin")
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--stream", type=Path, help="append each record here as it comes (JSONL)")
     parser.add_argument("--from-json", type=Path, help="print the tables of a saved run")
     args = parser.parse_args(argv)
     if args.from_json:
-        records = json.loads(args.from_json.read_text())
+        records = read_records(args.from_json)
     else:
         if args.baseline is None:
             parser.error("--baseline is needed (or --from-json)")
@@ -222,8 +259,9 @@ def main(argv=None) -> int:
         cache = Path(tempfile.mkdtemp(prefix="bench-push-cost-"))
         threads = [
             threading.Thread(target=run_tree, args=(args.baseline.resolve(), todo, "baseline",
-                                                    records["baseline"], cache)),
-            threading.Thread(target=run_tree, args=(ROOT, todo, "new", records["new"], cache)),
+                                                    records["baseline"], cache, args.stream)),
+            threading.Thread(target=run_tree, args=(ROOT, todo, "new", records["new"], cache,
+                                                    args.stream)),
         ]  # fmt: skip
         started = time.perf_counter()
         for thread in threads:
