@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -82,6 +83,8 @@ def baseline_tree(commit: str, given: str | None) -> Path:
 def run(tree: Path, args: list[str], env: dict | None = None) -> tuple[float, int, str]:
     """Runs ``drake-push ARGS`` from ``tree``: wall time, exit code, stderr."""
     environment = dict(os.environ, PYTHONPATH=str(tree), **(env or {}))
+    global LAST_CPU_S
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     done = subprocess.run(
         [sys.executable, "-m", "drake_push.cli", *args],
@@ -90,7 +93,16 @@ def run(tree: Path, args: list[str], env: dict | None = None) -> tuple[float, in
         capture_output=True,
         text=True,
     )
-    return time.perf_counter() - started, done.returncode, done.stderr
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # The process's CPU time: on a loaded machine, the figure that wall
+    # time is not (it counts only this process's own work).
+    LAST_CPU_S = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, done.returncode, done.stderr
+
+
+#: CPU time (user + system) of the last process :func:`run` waited for.
+LAST_CPU_S = 0.0
 
 
 def episode(tree: Path, scenario: str, controller: str, seed: int, work: Path,
@@ -110,6 +122,7 @@ def episode(tree: Path, scenario: str, controller: str, seed: int, work: Path,
     out.unlink()
     result.pop("trajectory", None)
     result["process_wall_s"] = wall
+    result["process_cpu_s"] = LAST_CPU_S
     return result
 
 
@@ -153,14 +166,16 @@ def episode_row(label: str, rows: list[dict]) -> str:
         f"{med([r['sim_time_s'] for r in ok], '{:.1f}')} | "
         f"{med([r['sim_time_s'] / max(r['pushes'], 1) for r in ok])} | "
         f"{med([r.get('skipped_time_s', 0.0) for r in ok], '{:.1f}')} | "
-        f"{med([r['process_wall_s'] for r in rows], '{:.1f}')} |"
+        f"{med([r['process_wall_s'] for r in rows], '{:.1f}')} | "
+        f"{med([r['process_cpu_s'] for r in ok if 'process_cpu_s' in r], '{:.1f}')} |"
     )
 
 
 EPISODE_HEADER = (
     "| run | success | pushes (median) | final error mm (median) | simulated s (median) | "
-    "simulated s per push (median) | skipped s (median) | process wall s (median) |\n"
-    "| --- | --- | --- | --- | --- | --- | --- | --- |"
+    "simulated s per push (median) | skipped s (median) | process wall s (median) | "
+    "process CPU s (median) |\n"
+    "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 )
 
 
@@ -186,6 +201,11 @@ def part_free(base: Path, new: Path, seeds: int, work: Path) -> dict:
     ]
     print(f"\nwall ratio baseline / new per seed: {', '.join(f'{r:.2f}' for r in ratios)} "
           f"(median **{np.median(ratios):.2f}x**; target 5x)")  # fmt: skip
+    cpu = [b["process_cpu_s"] / n["process_cpu_s"] for b, n in zip(rows["baseline"], rows["new"])
+           if b.get("process_cpu_s") and n.get("process_cpu_s")]  # fmt: skip
+    if cpu:
+        print(f"CPU ratio baseline / new per seed: {', '.join(f'{r:.2f}' for r in cpu)} "
+              f"(median **{np.median(cpu):.2f}x**)")  # fmt: skip
     if per_push:
         print(f"simulated s per push: baseline {np.median([p[0] for p in per_push]):.2f}, "
               f"new {np.median([p[1] for p in per_push]):.2f}")  # fmt: skip
