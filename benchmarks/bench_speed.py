@@ -353,7 +353,11 @@ def main() -> int:
                             capture_output=True, text=True).stdout.strip()  # fmt: skip
     print(f"## Side by side: baseline {args.baseline_commit} ({base}) and this tree ({commit})")
     log("warming both trees")
-    scenarios = sorted({s for s, _ in QUALITY} | set(args.context_tasks.split(",")))
+    scenarios = sorted(
+        ({s for s, _ in QUALITY} if "quality" in parts else set())
+        | (set(args.context_tasks.split(",")) if "context" in parts else set())
+        | {"l_shape_free_a"}
+    )  # what the parts asked for run warm
     warm(base, scenarios)
     warm(new, scenarios)
     results: dict = {}
