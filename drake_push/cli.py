@@ -15,6 +15,8 @@
                      [--seeds N] [--workers K | --scheduler ADDRESS] [--out DIR]
     drake-push report RESULTS.jsonl [RESULTS.jsonl ...] [--out DIR] [--playbacks]
     drake-push suite [--out DIR] [--check]
+    drake-push scenarios [--all]
+    drake-push --version
 
 With ``--controller context`` the context rules carry over between runs of
 the same part and physics through the user's rule cache
@@ -31,7 +33,10 @@ file that is damaged or not valid (truncated, wrong shapes, NaN, ...) is
 refused in one line naming it, exit 2. ``rules`` lists a library, or
 (``--cache``) the cache; ``--clear-cache`` empties the cache.
 
-SCENARIO is a scenario file, or the name of one in ``scenarios/``.
+SCENARIO is a scenario file, or the name of a built-in one (``drake-push
+scenarios`` lists them; :mod:`drake_push.catalogue`), found from any install
+and any folder: ``peg_in_hole``, ``changing/door_opens``. A name that is
+neither gets one line with the closest names ("did you mean").
 ``--set KEY=VALUE`` (repeatable) changes one of its settings, a dotted key
 with a YAML value (``--set noise.position=0.005 --set
 physics.plant.time_step=0.002``), checked as the file is
@@ -87,9 +92,12 @@ class UsageError(Exception):
 
 
 def scenario_directories() -> list[Path]:
-    """Where bare scenario names are looked up: ./scenarios, then the
-    project's own scenarios folder."""
-    return [Path.cwd() / "scenarios", Path(__file__).resolve().parent.parent / "scenarios"]
+    """Where bare scenario names are looked up: ./scenarios (the user's own
+    tasks), then the package's built-in scenarios (:mod:`drake_push.catalogue`),
+    found from any install."""
+    from drake_push.catalogue import BUILTIN_DIR
+
+    return [Path.cwd() / "scenarios", BUILTIN_DIR]
 
 
 def _exists(path: Path, argument: str) -> bool:
@@ -106,18 +114,46 @@ def _exists(path: Path, argument: str) -> bool:
 
 
 def resolve_scenario(argument: str) -> Path:
+    """The scenario file that a command's SCENARIO names: a file that
+    exists; else ``./scenarios/NAME.yaml``; else the built-in scenario of
+    that name (``peg_in_hole``, ``changing/door_opens``; a leading
+    ``scenarios/`` and a ``.yaml`` are allowed, so the README's paths work
+    from any folder). A path with ``.yaml`` that is none of these is left to
+    the loader, which names it; any other name is one line with the closest
+    built-in names.
+
+    Raises:
+        UsageError: ``argument`` names no file and no built-in scenario.
+    """
+    from drake_push import catalogue
+
     path = Path(argument)
-    if _exists(path, argument) or path.suffix in (".yaml", ".yml") or os.sep in argument:
+    if _exists(path, argument):
         return path
     for directory in scenario_directories():
-        candidate = directory / f"{argument}.yaml"
-        if _exists(candidate, argument):
+        candidate = directory / f"{catalogue.name_of(argument)}.yaml"
+        if _exists(candidate, argument) and candidate.is_file():
             return candidate
-    known = sorted({p.stem for d in scenario_directories() if d.is_dir() for p in d.glob("*.yaml")})
+    if path.suffix in (".yaml", ".yml"):
+        return path  # the loader says it cannot be read
+    local = catalogue.builtin_names(Path.cwd() / "scenarios", suite=False)
+    near = catalogue.close_names(argument, list(dict.fromkeys(local + catalogue.builtin_names())))
     raise UsageError(
         f"{argument}: no such scenario file or built-in scenario"
-        + (f"; built-in scenarios: {', '.join(known)}" if known else "")
+        + (f"; did you mean {' or '.join(near)}?" if near else "")
+        + " (drake-push scenarios lists the built-in ones)"
     )
+
+
+def resolve_suite(argument: str) -> Path:
+    """A ``bench`` argument: a folder, a built-in folder's name (``suite``,
+    ``changing``), or one scenario (:func:`resolve_scenario`)."""
+    from drake_push.catalogue import find_builtin_folder
+
+    if Path(argument).is_dir():
+        return Path(argument)
+    folder = find_builtin_folder(argument)
+    return folder if folder is not None else resolve_scenario(argument)
 
 
 def check_writable(path: Path | None, option: str) -> None:
@@ -191,6 +227,11 @@ def _write_json(path: Path, document: dict) -> None:
     write_atomically(path, write)
 
 
+def _count(number: int, noun: str, plural: str | None = None) -> str:
+    """``1 segment``, ``2 segments``; ``1 push``, ``2 pushes``."""
+    return f"{number} {noun if number == 1 else plural or noun + 's'}"
+
+
 def _check_plot_format(path: Path | None) -> None:
     """A picture format matplotlib can write, known before the plan is made."""
     if path is None or not path.suffix:
@@ -258,7 +299,7 @@ def command_plan(args) -> int:
         if not result.feasible:
             return f"no path: {result.message}"
         return (
-            f"path found: {len(result.segments)} segments, length {result.length:.3f} "
+            f"path found: {_count(len(result.segments), 'segment')}, length {result.length:.3f} "
             f"(translation {result.translation:.3f} m, rotation {result.rotation:.3f} rad, "
             f"weight {result.rotation_weight:.4f} m/rad) on a {result.cell_size * 1000:g} mm / "
             f"{result.theta_slices}-slice grid; C-space {result.build_cspace_s * 1000:.1f} ms, "
@@ -354,7 +395,7 @@ def command_run(args) -> int:
 
     meshcat = None
     if args.meshcat or html_out is not None:
-        meshcat = Meshcat()
+        meshcat = _quiet_meshcat(Meshcat)
         if args.meshcat:
             progress(f"Meshcat at {meshcat.web_url()}")
     progress(f"building the world and planning ({args.controller} controller, seed {args.seed})")
@@ -375,6 +416,22 @@ def command_run(args) -> int:
                            html_out, recording, cache, library, from_cache)  # fmt: skip
 
 
+def _quiet_meshcat(make):
+    """A Meshcat server made without Drake's ``INFO:drake:Meshcat listening
+    ...`` line: ``run`` says where it is itself when asked (``--meshcat``),
+    and with ``--html`` alone it only records, so the line would point at a
+    server nobody is meant to open (and ``--quiet`` must print nothing)."""
+    import logging
+
+    logger = logging.getLogger("drake")
+    level = logger.level
+    logger.setLevel(max(logging.WARNING, level))
+    try:
+        return make()
+    finally:
+        logger.setLevel(level)
+
+
 def _finish_run(args, path, scenario, result, progress, rules_path, json_out, html_out,
                 recording, cache, library, from_cache) -> int:  # fmt: skip
     """``run``'s summary line and outputs, once the episode has ended."""
@@ -382,13 +439,13 @@ def _finish_run(args, path, scenario, result, progress, rules_path, json_out, ht
     print(
         f"{scenario.name}: {'reached the goal' if result.success else 'did not reach the goal'} "
         f"({result.stop_reason}) with the {result.controller} controller, seed {result.seed}: "
-        f"{result.pushes} pushes, {result.sim_time_s:.1f} s simulated in {result.wall_time_s:.1f} s, "
-        f"final error {error['position'] * 100:.2f} cm and {error['angle']:.3f} rad, "
-        f"{result.replans} re-plans"
+        f"{_count(result.pushes, 'push', 'pushes')}, {result.sim_time_s:.1f} s simulated in "
+        f"{result.wall_time_s:.1f} s, final error {error['position'] * 100:.2f} cm and "
+        f"{error['angle']:.3f} rad, {_count(result.replans, 're-plan')}"
         + (", limit cycle" if result.limit_cycle else "")
         + (", chatter" if result.chatter else "")
         + (
-            f", {result.traps_met} traps ({result.traps_escaped} escaped)"
+            f", {_count(result.traps_met, 'trap')} ({result.traps_escaped} escaped)"
             if result.traps_met
             else ""
         )
@@ -437,6 +494,48 @@ def _finish_run(args, path, scenario, result, progress, rules_path, json_out, ht
     if failed is not None:
         return failed
     return EXIT_OK if result.success else EXIT_NO_PATH
+
+
+def version_line() -> str:
+    """``drake-push --version``: the installed distribution's version (from
+    its metadata), where the package was imported from (a clone's
+    ``PYTHONPATH`` may shadow an install), and Drake's version."""
+    from importlib import metadata
+
+    def version(distribution: str) -> str:
+        try:
+            return metadata.version(distribution)
+        except metadata.PackageNotFoundError:
+            return "(not installed)"
+
+    package = Path(__file__).resolve().parent
+    return (
+        f"drake-push {version('drake_push')} from {package} "
+        f"(Python {sys.version.split()[0]}, Drake {version('drake')})"
+    )
+
+
+def command_scenarios(args) -> int:
+    """``drake-push scenarios``: the built-in scenarios, one line each."""
+    from drake_push import catalogue
+
+    def listing() -> int:
+        names = catalogue.builtin_names(suite=args.all)
+        suite = [n for n in catalogue.builtin_names() if n.startswith(catalogue.SUITE + "/")]
+        print(f"{len(names) if args.all else len(names) + len(suite)} built-in scenarios in "
+              f"{catalogue.BUILTIN_DIR} (give the name to plan, run, tune or bench):")  # fmt: skip
+        width = max((len(n) for n in names), default=0)
+        for name in names:
+            path = catalogue.BUILTIN_DIR / f"{name}.yaml"
+            print(f"  {name:{width}s}  {catalogue.summary(path, max(40, 96 - width))}")
+        if suite and not args.all:
+            print(
+                f"  {catalogue.SUITE + '/':{width}s}  {len(suite)} generated tasks (drake-push "
+                "bench suite runs them all; drake-push scenarios --all lists them)"
+            )
+        return EXIT_OK
+
+    return _quiet_on_broken_pipe(listing)
 
 
 def _load_library(path: Path):
@@ -557,10 +656,22 @@ class _Parser(argparse.ArgumentParser):
         raise _ArgumentError(f"{self.prog}: error: {message} (see {self.prog} --help)")
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: :func:`version_line` as it is (argparse's own action
+    rewraps it), made only when asked (reading the metadata costs time)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_line())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="drake-push",
         description="Push a polygonal part to a goal among obstacles: plan, run, compare.",
+    )
+    parser.add_argument(
+        "--version", action=_VersionAction, nargs=0, help="show the version and exit"
     )
     commands = parser.add_subparsers(dest="command", required=True)
     p = commands.add_parser(
@@ -656,6 +767,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--clear-cache", action="store_true", help="remove every rule of the rule cache"
     )
     lib.set_defaults(handler=command_rules)
+    listing = commands.add_parser(
+        "scenarios",
+        help="list the built-in scenarios, one line each (run any by name)",
+        description="List the built-in scenarios: each name, which plan, run, tune and bench "
+        "take from any folder, and the first sentence of its description. The generated "
+        "suite is one line (drake-push bench suite runs it); --all lists its tasks too.",
+    )
+    listing.add_argument("--all", action="store_true", help="also list the suite's tasks")
+    listing.set_defaults(handler=command_scenarios)
     _add_report_parser(commands)
     _add_tune_parser(commands)
     _add_bench_parser(commands)
@@ -912,7 +1032,7 @@ def _bench(args) -> int:
         raise UsageError(
             f"--controllers: unknown controller {unknown[0]!r}; known: {', '.join(CONTROLLER_NAMES)}"
         )
-    paths = [a if Path(a).is_dir() else resolve_scenario(a) for a in args.suite]
+    paths = [resolve_suite(a) for a in args.suite]
     # The short flags first, so an explicit --set has the last word (as in `run`).
     overrides = [f"run.max_pushes={args.max_pushes}"] if args.max_pushes is not None else []
     if args.max_sim_time is not None:
