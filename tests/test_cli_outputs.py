@@ -263,11 +263,10 @@ def test_ctrl_c_during_a_real_run_is_one_line_and_exit_130(tmp_path, scenario):
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     lines = []
-    for line in child.stderr:  # wait until the episode is under way
+    for line in child.stderr:  # the episode's first line after cli's: it is under way
         lines.append(line)
-        if "building the world" in line:
+        if len(lines) > 1 and "building the world" in lines[-2]:
             break
-    time.sleep(1.0)
     child.send_signal(signal.SIGINT)
     rest = child.stderr.read()
     status = child.wait(timeout=60)
@@ -281,6 +280,22 @@ def test_ctrl_c_during_a_real_run_is_one_line_and_exit_130(tmp_path, scenario):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["task.yaml"]
 
 
+#: The console script's ``main``, saying ``started`` on stderr the moment
+#: its SIGINT handler is installed (and not before).
+READY_WHEN_THE_ENTRY_HANDLES_SIGINT = """
+import signal, sys
+from drake_push import entry
+install = signal.signal
+def announcing(number, handler):
+    previous = install(number, handler)
+    if number == signal.SIGINT and handler is entry._on_sigint:
+        print("started", file=sys.stderr, flush=True)
+    return previous
+signal.signal = announcing
+sys.exit(entry.main())
+"""
+
+
 @pytest.mark.parametrize("delay", [0.0, 0.02, 0.1, 0.3])
 def test_ctrl_c_while_the_command_starts_is_one_line_too(tmp_path, scenario, delay):
     """Interrupted while Python loads the package and its imports (the
@@ -289,15 +304,19 @@ def test_ctrl_c_while_the_command_starts_is_one_line_too(tmp_path, scenario, del
     script's first line): before that, the interpreter starts (a Ctrl-C
     while it imports ``site`` is Python's own fatal error) and imports the
     package and the entry, which load nothing else: a window of a few
-    milliseconds no Python code can close."""
+    milliseconds no Python code can close.
+
+    So the child says it has started only once the entry's handler is in
+    place (its ``signal.signal`` call, watched): a line printed before
+    ``main()`` left a window, between that line and the handler, in which
+    a loaded machine could deliver the signal (Python's own traceback)."""
     child = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from drake_push.entry import main; "
-         "print('started', file=sys.stderr, flush=True); sys.exit(main())",
+        [sys.executable, "-c", READY_WHEN_THE_ENTRY_HANDLES_SIGINT,
          "plan", str(scenario), "--json", str(tmp_path / "out.json")],
         stderr=subprocess.PIPE, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
-    assert child.stderr.readline() == "started\n"  # the entry is loaded: the command's turn
+    assert child.stderr.readline() == "started\n"  # the entry handles SIGINT: the command's turn
     time.sleep(delay)
     child.send_signal(signal.SIGINT)
     rest = child.stderr.read()
