@@ -6,7 +6,7 @@ pushing mechanics and controllers, and (on Drake) the simulated world.
 
 Entry points for notebooks and scripts:
 
-- :func:`load_scenario` reads a scenario file (``../shared/scenario-format.md``),
+- :func:`load_scenario` reads a scenario file (``docs/scenario-format.md``),
   with dotted-key overrides (``overrides=["noise.position=0.005"]``);
   :func:`with_overrides` changes settings of a loaded one the same way.
 - :func:`plan` plans a collision-free path for it.

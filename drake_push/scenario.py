@@ -1,4 +1,4 @@
-"""Scenario files (``../shared/scenario-format.md``) loaded into typed values.
+"""Scenario files (``docs/scenario-format.md``) loaded into typed values.
 
 A scenario is a YAML file: the table's bounds, fixed polygonal obstacles, the
 pushed object, its start and goal poses. :func:`load_scenario` checks every
@@ -189,8 +189,10 @@ from drake_push.shapes import SHAPES
 
 #: Coarse-to-fine grid schedule: (cell size in m, theta slices). The planner
 #: stops at the first level that finds a path; the last level decides
-#: infeasibility. See ``../shared/planning-notes.md`` for the coarsest grids
-#: that solved each kind of task.
+#: infeasibility. The coarsest grids that solved each kind of task in a
+#: first probe: a free table 20 mm / 16 slices, corridors 7-20 mm / 16-48,
+#: a gap that forces a turn 10 mm / 64, clutter 10 mm / 32, a peg with 3 mm
+#: of side clearance 3-4 mm / 64-96.
 DEFAULT_LEVELS: tuple[tuple[float, int], ...] = (
     (0.02, 16),
     (0.01, 32),

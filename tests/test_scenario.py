@@ -1,5 +1,5 @@
 """Scenario files: every file in scenarios/ loads; every bad input of the
-contract (../shared/scenario-format.md) is refused with one message naming
+contract (docs/scenario-format.md) is refused with one message naming
 the file and the key."""
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -41,10 +42,14 @@ def _can_build_without_isolation() -> bool:
 def installed(tmp_path_factory) -> Path:
     """The folder a wheel of this tree was installed into."""
     folder = tmp_path_factory.mktemp("wheel")
+    # Built from a copy: setuptools writes build/ and *.egg-info beside the source.
+    source = folder / "source"
+    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", "__pycache__", "build", "*.egg-info", ".pytest_cache", "docs", "notebooks"))  # fmt: skip
     build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(folder)]
     if _can_build_without_isolation():
         build.append("--no-build-isolation")
-    done = subprocess.run([*build, str(ROOT)], capture_output=True, text=True)
+    done = subprocess.run([*build, str(source)], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
     (wheel,) = folder.glob("drake_push-*.whl")
     target = folder / "site"

@@ -5,7 +5,7 @@ What is in it (world frame ``W``: the table's top face is ``z = 0``):
 
 * **Table**: a compliant hydroelastic box under the scenario's ``bounds``
   (a box, not a ``HalfSpace``: a rigid face lying on a compliant half space
-  aborted Drake, see ``../shared/drake-notes.md``).
+  aborted Drake, see ``docs/drake-notes.md``).
 * **Rims**: compliant boxes just outside the bounds, so a part pushed
   against a table edge meets a wall, as the scenario format says.
 * **Obstacles**: each polygon's convex pieces extruded to
@@ -88,7 +88,7 @@ RIM_COLOUR = np.array([0.55, 0.5, 0.42, 1.0])
 PUSHER_COLOUR = np.array([0.2, 0.45, 0.8, 1.0])
 FOOT_COLOUR = np.array([0.1, 0.1, 0.1, 1.0])
 
-#: Pusher PD gains (``../shared/drake-notes.md``: stable at 5-10 ms steps
+#: Pusher PD gains (``docs/drake-notes.md``: stable at 5-10 ms steps
 #: with the plant's implicit PD; an explicit PD system was not).
 PUSHER_GAINS = PdControllerGains(p=2000.0, d=80.0)
 #: Without ``pusher.max_force``, the x, y joints' effort limit is this many
