@@ -283,7 +283,10 @@ def command_plan(args) -> int:
         if not args.quiet:
             print(f"[{scenario.name}] {line}", file=sys.stderr, flush=True)
 
+    from drake_push import onetime
     from drake_push.world_changes import with_obstacles, world_states
+
+    onetime.report_to(progress)
 
     # A world that changes is planned in its first world (the file's
     # obstacles after any change due at the start), and then, from the
@@ -380,6 +383,27 @@ def command_run(args) -> int:
         if not args.quiet:
             print(f"[{scenario.name}] {line}", file=sys.stderr, flush=True)
 
+    # A first run's one-time work, said as it happens: what is missing of
+    # the compiled mechanics and planner is compiled in a second process.
+    from drake_push import firstrun, onetime
+
+    onetime.report_to(progress)
+    helper = firstrun.start()
+    try:
+        code = _run_episode(args, path, scenario, progress, cache, library, rules_path,
+                            json_out, html_out)  # fmt: skip
+        if helper is not None:
+            helper.finish()
+        return code
+    finally:
+        if helper is not None:
+            helper.stop()
+            helper.forget()
+
+
+def _run_episode(args, path, scenario, progress, cache, library, rules_path, json_out,
+                 html_out) -> int:  # fmt: skip
+    """``run`` from the rule cache to its outputs."""
     from_cache = 0
     if cache is not None:
         library = cache.load(scenario)
@@ -1168,6 +1192,10 @@ def _main(argv: list[str] | None) -> int:
     except _bad_input_errors() as error:
         print(f"drake-push {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:
+        from drake_push import onetime
+
+        onetime.report_to(None)  # the command's progress lines end with it
 
 
 if __name__ == "__main__":

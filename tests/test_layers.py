@@ -34,7 +34,8 @@ PACKAGE = Path(__file__).resolve().parent.parent / "drake_push"
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("geometry", ("drake_push.polygon", "drake_push.shapes", "drake_push.angles",
                   "drake_push.streams", "drake_push.registry", "drake_push.files",
-                  "drake_push.scenario", "drake_push.world_changes", "drake_push.catalogue")),
+                  "drake_push.scenario", "drake_push.world_changes", "drake_push.catalogue",
+                  "drake_push.onetime")),
     ("planning and mechanics", ("drake_push.planning", "drake_push.mechanics")),
     ("control", ("drake_push.control",)),
     ("sim", ("drake_push.sim",)),

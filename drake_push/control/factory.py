@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_push import onetime
 from drake_push.control.actions import ForwardTable, build_forward_table, generate_actions
 from drake_push.control.controllers import (
     Controller,
@@ -141,15 +142,31 @@ def learned_table(
     path = _table_file(key)
     table = _read_table(path, action_set) if path is not None else None
     if table is None:
-        supports = sample_three_point_supports(
-            polygon, TABLE_DISTRIBUTIONS, np.random.default_rng(table_seed)
-        )
-        table = build_forward_table(polygon, action_set, supports, mu_contact, pusher_radius)
+        onetime.need("mechanics")  # being compiled in another process, maybe
+        with onetime.step(*_table_step()):
+            supports = sample_three_point_supports(
+                polygon, TABLE_DISTRIBUTIONS, np.random.default_rng(table_seed)
+            )
+            table = build_forward_table(polygon, action_set, supports, mu_contact, pusher_radius)
         if path is not None:
             _write_table(path, table)
     for array in (table.samples, table.actions.points, table.actions.vectors):
         array.setflags(write=False)  # shared by every caller
     return table
+
+
+def _table_step() -> tuple[str, str]:
+    """What building a table is called in the one-time lines, and its cost:
+    with the mechanics' compiling when numba's cache does not hold them."""
+    from drake_push.mechanics import compiled_on_disk
+
+    what = "building the learned controller's forward table for this part"
+    if compiled_on_disk():
+        return what, "once per part and action set, about 1 s"
+    return (
+        f"compiling the pushing mechanics (numba) and {what}",
+        "the mechanics once per install, about 10-20 s; the table once per part, about 1 s",
+    )
 
 
 def _read_table(path: Path, actions) -> ForwardTable | None:

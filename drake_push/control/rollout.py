@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_push import onetime
 from drake_push.angles import angle_difference
 from drake_push.control.actions import Action, boundary_distance
 from drake_push.control.controllers import Controller, advance_segment
@@ -114,6 +115,8 @@ def execute_push(
     misses it.
     """
     from drake_push.mechanics.push import simulate_push  # compiled (numba): on first use
+
+    onetime.need("mechanics")  # being compiled in another process, maybe
 
     vector = rotation(direction_error) @ action.vector
     start = pusher_start(polygon, action.point, pusher_radius)

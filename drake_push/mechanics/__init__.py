@@ -7,7 +7,11 @@ Pure numpy (with numba-compiled kernels); imports no pydrake.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import os
+import sys
+from pathlib import Path
 
 #: Where each name lives: imported on first use (PEP 562), so that importing
 #: one submodule (say ``supports``) does not import the others and numba.
@@ -45,6 +49,36 @@ __all__ = [
     "solve_quasistatic",
     "uniform_supports",
 ]
+
+
+def compiled_on_disk() -> bool:
+    """Whether numba's cache holds the compiled pushes (a forward table's
+    batch and one push's course), newer than their source, without
+    importing numba: if not, the first push compiled in this install takes
+    about 10-20 s (``push.compile_now``). Looked for where numba keeps it:
+    ``NUMBA_CACHE_DIR`` if set, else beside the source, else its user-wide
+    cache (``~/.cache/numba``)."""
+    source = Path(__file__).resolve().parent / "push.py"
+    folder = source.parent
+    subpath = f"{folder.name}_{hashlib.sha1(str(folder).encode()).hexdigest()}"
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        places = [Path(os.environ["NUMBA_CACHE_DIR"]) / subpath]
+    else:
+        home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        places = [folder / "__pycache__", home / "numba" / subpath]
+    tag = f"py{sys.version_info[0]}{sys.version_info[1]}"
+    try:
+        changed = source.stat().st_mtime
+    except OSError:
+        return False
+    for place in places:
+        fresh = [
+            any(index.stat().st_mtime >= changed for index in place.glob(f"push.{name}-*.{tag}.nbi"))
+            for name in ("_push_batch", "_run_push")
+        ]
+        if all(fresh):
+            return True
+    return False
 
 
 def __getattr__(name: str):

@@ -266,6 +266,22 @@ def _push_batch(vx, vy, points, loads, starts, directions, lengths, radius, mu, 
             out[a, s, 2] = trail[steps, 2]
 
 
+def compile_now() -> None:
+    """Compiles the pushes into numba's cache (beside this source, or in its
+    user-wide cache where that folder cannot be written): both entry points
+    a run calls, a forward table's batch and one push's whole course, on a
+    square. The first call in an install takes about 10-20 s; afterwards it
+    loads them in about half a second. :mod:`drake_push.firstrun` calls it
+    in a second process while a first run gets on with the rest."""
+    from drake_push.mechanics.supports import uniform_supports
+    from drake_push.shapes import shape
+
+    square = shape("square")
+    supports = uniform_supports(square, 4)
+    push_displacements(square, supports, [[0.0, -0.05]], [[0.0, 0.01]], 0.3, steps=2)
+    simulate_push(square, supports, [0.0, -0.08], [0.0, 0.01], 0.3, steps=2)
+
+
 def push_displacements(
     polygon: Polygon,
     supports: SupportDistribution,

@@ -335,28 +335,68 @@ class _Backend:
 
 _backend: _Backend | None = None
 
+#: What the one-time build costs, for the line that announces it (measured
+#: on this project's 2-core machine: 27 s beside other work, load 2.4).
+BUILD_COST = "once per install, about 20-30 s"
+
+
+def _mode() -> str:
+    mode = os.environ.get("DRAKE_PUSH_KERNELS", "auto")
+    if mode not in ("auto", "aot", "jit"):
+        raise ValueError(f"DRAKE_PUSH_KERNELS must be auto, aot or jit, not {mode!r}")
+    return mode
+
+
+def _failure_marker(name: str) -> Path | None:
+    return next(
+        (d / f"{name}.failed" for d in _directories() if (d / f"{name}.failed").exists()), None
+    )
+
+
+_deferred: str | None = None
+
+
+def missing() -> bool:
+    """Whether the extension is still to be built in this install: it is
+    not there, no earlier build failed here, and the JIT is not asked for."""
+    if _mode() == "jit" or (_backend is not None and _backend.module is not None):
+        return False
+    name = module_name()
+    return _find(name) is None and _failure_marker(name) is None
+
+
+def defer(reason: str | None) -> None:
+    """This process plans with the JIT instead of building a missing
+    extension: another process is building it (a first ``drake-push run``
+    compiles the used kernels by JIT in less time than the whole build
+    takes, while a second process builds the extension for the next runs).
+    An extension already there is still loaded; None undoes it."""
+    global _deferred
+    _deferred = reason
+
 
 def backend() -> _Backend:
-    """Loads the extension (building it if it is missing) once per process."""
+    """Loads the extension (building it if it is missing, unless
+    :func:`defer` said another process builds it) once per process."""
     global _backend
     if _backend is not None:
         return _backend
     b = _Backend()
-    mode = os.environ.get("DRAKE_PUSH_KERNELS", "auto")
-    if mode not in ("auto", "aot", "jit"):
-        raise ValueError(f"DRAKE_PUSH_KERNELS must be auto, aot or jit, not {mode!r}")
+    mode = _mode()
     if mode == "jit":
         b.reason = "DRAKE_PUSH_KERNELS=jit"
     else:
         name = module_name()
         path = _find(name)
-        marker = next(
-            (d / f"{name}.failed" for d in _directories() if (d / f"{name}.failed").exists()),
-            None,
-        )
-        if path is None and (marker is None or mode == "aot"):
+        marker = _failure_marker(name)
+        if path is None and _deferred is not None:
+            b.reason = _deferred
+        elif path is None and (marker is None or mode == "aot"):
             try:
-                path = build()
+                from drake_push import onetime
+
+                with onetime.step("compiling the planner's kernels ahead of time", BUILD_COST):
+                    path = build()
             except Exception as error:  # no compiler, no numba.pycc, ...
                 if mode == "aot":
                     raise
