@@ -248,6 +248,9 @@ def test_a_broken_file_in_a_folder_is_reported_and_the_rest_runs(tmp_path):
     )  # fmt: skip
     assert [b.path for b in summary.broken] == [str(folder / "broken.yaml")]
     assert any("broken.yaml" in line and "object" in line for line in lines)
+    # What is about to run and where, before anything has.
+    assert lines[1] == ("4 episodes to run serially in this process; "
+                        "a progress line at most every 5 s")  # fmt: skip
     records = results(out)
     failed = [r for r in records if r["status"] == "failed"]
     assert {r["controller"] for r in failed} == {"handcoded", "learned"}

@@ -856,8 +856,28 @@ def run_sweep(
     meter = _Progress(progress, total, skipped)
     if not independent and not pending_chains and not new_broken:
         return _finish(summary, meter, started)
+    def say_what_runs() -> None:
+        if progress is None or not (independent or pending_chains):
+            return
+        where = (
+            "serially in this process" if workers == 0
+            else f"on the Dask scheduler at {scheduler}" if scheduler is not None
+            else f"on {workers or os.cpu_count() or 1} worker processes (a Dask LocalCluster)"
+        )  # fmt: skip
+        left = total - skipped
+        progress(f"{left} episode{'s' * (left != 1)} to run"
+                 + (f" ({skipped} recorded before)" if skipped else "")
+                 + f" {where}; a progress line at most every {PROGRESS_PERIOD_S:g} s")  # fmt: skip
+
+    # Said before a LocalCluster starts (it takes seconds, and each worker's
+    # first episode compiles and builds its world); a scheduler's address
+    # is said once it answered (else the error is the one line).
+    if scheduler is None or workers == 0:
+        say_what_runs()
     # Reached (or refused) before anything is written: bad input leaves no trace.
     engine = connect(workers, scheduler, episode) if independent or pending_chains else None
+    if scheduler is not None and workers != 0:
+        say_what_runs()
     writer = None
     try:
         out.mkdir(parents=True, exist_ok=True)
