@@ -861,8 +861,8 @@ def _report(args) -> int:
     progress = None if args.quiet else (lambda line: print(f"[report] {line}", file=sys.stderr))
     source = results_paths[0] if len(results_paths) == 1 else results_paths
     report = write_report(results, out, source=source, playbacks=args.playbacks, progress=progress)
-    if not args.quiet:
-        print(f"wrote {report} ({len(results)} episodes)", file=sys.stderr)
+    # The one summary line, on stdout (as run's and plan's): where the report is.
+    print(f"wrote {report} ({_count(len(results), 'episode')}; figures and tables beside it)")
     return EXIT_OK
 
 

@@ -311,7 +311,15 @@ def test_the_cli_writes_the_report(tmp_path, capsys):
     few.write_text("".join(SMALL.read_text().splitlines(keepends=True)[:3]))
     out = tmp_path / "report"
     assert main(["report", str(few), "--out", str(out), "--quiet"]) == 0
-    assert (out / "report.md").read_text().startswith("# Evaluation report")
+    report = (out / "report.md").read_text()
+    assert report.startswith("# Evaluation report")
+    # Its one line on stdout, --quiet or not; progress only on stderr.
+    said = capsys.readouterr()
+    assert said.out == f"wrote {out / 'report.md'} (3 episodes; figures and tables beside it)\n"
+    assert said.err == ""
+    # The gallery's playback commands make their folder: they work as pasted.
+    commands = [line.strip() for line in report.splitlines() if "drake-push run " in line]
+    assert commands and all(c.startswith("mkdir -p playback && drake-push run ") for c in commands)
     assert main(["report", str(tmp_path / "missing.jsonl")]) == 2
     error = capsys.readouterr().err
     assert "missing.jsonl: no such results file" in error and len(error.splitlines()) == 1

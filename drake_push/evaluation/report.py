@@ -35,6 +35,7 @@ import io
 import json
 import math
 import os
+import shlex
 import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -552,15 +553,22 @@ def gallery_choices(results: Sequence[dict], roots: Sequence[Path] = ()) -> list
 
 
 def playback_command(record: dict, out_dir: str | os.PathLike = "playback") -> str:
-    """The ``drake-push run`` command that makes the episode's Meshcat
-    playback (with the scenario file's own settings: overrides a sweep
-    applied are not in the record)."""
+    """The shell command that makes the episode's Meshcat playback with
+    ``drake-push run`` (with the scenario file's own settings: overrides a
+    sweep applied are not in the record), making its folder first: ``run``
+    writes only into a folder that exists.
+
+        >>> key = {"scenario": "wall_slide", "scenario_file": "scenarios/wall_slide.yaml",
+        ...        "controller": "learned", "seed": 2}
+        >>> playback_command({"key": key, "scenario": "wall_slide"})
+        'mkdir -p playback && drake-push run scenarios/wall_slide.yaml --controller learned --seed 2 --html playback/wall_slide__learned__seed2.html'
+    """
     key = record["key"]
     scenario = key.get("scenario_file") or key["scenario"]
     html = Path(out_dir) / f"{episode_name(record)}.html"
     return (
-        f"drake-push run {scenario} --controller {key['controller']} --seed {key['seed']} "
-        f"--html {html}"
+        f"mkdir -p {shlex.quote(str(out_dir))} && drake-push run {shlex.quote(str(scenario))} "
+        f"--controller {key['controller']} --seed {key['seed']} --html {shlex.quote(str(html))}"
     )
 
 
