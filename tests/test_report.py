@@ -406,3 +406,29 @@ def test_the_rules_figures_stay_readable_at_the_papers_30_parts(parts):
     labels = [t.get_text() for t in learning_curve_figure(curve).axes[0].get_legend().get_texts()]
     assert ("median part" in labels) == (parts > 8)
     assert len(labels) == (4 if parts > 8 else parts + 2)
+
+
+def test_a_one_controller_report_has_readable_heatmaps_and_no_empty_csv(tmp_path):
+    """With only the learned controller (no context episodes) the rules and
+    learning-curve tables have no rows: their CSVs still carry their header,
+    the columns the rows have when there are context episodes; and the
+    heatmaps are wide enough for their title and colour bar."""
+    from drake_push.evaluation import report as module
+
+    records = [line for line in SMALL.read_text().splitlines(keepends=True)
+               if json.loads(line)["key"]["controller"] == "learned"]  # fmt: skip
+    assert records
+    one = tmp_path / "results.jsonl"
+    one.write_text("".join(records))
+    out = tmp_path / "report"
+    assert main(["report", str(one), "--out", str(out), "--quiet"]) == 0
+    for name in module.EMPTY_COLUMNS:
+        with (out / f"{name}.csv").open() as handle:
+            rows = list(csv.reader(handle))
+        assert rows == [list(module.EMPTY_COLUMNS[name])], name
+    full = module.load_results_files([SMALL])
+    assert list(module.rules_rows(full)[0]) == list(module.EMPTY_COLUMNS["rules"])
+    assert list(module.learning_curve_rows(full)[0]) == list(module.EMPTY_COLUMNS["learning_curve"])
+    figure = module.heatmap_figure(module.breakdown_rows(module.load_results_files([one]), "shape"),
+                                   "shape")  # fmt: skip
+    assert figure.get_size_inches()[0] >= 5.0

@@ -833,8 +833,10 @@ def heatmap_figure(rows: Sequence[dict], by: str) -> Figure:
         i, j = groups.index(r[by]), controllers.index(r["controller"])
         rates[i, j] = r["success_rate"]
         labels[i][j] = f"{r['successes']}/{r['measured']}"
-    figure = Figure(figsize=(1.6 + 1.3 * len(controllers), 1.2 + 0.45 * len(groups)),
-                    layout="constrained")  # fmt: skip
+    # At least wide enough for the title and the colour bar (one controller
+    # made a 2.9-inch figure that clipped them), and tall enough for 2 rows.
+    figure = Figure(figsize=(max(5.0, 1.6 + 1.3 * len(controllers)),
+                             max(2.4, 1.2 + 0.45 * len(groups))), layout="constrained")  # fmt: skip
     ax = figure.add_subplot()
     ax.set_facecolor("#d9d9d9")
     image = ax.imshow(np.ma.masked_invalid(rates), cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
@@ -1014,11 +1016,26 @@ def _cell(value) -> str:
     return str(value)
 
 
-def rows_to_csv(rows: Sequence[dict]) -> str:
-    """The rows as CSV text (columns in the first row's order)."""
+#: The columns of the tables that have no rows without context-controller
+#: episodes, so that their CSV still says what it would hold (a header and
+#: no rows, not an empty file); tests/test_report.py checks them against
+#: the rows made from a results file with context episodes.
+EMPTY_COLUMNS: dict[str, tuple[str, ...]] = {
+    "rules": ("part", "shapes", "episodes", "tasks", "contexts_met", "known_at_start",
+              "rules_learnt", "rules", "trials", "learning_time_s", "learnt_in_last_episode",
+              "two_to_n", "two_to_2n"),
+    "learning_curve": ("part", "shape", "tasks_done", "scenario", "seed", "order",
+                       "rules_learnt", "rules"),
+}  # fmt: skip
+
+
+def rows_to_csv(rows: Sequence[dict], columns: Sequence[str] | None = None) -> str:
+    """The rows as CSV text (columns in the first row's order; with no rows,
+    a header of ``columns`` if given, else nothing)."""
     buffer = io.StringIO()
-    if rows:
-        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+    fieldnames = list(rows[0]) if rows else list(columns or ())
+    if fieldnames:
+        writer = csv.DictWriter(buffer, fieldnames=fieldnames, lineterminator="\n")
         writer.writeheader()
         for row in rows:
             writer.writerow({k: _cell(v) for k, v in row.items()})
@@ -1154,7 +1171,7 @@ def write_report(
     ]
     tables["claims"] = verdicts
     for name, rows in tables.items():
-        write_text_atomically(out / f"{name}.csv", rows_to_csv(rows))
+        write_text_atomically(out / f"{name}.csv", rows_to_csv(rows, EMPTY_COLUMNS.get(name)))
 
     figures = {
         "success.png": success_figure(tables["controllers"]),
