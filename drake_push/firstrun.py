@@ -196,9 +196,14 @@ def start() -> Helper | None:
         # builds its controller (which waits for them) before it plans.
         from drake_push.planning.planner import warm_up
 
-        with onetime.step("compiling the planner's kernels for this run (numba's JIT)",
-                          "about 5-15 s"):  # fmt: skip
-            warm_up()
+        try:
+            with onetime.step("compiling the planner's kernels for this run (numba's JIT)",
+                              "about 5-15 s"):  # fmt: skip
+                warm_up()
+        except BaseException:  # Ctrl-C: the caller has no helper to stop yet
+            helper.stop()
+            helper.forget()
+            raise
     return helper
 
 

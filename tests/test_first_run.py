@@ -115,6 +115,8 @@ def test_a_planner_whose_extension_is_being_built_uses_the_jit(monkeypatch, tmp_
         backend = compiled.backend()
         assert backend.module is None and backend.reason == "being built elsewhere"
         assert not list(tmp_path.iterdir())  # nothing built here
+        compiled.defer(None)  # the other process is done: the JIT is dropped
+        assert compiled._backend is None
     finally:
         compiled.defer(None)
         monkeypatch.setattr(compiled, "_backend", None)

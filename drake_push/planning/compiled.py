@@ -370,8 +370,13 @@ def defer(reason: str | None) -> None:
     extension: another process is building it (a first ``drake-push run``
     compiles the used kernels by JIT in less time than the whole build
     takes, while a second process builds the extension for the next runs).
-    An extension already there is still loaded; None undoes it."""
-    global _deferred
+    An extension already there is still loaded; None undoes it (and a JIT
+    chosen for that reason is dropped: the next call loads the extension
+    the other process built)."""
+    global _deferred, _backend
+    if reason is None and _backend is not None and _backend.module is None:
+        if _deferred is not None and _backend.reason == _deferred:
+            _backend = None
     _deferred = reason
 
 
