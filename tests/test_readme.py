@@ -35,7 +35,7 @@ def test_readme_gives_the_two_set_up_commands():
 
 def test_readme_command_outputs_are_ignored_by_git():
     ignored = (ROOT / ".gitignore").read_text().split()
-    for output in ("/run.html", "/run.json", "/plan.png", "/plan.json"):
+    for output in ("/run.html", "/run.json", "/plan.png", "/plan.json", "/slide.html", "/runs/"):
         assert output in ignored
 
 
@@ -90,3 +90,41 @@ def test_the_layout_table_matches_the_tree():
     unnamed = sorted(str(m) for m in modules if m.name != "__init__.py" and m not in named)
     assert not unnamed, f"the README's layout table does not name {unnamed}"
     assert Path("drake_push/sim/episode_monitor.py") in named  # the test reads the table
+
+
+def test_readme_l_task_figures_are_a_real_runs(tmp_path, capsys):
+    """The first command's summary line under "What you should see", and
+    the run section's sentence on the L task, against a real run of it
+    (its printed line and its JSON; the wall time aside)."""
+    import json
+
+    from drake_push.cli import main
+
+    out = tmp_path / "run.json"
+    assert main(["run", "l_shape_free_a", "--json", str(out), "--quiet"]) == 0
+    record = json.loads(out.read_text())
+    printed = capsys.readouterr().out.splitlines()[0]
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("## What you should see") : text.index("## A short tour")]
+    (stated,) = [line for line in block.splitlines() if line.startswith("l_shape_free_a: ")]
+
+    def no_wall(line: str) -> str:
+        return re.sub(r" simulated in \d+\.\d s,", " simulated in W s,", line)
+
+    assert no_wall(stated) == no_wall(printed)
+    sentence = (
+        f"The L-shape task with the default learned controller and seed 0 takes "
+        f"{record['pushes']} pushes, {record['sim_time_s']:.1f} s simulated "
+        f"({record['skipped_time_s']:.1f} s more of the pusher's moves placed, not simulated)"
+    )
+    assert sentence in " ".join(text.split())
+
+
+def test_readme_opens_the_notebooks_with_the_notebooks_extra():
+    text = (ROOT / "README.md").read_text()
+    assert 'pip install -e ".[notebooks]" && jupyter lab notebooks/' in text
+    # pyproject.toml's notebooks extra brings JupyterLab (tomllib is 3.11's).
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    (extra,) = re.findall(r"^notebooks = \[(.*?)^\]", pyproject, re.S | re.M)
+    requirements = re.findall(r'^\s*"([^"]+)"', extra, re.M)
+    assert any(re.match(r"jupyterlab\b", r) for r in requirements), requirements
