@@ -681,7 +681,11 @@ def connect(
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0",  # a free port: two sweeps at once do not clash
-        silence_logs=logging.ERROR,
+        # Not even Dask's errors: at the sweep's end a worker whose heartbeat
+        # races the scheduler's shutdown logs a traceback at ERROR (seen on a
+        # loaded machine after every episode had been recorded); what fails
+        # in an episode is in its record, and a lost worker in its outcome.
+        silence_logs=logging.CRITICAL,
     )
     return _DaskEngine(Client(cluster), episode, cluster)
 
