@@ -19,6 +19,8 @@ from drake_push.control.factory import (
 )
 from drake_push.scenario import ActionSettings, ScenarioError, load_scenario, with_overrides
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 FREE = Path(__file__).resolve().parents[1] / "scenarios" / "l_shape_free_a.yaml"
 
 

@@ -7,6 +7,8 @@ import pytest
 
 from drake_push.angles import align_angle, angle_difference, wrap_angle
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 ANGLES = np.concatenate(
     [
         np.random.default_rng(0).uniform(-20.0, 20.0, 2000),

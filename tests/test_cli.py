@@ -13,6 +13,8 @@ from drake_push.cli import main
 
 from .conftest import ROOT
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 SCENARIOS = ROOT / "scenarios"
 
 

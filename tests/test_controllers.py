@@ -34,6 +34,8 @@ from drake_push.mechanics import (
 from drake_push.planning.types import Segment
 from drake_push.shapes import shape
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 L_TASKS = [(0.40, 0.40, 0.8), (0.40, 0.40, 1.57)]
 GOAL = (0.0, 0.0, 0.0)
 

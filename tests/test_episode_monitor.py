@@ -27,6 +27,8 @@ from drake_push.sim.planner_system import PlannerSystem
 
 from .conftest import ROOT
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 #: What the rules read of a push record.
 Record = namedtuple("Record", "direction contact_point blocked predicted_trap")
 SETTINGS = EpisodeSettings(start=(0.3, 0.3, 0.0), goal=(0.0, 0.0, 0.0), position_tolerance=0.01,

@@ -20,6 +20,8 @@ from drake_push.files import (
     write_text_atomically,
 )
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
     out = tmp_path / "out.json"

@@ -40,6 +40,7 @@ def _fake_child(monkeypatch, script: str) -> None:
     monkeypatch.setattr(firstrun.subprocess, "Popen", popen)
 
 
+@pytest.mark.quick
 def test_each_part_is_said_when_waited_for_and_once(monkeypatch, lines):
     _fake_child(monkeypatch, "print('a numba warning'); print('done mechanics 12.3', flush=True);"
                              "print('failed kernels no C compiler found', flush=True)")  # fmt: skip
@@ -61,6 +62,7 @@ def test_each_part_is_said_when_waited_for_and_once(monkeypatch, lines):
     assert not helper.wait("tables")  # not a part it was given
 
 
+@pytest.mark.quick
 def test_a_child_that_dies_is_reported_with_its_last_words(monkeypatch, lines):
     _fake_child(monkeypatch, "import sys; print('MemoryError', flush=True); sys.exit(3)")
     helper = firstrun.Helper(["mechanics"])
@@ -71,6 +73,7 @@ def test_a_child_that_dies_is_reported_with_its_last_words(monkeypatch, lines):
     ]
 
 
+@pytest.mark.quick
 def test_an_interrupted_run_stops_the_child(monkeypatch):
     _fake_child(monkeypatch, "import sys, time\nprint('started', flush=True)\ntime.sleep(600)")
     helper = firstrun.Helper(["kernels"])

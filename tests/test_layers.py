@@ -27,6 +27,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 PACKAGE = Path(__file__).resolve().parent.parent / "drake_push"
 #: Module-name prefixes of each layer, bottom first. A module of the
 #: package's top level must be placed here by hand (a subpackage's modules

@@ -145,6 +145,7 @@ def test_pure_layers_do_not_import_pydrake():
 
 
 @pytest.mark.parametrize("name", SHAPES)
+@pytest.mark.quick
 def test_three_point_supports_are_balanced_and_inside(name, three_point):
     polygon, d = shape(name), three_point[name]
     assert d.points.shape == (400, 3, 2) and d.loads.shape == (400, 3)
@@ -313,6 +314,7 @@ def test_frictionless_pusher_is_the_limit_of_small_friction(three_point):
 
 
 @pytest.mark.parametrize("mu", [0.2, 0.6, np.inf])
+@pytest.mark.quick
 def test_contact_modes_are_consistent(mu, three_point):
     """Stick: the contact moves with the pusher. Slide: it keeps the normal velocity and
     slips the way that puts the friction on the cone edge the mode names."""
@@ -461,6 +463,7 @@ def test_uniform_square_matches_the_ellipsoidal_and_exact_limits():
         ([0.02, -0.05], [0, 1], [-0.2, 1], 0.0, CCW),  # frictionless: the normal decides
     ],
 )
+@pytest.mark.quick
 def test_masons_rule_cases(point, normal, velocity, mu, expected):
     assert rotation_sense(point, normal, velocity, mu) == expected
 
@@ -475,6 +478,7 @@ def test_finite_push_through_the_centre_translates():
     assert trail.in_contact[1:].all()
 
 
+@pytest.mark.quick
 def test_finite_push_matches_the_twist_for_a_short_push():
     d = uniform_supports(shape("L"), 15)
     polygon = shape("L")

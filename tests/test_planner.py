@@ -48,6 +48,7 @@ def _assert_valid_path(scenario, path):
 
 
 @pytest.mark.parametrize("name", [f.stem for f in FEASIBLE_FILES])
+@pytest.mark.quick
 def test_default_settings_solve_every_feasible_scenario(plans, name):
     scenario, result, _ = plans[name]
     assert result.feasible, result.message
@@ -101,6 +102,7 @@ def test_infeasible_scenario_is_reported_infeasible():
     assert len(result.levels) < len(scenario.planner.levels)
 
 
+@pytest.mark.quick
 def test_an_unproven_failure_says_it_is_about_the_resolution():
     # One coarse level: the 7 cm gap cannot be passed on a 20 mm grid, but
     # nothing proves it impossible, so the planner must not claim so.
@@ -208,6 +210,7 @@ def test_shortcut_segments_checked_free_really_are(rng):
     assert accepted > 10
 
 
+@pytest.mark.quick
 def test_theta_wraps_the_short_way_round():
     from drake_push.scenario import scenario_from_dict
 

@@ -20,6 +20,8 @@ from drake_push.polygon import (
 )
 from drake_push.shapes import SHAPES
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 
 def random_simple_polygon(rng: np.random.Generator, n: int) -> np.ndarray:
     """A random polygon, star-shaped about the origin (angular gaps < pi make

@@ -16,6 +16,8 @@ from drake_push.registry import (
     check_controller,
 )
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 
 def test_the_controller_names_are_the_free_space_ones_and_context():
     assert FREE_SPACE_CONTROLLERS == ("handcoded", "geometric", "learned")

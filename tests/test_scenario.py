@@ -25,6 +25,8 @@ from drake_push.shapes import SHAPES
 
 from .conftest import SCENARIO_FILES, scenario_ids
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 VALID = {
     "name": "l_shape_corridor",
     "description": "free text",

@@ -378,6 +378,7 @@ def embedded_commands(html: str) -> list[bytes]:
     return [base64.b64decode(p) for p in payloads]
 
 
+@pytest.mark.quick
 def test_run_writes_a_self_contained_html_recording(tmp_path):
     out = tmp_path / "run.html"
     code = main(

@@ -8,6 +8,8 @@ import pytest
 from drake_push.control.context import ContextKey
 from drake_push.streams import Stream, stream_rng
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 #: The integers the recorded episodes were drawn with (second seed word).
 HISTORICAL = {
     "SUPPORTS": 1,

@@ -39,6 +39,8 @@ from drake_push.world_changes import (
 
 from .conftest import ROOT
 
+pytestmark = pytest.mark.quick  # the first check (pytest -m quick): every layer in under 2 minutes
+
 #: A 5 cm square part going from the south-west to the north-east of a
 #: 60 cm table, past a door in the middle.
 BASE = {
