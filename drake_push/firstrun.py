@@ -36,7 +36,6 @@ is needed, as without this module.
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -78,13 +77,12 @@ class Helper:
         self.took: dict[str, float] = {}
         self.said: set[str] = set()
         self._tail: deque[str] = deque(maxlen=5)
-        # The child imports this very package, whatever put it on sys.path.
+        # The child imports this very package (not another one in its
+        # working folder), whatever put it on this process's sys.path.
         tree = str(Path(__file__).resolve().parent.parent)
-        paths = [tree] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
         self.started = time.perf_counter()
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "drake_push.firstrun", *self.parts],
-            env={**os.environ, "PYTHONPATH": os.pathsep.join(paths)},
+            [sys.executable, "-c", _CHILD, tree, *self.parts],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -207,6 +205,21 @@ def start() -> Helper | None:
     return helper
 
 
+#: The second process's start: this package's folder first on sys.path
+#: unless ``drake_push`` is found there already (a regular install's
+#: site-packages is not put before the standard library), then :func:`_main`.
+_CHILD = """
+import importlib.util, os, sys
+tree = sys.argv[1]
+spec = importlib.util.find_spec("drake_push")
+found = spec and spec.origin and os.path.realpath(os.path.dirname(os.path.dirname(spec.origin)))
+if found != os.path.realpath(tree):
+    sys.path.insert(0, tree)
+from drake_push.firstrun import _main
+sys.exit(_main(sys.argv[2:]))
+"""
+
+
 def _main(parts: list[str]) -> int:
     """The second process: each part in turn, one line when it is done."""
     for part in parts:
@@ -234,5 +247,5 @@ def _main(parts: list[str]) -> int:
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # python -m drake_push.firstrun mechanics kernels
     sys.exit(_main(sys.argv[1:]))

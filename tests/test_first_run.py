@@ -34,8 +34,8 @@ def _fake_child(monkeypatch, script: str) -> None:
     real = subprocess.Popen
 
     def popen(command, **options):
-        assert command[1:3] == ["-m", "drake_push.firstrun"]
-        return real([sys.executable, "-c", script, *command[3:]], **options)
+        assert command[1] == "-c" and "from drake_push.firstrun import _main" in command[2]
+        return real([sys.executable, "-c", script, *command[4:]], **options)
 
     monkeypatch.setattr(firstrun.subprocess, "Popen", popen)
 
@@ -81,6 +81,19 @@ def test_an_interrupted_run_stops_the_child(monkeypatch):
     helper.stop()
     assert helper.process.returncode is not None
     assert helper.process.returncode != 0  # SIGINT ended it, it did not finish
+
+
+@pytest.mark.quick
+def test_the_real_child_imports_this_package_from_any_folder(tmp_path):
+    """The second process's start, from a folder with another drake_push in
+    it: it still imports this one (an unknown part is its cheapest answer)."""
+    (tmp_path / "drake_push").mkdir()
+    (tmp_path / "drake_push" / "__init__.py").write_text("raise ImportError('the wrong one')\n")
+    tree = str(ROOT)
+    done = subprocess.run([sys.executable, "-c", firstrun._CHILD, tree, "nothing"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "failed nothing no such part 'nothing' (known: mechanics, kernels)\n"
 
 
 def test_nothing_is_started_when_all_is_compiled(monkeypatch, lines):
