@@ -289,7 +289,21 @@ RANGES: dict[str, Range] = {
     "changes.after_pushes": Range(0, 1_000_000, "", "completed pushes, as run.max_pushes"),
     "changes.by.xy": Range(-20.0, 20.0, "m", "a move across a table of up to 20 m"),
     "changes.by.theta": Range(-2 * math.pi, 2 * math.pi, "rad", "up to a full turn either way"),
+    # Counts: how many of a thing a file or a command may ask for. Past
+    # these, the work (or the memory for its bookkeeping) is out of any
+    # run's reach, so it is refused in one line before it starts.
+    "changes.count": Range(0, 1000, "", "scheduled changes in one episode (each is re-planned)"),
+    "bench.seeds": Range(1, 10_000, "", "seeds per (scenario, controller) of a sweep"),
+    "bench.episodes": Range(1, 1_000_000, "", "episodes of one sweep (the paper's is 2400)"),
+    "bench.workers": Range(0, 256, "", "LocalCluster processes (and at most 4 per core here)"),
+    "tune.seeds": Range(1, 10_000, "", "seeds per candidate and task"),
+    "tune.confirm": Range(1, 1000, "", "candidates confirmed in the Drake world"),
+    "tune.candidates": Range(1, 10_000, "", "action sets measured (k x l x d)"),
 }
+
+#: LocalCluster processes a sweep may start per core: past it, the load
+#: starves every episode (1000 workers on 2 cores ran none in 100 s).
+WORKERS_PER_CORE = 4
 
 
 #: A pose's ``[x, y, theta]``: theta may be unwrapped, but not without end.
@@ -771,15 +785,61 @@ def _looks_numeric(text: str) -> bool:
         return False
 
 
-def _shown(value: Any) -> str:
-    """``repr(value)`` for a message, kept to one short line: an integer of
-    hundreds of digits is told by its length (its text may not even be
-    printable: Python refuses to write an int of over 4300 digits)."""
+#: A message shows at most this many characters of a value.
+SHOWN_CHARACTERS = 80
+
+
+def shown_value(value: Any, limit: int = SHOWN_CHARACTERS) -> str:
+    """``repr(value)`` for a message, kept to one short line, and never
+    made whole first: a list of a billion items (YAML aliases make one in a
+    few bytes) is shown by its first few, and an integer of hundreds of
+    digits by its length (its text may not even be printable: Python
+    refuses to write an int of over 4300 digits).
+
+    >>> shown_value([1, 2, 3])
+    '[1, 2, 3]'
+    >>> shown_value(10**400)
+    'an integer of about 401 digits'
+    >>> len(shown_value([[0] * 1000] * 1000))
+    80
+    """
+    text = _bounded_repr(value, limit + 1, 0)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+_shown = shown_value
+
+
+def _bounded_repr(value: Any, budget: int, depth: int) -> str:
+    """A repr of ``value`` of about ``budget`` characters at most, made
+    item by item (so in time of the order of ``budget``)."""
+    if budget <= 0 or depth > 20:
+        return "..."
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**20:
         digits = int(abs(value).bit_length() * math.log10(2)) + 1
         return f"{'-' if value < 0 else ''}an integer of about {digits} digits"
+    if isinstance(value, str):
+        return repr(value[:budget]) + ("..." if len(value) > budget else "")
+    if isinstance(value, (list, tuple, dict)):
+        opening, closing = ("{", "}") if isinstance(value, dict) else ("[", "]")
+        if isinstance(value, tuple):
+            opening, closing = "(", ")"
+        items = value.items() if isinstance(value, dict) else value
+        parts, used = [], 2
+        for item in items:
+            if used >= budget:
+                parts.append("...")
+                break
+            if isinstance(value, dict):
+                key = _bounded_repr(item[0], budget - used, depth + 1)
+                text = f"{key}: {_bounded_repr(item[1], budget - used - len(key) - 2, depth + 1)}"
+            else:
+                text = _bounded_repr(item, budget - used, depth + 1)
+            parts.append(text)
+            used += len(text) + 2
+        return opening + ", ".join(parts) + closing
     text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
+    return text if len(text) <= budget else text[:budget] + "..."
 
 
 class _Reader:
@@ -803,7 +863,7 @@ class _Reader:
                 self.fail(
                     f"{key}.{k}" if key else str(k),
                     "unknown key"
-                    + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                    + (f" (did you mean {shown_value(hint[0])}?)" if hint else "")
                     + f"; known keys: {', '.join(known)}",
                 )
         for k, required in known.items():
@@ -817,7 +877,7 @@ class _Reader:
             mantissa = mantissa.rstrip("0") + ("0" if mantissa.rstrip("0").endswith(".") else "")
             self.fail(
                 key,
-                f"must be a number, got the text {value!r}: YAML reads an exponent as a "
+                f"must be a number, got the text {shown_value(value)}: YAML reads an exponent as a "
                 f"number only with a decimal point and a signed exponent; write {mantissa}e{exponent}",
             )
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -828,9 +888,9 @@ class _Reader:
             except OverflowError:
                 self.fail(key, f"{_shown(value)} is too large to be a number")
         if not math.isfinite(value):
-            self.fail(key, f"must be finite, got {value!r}")
+            self.fail(key, f"must be finite, got {shown_value(value)}")
         if positive and value <= 0:
-            self.fail(key, f"must be positive, got {value!r}")
+            self.fail(key, f"must be positive, got {shown_value(value)}")
         self.within(key, value, RANGES.get(_range_key(key)))
         return float(value)
 
@@ -886,7 +946,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
 
     name = data["name"]
     if not isinstance(name, str) or not re.fullmatch(r"[a-z0-9_]+", name):
-        r.fail("name", f"must match [a-z0-9_]+, got {name!r}")
+        r.fail("name", f"must match [a-z0-9_]+, got {shown_value(name)}")
     description = data.get("description", "") or ""
     if not isinstance(description, str):
         r.fail("description", "must be text")
@@ -917,7 +977,7 @@ def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
         if not isinstance(shape_name, str) or shape_name not in SHAPES:
             r.fail(
                 "object.shape",
-                f"unknown shape {shape_name!r}; known shapes: {', '.join(sorted(SHAPES))}",
+                f"unknown shape {shown_value(shape_name)}; known shapes: {', '.join(sorted(SHAPES))}",
             )
         polygon = SHAPES[shape_name]
     else:
@@ -1011,12 +1071,15 @@ def _changes(r: _Reader, raw: Any, scenario: Scenario) -> tuple[ObstacleChange, 
         )
     if not raw:
         return ()
+    count = RANGES["changes.count"]
+    if len(raw) > count.high:
+        r.fail("changes", f"{len(raw)} changes are more than {count.high:g} ({count.why})")
     origin: dict[str, str] = {}  # name -> where it comes from, for messages
     for j, obstacle in enumerate(scenario.obstacles):
         if obstacle.name in origin:
             r.fail(
                 f"obstacles[{j}].name",
-                f"{obstacle.name!r} is also {origin[obstacle.name]}'s name: with changes, every "
+                f"{shown_value(obstacle.name)} is also {origin[obstacle.name]}'s name: with changes, every "
                 "obstacle needs a name of its own (a change names the obstacle it moves or removes)",
             )
         origin[obstacle.name] = f"obstacles[{j}]"
@@ -1039,7 +1102,7 @@ def _changes(r: _Reader, raw: Any, scenario: Scenario) -> tuple[ObstacleChange, 
         if first_trigger != trigger:
             r.fail(
                 f"changes[{i}].{trigger}",
-                f"obstacle {change.name!r} is changed here {_TRIGGER_WORDS[trigger]} but by "
+                f"obstacle {shown_value(change.name)} is changed here {_TRIGGER_WORDS[trigger]} but by "
                 f"changes[{j}] {_TRIGGER_WORDS[first_trigger]}: all the changes of one obstacle "
                 "must have one trigger kind (at or after_pushes), since which of a time and a push "
                 "count comes first is only known during the run",
@@ -1061,14 +1124,14 @@ def _changes(r: _Reader, raw: Any, scenario: Scenario) -> tuple[ObstacleChange, 
                 if name in world:
                     r.fail(
                         f"{key}.add.name",
-                        f"obstacle {name!r} (from {where[name]}) is still there at this point of "
+                        f"obstacle {shown_value(name)} (from {where[name]}) is still there at this point of "
                         "the schedule: an added obstacle needs a name not in use",
                     )
             elif name not in world:
                 gone = f" ({where[name]} removed it)" if name in where else ""
                 r.fail(
                     f"{key}.{change.action}",
-                    f"no obstacle {name!r} at this point of the schedule{gone}; "
+                    f"no obstacle {shown_value(name)} at this point of the schedule{gone}; "
                     f"obstacles then: {', '.join(world) or 'none'}",
                 )
             if change.action == "remove":
@@ -1148,7 +1211,7 @@ def _check_placed(
 ) -> None:
     """Refuses an obstacle a change adds or moves that is entirely off the
     table, over the goal, or over the start when the change is at the start."""
-    what = f"{change.describe()} puts obstacle {change.name!r}"
+    what = f"{change.describe()} puts obstacle {shown_value(change.name)}"
     if not _on_table(polygon, scenario.bounds):
         r.fail(
             key,
@@ -1195,10 +1258,10 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
     )  # fmt: skip
     replan = p.get("replan", PlannerSettings.replan)
     if replan not in REPLAN_MODES:
-        r.fail("planner.replan", f"must be {' or '.join(REPLAN_MODES)}, got {replan!r}")
+        r.fail("planner.replan", f"must be {' or '.join(REPLAN_MODES)}, got {shown_value(replan)}")
     background = p.get("background", PlannerSettings.background)
     if not isinstance(background, bool):
-        r.fail("planner.background", f"must be true or false, got {background!r}")
+        r.fail("planner.background", f"must be true or false, got {shown_value(background)}")
     if "levels" in p and ("cell_size" in p or "theta_slices" in p):
         r.fail("planner", "give either 'levels' or 'cell_size' and 'theta_slices', not both")
     levels = DEFAULT_LEVELS
@@ -1209,7 +1272,7 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
         for i, level in enumerate(p["levels"]):
             key = f"planner.levels[{i}]"
             if not isinstance(level, (list, tuple)) or len(level) != 2:
-                r.fail(key, f"must be [cell_size, theta_slices], got {level!r}")
+                r.fail(key, f"must be [cell_size, theta_slices], got {shown_value(level)}")
             levels.append(
                 (
                     r.number(key + "[0]", level[0], positive=True),
@@ -1225,7 +1288,7 @@ def _planner_settings(r: _Reader, p: Any) -> PlannerSettings:
     if weight is not None:
         weight = r.number("planner.rotation_weight", weight)
         if weight < 0:
-            r.fail("planner.rotation_weight", f"must be >= 0, got {weight!r}")
+            r.fail("planner.rotation_weight", f"must be >= 0, got {shown_value(weight)}")
     return PlannerSettings(
         levels=levels, rotation_weight=weight, replan=replan, background=background
     )
@@ -1236,11 +1299,14 @@ def _estimation_settings(r: _Reader, e: Any) -> EstimationSettings:
     method = e.get("method", EstimationSettings.method)
     if method not in ESTIMATION_METHODS:
         r.fail("estimation.method",
-               f"must be one of {', '.join(ESTIMATION_METHODS)}, got {method!r}")  # fmt: skip
+               f"must be one of {', '.join(ESTIMATION_METHODS)}, got {shown_value(method)}")  # fmt: skip
     numbers = {k: v for k, v in e.items() if k != "method"}
     settings = _dataclass_from(r, "estimation", numbers, EstimationSettings, nonnegative=True)
     if settings.particles < 1:
-        r.fail("estimation.particles", f"must be an integer >= 1, got {settings.particles!r}")
+        r.fail(
+            "estimation.particles",
+            f"must be an integer >= 1, got {shown_value(settings.particles)}",
+        )
     return dataclasses.replace(settings, method=method)
 
 
@@ -1249,15 +1315,15 @@ def _context_settings(r: _Reader, c: Any) -> ContextSettings:
     neighbourhood = c.get("neighbourhood", "orthogonal")
     if neighbourhood not in NEIGHBOURHOOD_NAMES:
         r.fail("context.neighbourhood",
-               f"must be one of {', '.join(NEIGHBOURHOOD_NAMES)}, got {neighbourhood!r}")  # fmt: skip
+               f"must be one of {', '.join(NEIGHBOURHOOD_NAMES)}, got {shown_value(neighbourhood)}")  # fmt: skip
     refine_from = c.get("refine_from", ContextSettings.refine_from)
     if refine_from not in REFINE_SOURCES:
         r.fail("context.refine_from",
-               f"must be one of {', '.join(REFINE_SOURCES)}, got {refine_from!r}")  # fmt: skip
+               f"must be one of {', '.join(REFINE_SOURCES)}, got {shown_value(refine_from)}")  # fmt: skip
     numbers = {k: v for k, v in c.items() if k not in ("neighbourhood", "refine_from")}
     settings = _dataclass_from(r, "context", numbers, ContextSettings)
     if settings.theta_slices < 4:
-        r.fail("context.theta_slices", f"must be >= 4, got {settings.theta_slices!r}")
+        r.fail("context.theta_slices", f"must be >= 4, got {shown_value(settings.theta_slices)}")
     return dataclasses.replace(settings, neighbourhood=neighbourhood, refine_from=refine_from)
 
 
@@ -1273,14 +1339,14 @@ def _dataclass_from(r: _Reader, key: str, value: Any, cls: type, nonnegative: bo
             values[name] = None
         elif isinstance(default, bool):
             if not isinstance(raw, bool):
-                r.fail(f"{key}.{name}", f"must be true or false, got {raw!r}")
+                r.fail(f"{key}.{name}", f"must be true or false, got {shown_value(raw)}")
             values[name] = raw
         elif isinstance(default, int):
             values[name] = r.integer(f"{key}.{name}", raw, 1)
         else:
             number = r.number(f"{key}.{name}", raw, positive=not nonnegative)
             if number < 0:
-                r.fail(f"{key}.{name}", f"must be >= 0, got {raw!r}")
+                r.fail(f"{key}.{name}", f"must be >= 0, got {shown_value(raw)}")
             values[name] = number
     return cls(**values)
 
@@ -1300,24 +1366,24 @@ def _run_settings(r: _Reader, value: Any) -> RunSettings:
         key, kind = f"run.simulator.{name}", SIMULATOR_CONFIG_FIELDS[name]
         if kind is bool:
             if not isinstance(raw_value, bool):
-                r.fail(key, f"must be true or false, got {raw_value!r}")
+                r.fail(key, f"must be true or false, got {shown_value(raw_value)}")
             simulator[name] = raw_value
         elif kind is str:
             if not isinstance(raw_value, str):
-                r.fail(key, f"must be text, got {raw_value!r}")
+                r.fail(key, f"must be text, got {shown_value(raw_value)}")
             simulator[name] = raw_value  # Drake checks the scheme's name
         else:
             positive = name in ("max_step_size", "accuracy")
             simulator[name] = r.number(key, raw_value, positive=positive)
             if simulator[name] < 0:
-                r.fail(key, f"must be >= 0, got {raw_value!r}")
+                r.fail(key, f"must be >= 0, got {shown_value(raw_value)}")
     return dataclasses.replace(run, simulator=tuple(simulator.items()))
 
 
 def _nonnegative(r: _Reader, key: str, value: Any) -> float:
     number = r.number(key, value)
     if number < 0:
-        r.fail(key, f"must be >= 0, got {value!r}")
+        r.fail(key, f"must be >= 0, got {shown_value(value)}")
     return number
 
 
@@ -1333,21 +1399,21 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
         if kind is float:
             plant[name] = r.number(key, raw, positive=name != "sap_near_rigid_threshold")
             if plant[name] < 0:
-                r.fail(key, f"must be >= 0, got {raw!r}")
+                r.fail(key, f"must be >= 0, got {shown_value(raw)}")
         elif kind is bool:
             if not isinstance(raw, bool):
-                r.fail(key, f"must be true or false, got {raw!r}")
+                r.fail(key, f"must be true or false, got {shown_value(raw)}")
             plant[name] = raw
         else:
             choices = _PLANT_CHOICES[name]
             if raw not in choices:
-                r.fail(key, f"must be one of {', '.join(choices)}; got {raw!r}")
+                r.fail(key, f"must be one of {', '.join(choices)}; got {shown_value(raw)}")
             plant[name] = raw
     if plant.get("time_step", PLANT_CONFIG_DEFAULTS["time_step"]) <= 0:
         r.fail("physics.plant.time_step", "must be positive: the world is a discrete plant")
     supports = p.get("supports", defaults.supports)
     if supports not in ("three_point", "uniform"):
-        r.fail("physics.supports", f"must be three_point or uniform, got {supports!r}")
+        r.fail("physics.supports", f"must be three_point or uniform, got {shown_value(supports)}")
     friction = _dataclass_from(r, "physics.friction", p.get("friction") or {}, Friction)
     moduli = _dataclass_from(
         r, "physics.hydroelastic_modulus", p.get("hydroelastic_modulus") or {}, HydroelasticModuli
@@ -1397,7 +1463,7 @@ def pose_problem(scenario: Scenario, pose: np.ndarray) -> str | None:
         )
     for obstacle in scenario.obstacles:
         if _overlaps_part(scenario, pose, obstacle.polygon):
-            return f"pose {np.round(pose, 6).tolist()} puts the object in collision with obstacle {obstacle.name!r}"
+            return f"pose {np.round(pose, 6).tolist()} puts the object in collision with obstacle {shown_value(obstacle.name)}"
     return None
 
 
@@ -1434,7 +1500,7 @@ def read_yaml_text(raw: bytes, source: str) -> Any:
     Raises:
         ScenarioError: one line, for bytes that are not UTF-8 text (naming
             the byte and its offset), YAML that does not parse, or YAML
-            nested or sized beyond what can be read.
+            nested or sized beyond what can be read (:func:`read_yaml`).
     """
     try:
         text = raw.decode("utf-8")
@@ -1444,16 +1510,106 @@ def read_yaml_text(raw: bytes, source: str) -> Any:
             f"{source}: not UTF-8 text: byte 0x{byte} at offset {error.start} cannot be decoded "
             "(a binary file, or text saved in another encoding such as Latin-1; save it as UTF-8)"
         ) from None
+    return read_yaml(text, f"{source}: ")
+
+
+#: The most values a scenario's YAML may hold once its aliases are expanded
+#: (a scenario holds a few hundred; the suite's largest, about 200), and the
+#: deepest it may nest (a polygon of a change is 5 deep). An alias repeats
+#: what its anchor names, so nine aliases of nine make 9^9 values of 200
+#: bytes: the "billion laughs" that filled 3 GB in a minute, refused here
+#: before anything is expanded.
+YAML_MAX_VALUES = 100_000
+YAML_MAX_DEPTH = 64
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a document larger than
+    :data:`YAML_MAX_VALUES` values or deeper than :data:`YAML_MAX_DEPTH`
+    once expanded, or one whose aliases refer to themselves, after it is
+    parsed and before any of it is built (the parsed node graph shares
+    each anchor's node, so measuring it costs what the file is)."""
+
+    def compose_document(self):
+        node = super().compose_document()
+        _check_expanded(node)
+        return node
+
+
+class _YamlTooLargeError(Exception):
+    """YAML past :data:`YAML_MAX_VALUES` or :data:`YAML_MAX_DEPTH`."""
+
+
+def _node_children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [part for pair in node.value for part in pair]
+    return []
+
+
+def _check_expanded(root: yaml.Node) -> None:
+    """Measures ``root`` as if every alias were expanded, each distinct node
+    once (depth first, without recursion).
+
+    Raises:
+        _YamlTooLargeError: naming the limit passed, or the alias cycle.
+    """
+    measured: dict[int, tuple[int, int]] = {}  # id -> (values, depth)
+    entered: set[int] = set()
+    stack = [(root, False)]
+    while stack:
+        node, finished = stack.pop()
+        if id(node) in measured:
+            continue
+        children = _node_children(node)
+        if not finished:
+            entered.add(id(node))
+            stack.append((node, True))
+            for child in children:
+                if id(child) in entered:
+                    raise _YamlTooLargeError("an alias refers to the value it is in")
+                if id(child) not in measured:
+                    stack.append((child, False))
+            continue
+        entered.discard(id(node))
+        values = 1 + sum(measured[id(c)][0] for c in children)
+        depth = 1 + max((measured[id(c)][1] for c in children), default=0)
+        if values > YAML_MAX_VALUES:
+            raise _YamlTooLargeError(
+                f"it holds more than {YAML_MAX_VALUES:,} values once its aliases are expanded "
+                "(a scenario holds a few hundred)"
+            )
+        if depth > YAML_MAX_DEPTH:
+            raise _YamlTooLargeError(f"it is nested more than {YAML_MAX_DEPTH} deep")
+        measured[id(node)] = (values, depth)
+
+
+def read_yaml(text: str, where: str) -> Any:
+    """``text`` as YAML data, within :data:`YAML_MAX_VALUES` and
+    :data:`YAML_MAX_DEPTH`: the one reader of scenario files and of
+    ``--set`` values.
+
+    Args:
+        text: the YAML.
+        where: what the message starts with (``"FILE: "``, say).
+
+    Raises:
+        ScenarioError: one line, for YAML that does not parse, or that is
+            too large, too deep, or holds an integer of thousands of digits.
+    """
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_BoundedLoader)  # noqa: S506 (a SafeLoader)
     except yaml.YAMLError as error:
         problem = " ".join(str(error).split())  # one line
-        raise ScenarioError(f"{source}: not valid YAML: {problem}") from None
+        raise ScenarioError(f"{where}not valid YAML: {problem}") from None
+    except _YamlTooLargeError as error:
+        raise ScenarioError(f"{where}not readable YAML: {error}") from None
     except RecursionError:
-        raise ScenarioError(f"{source}: not readable YAML: nested too deeply") from None
+        raise ScenarioError(f"{where}not readable YAML: nested too deeply") from None
     except ValueError as error:  # an integer of over 4300 digits, say
         problem = " ".join(str(error).split())
-        raise ScenarioError(f"{source}: not readable YAML: {problem}") from None
+        raise ScenarioError(f"{where}not readable YAML: {problem}") from None
 
 
 def _short(path: Path) -> str:
@@ -1510,16 +1666,11 @@ def parse_override(text: str, source: str = "<override>") -> tuple[str, Any]:
     key = key.strip()
     if not equals:
         raise ScenarioError(
-            f"{source}: override {text!r}: must be KEY=VALUE, e.g. noise.position=0.005"
+            f"{source}: override {shown_value(text)}: must be KEY=VALUE, e.g. noise.position=0.005"
         )
-    _check_override_key(key, f"{source}: override {text!r}")
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError as error:
-        problem = " ".join(str(error).split())  # one line
-        raise ScenarioError(
-            f"{source}: override {text!r}: VALUE is not valid YAML: {problem}"
-        ) from None
+    shown = shown_value(text)
+    _check_override_key(key, f"{source}: override {shown}")
+    value = read_yaml(raw, f"{source}: override {shown}: VALUE is ")
     return key, _exponents_as_numbers(value)
 
 
@@ -1536,7 +1687,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[tuple[str, Any]
     """
     data = copy.deepcopy(dict(data))
     for key, value in overrides:
-        _check_override_key(key, f"override {key!r}")
+        _check_override_key(key, f"override {shown_value(key)}")
         *path, last = key.split(".")
         node = data
         for depth, name in enumerate(path):
@@ -1546,7 +1697,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[tuple[str, Any]
             elif not isinstance(child, dict):
                 where = ".".join(path[: depth + 1])
                 raise ScenarioError(
-                    f"override {key!r}: {where} is a {type(child).__name__}, not a mapping of keys",
+                    f"override {shown_value(key)}: {where} is a {type(child).__name__}, not a mapping of keys",
                     where,
                 )
             node = child
@@ -1636,7 +1787,7 @@ def scenario_data(scenario: Scenario) -> dict[str, Any]:
 def _check_override_key(key: str, where: str) -> None:
     if not re.fullmatch(r"[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*", key):
         raise ScenarioError(
-            f"{where}: KEY must be dotted names such as noise.position, got {key!r}"
+            f"{where}: KEY must be dotted names such as noise.position, got {shown_value(key)}"
         )
 
 
@@ -1677,7 +1828,7 @@ def _with_data_overrides(data: Any, overrides: Overrides, source: str) -> Scenar
             raise
         value = dict(pairs)[culprit]
         raise ScenarioError(
-            f"{error} (set by the override {culprit}={value!r})", error.key
+            f"{error} (set by the override {culprit}={shown_value(value)})", error.key
         ) from None
 
 
