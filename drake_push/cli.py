@@ -46,7 +46,8 @@ budget spent, stuck); both: 2 for bad input (a scenario file that breaks
 the format, a bad option, an output that cannot be written), 3 when the work
 was done but an output could not be written after all (the others were
 written; one line names the failed one); every command: 130 when
-interrupted (Ctrl-C: one line, no traceback).
+interrupted (Ctrl-C: one line, no traceback), 143 when terminated (SIGTERM:
+the same, its worker processes ended and its scratch folders removed).
 
 Outputs (``--json``, ``--html``, ``--plot``, ``--rules``) are checked before
 any work: each must be a file (not a folder) in a writable folder, with a
@@ -64,20 +65,37 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from drake_push.files import OutputPathError, check_output_path, same_file, write_atomically
+from drake_push.files import (
+    OutputPathError,
+    check_output_folder,
+    check_output_path,
+    same_file,
+    write_atomically,
+)
 from drake_push.planning.planner import GridTooLargeError
 from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES
-from drake_push.scenario import Scenario, ScenarioError, load_scenario, parse_override
+from drake_push.scenario import (
+    RANGES,
+    WORKERS_PER_CORE,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    parse_override,
+    shown_value,
+)
 
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
 #: The work was done, but an output could not be written (the others were).
 EXIT_OUTPUT_FAILED = 3
 #: Interrupted by SIGINT (Ctrl-C): 128 + the signal's number, as shells report it.
 EXIT_INTERRUPTED = 130
+#: Ended by SIGTERM (``kill``), the same way: 128 + 15.
+EXIT_TERMINATED = 143
 #: ``RuleLibrary.save`` locks ``PATH`` + this sibling while it merges and writes.
 RULES_LOCK_SUFFIX = ".lock"
 
@@ -123,6 +141,37 @@ def resolve_scenario(argument: str) -> Path:
 def check_writable(path: Path | None, option: str) -> None:
     if path is not None and not path.resolve().parent.is_dir():
         raise UsageError(f"{option} {path}: the folder {path.resolve().parent} does not exist")
+
+
+def check_count(value: int, option: str, key: str, high: int | None = None) -> None:
+    """Refuses a count outside its range in :data:`drake_push.scenario.RANGES`
+    (``key``), or above ``high`` when that is lower, in one line."""
+    allowed = RANGES[key]
+    top = int(allowed.high if high is None else min(allowed.high, high))
+    if not allowed.low <= value <= top:
+        raise UsageError(f"{option} must be from {allowed.low:g} to {top} ({allowed.why}), "
+                         f"got {shown_value(value)}")  # fmt: skip
+
+
+def _short_path(path: str | os.PathLike) -> str:
+    """A path for a message: a name of hundreds of characters is cut."""
+    text = str(path)
+    return text if len(text) <= 120 else f"{text[:60]}...{text[-40:]} ({len(text)} characters)"
+
+
+def check_folder(path: str | Path, option: str, files=(), folders=()) -> Path:
+    """Checks, before any work, that the output folder ``path`` (``option``'s,
+    as typed: ``Path("")`` would be the current folder) can be written, and
+    the ``files`` and ``folders`` a command writes in it
+    (:func:`drake_push.files.check_output_folder`).
+
+    Raises:
+        UsageError: why not, in one line.
+    """
+    try:
+        return check_output_folder(path, files, folders)
+    except OutputPathError as error:
+        raise UsageError(f"{option} {_short_path(path)!s}: cannot be written: {error}") from None
 
 
 def check_outputs(scenario: Path, outputs: dict[str, Path | None]) -> None:
@@ -450,20 +499,36 @@ def _load_library(path: Path):
 def _rule_cache(cache_dir: str | None):
     """The rule cache at ``cache_dir`` (``--cache-dir``) or the default
     folder, checked usable before anything runs."""
-    from drake_push.control.rule_cache import RuleCache, cache_dir_source
+    from drake_push.control.rule_cache import cache_dir_source
 
-    if cache_dir is not None and not cache_dir.strip():
-        raise UsageError("--cache-dir must name a folder, got an empty string")
-    cache = RuleCache(cache_dir)
+    cache = _open_cache(cache_dir)
     where = "--cache-dir" if cache_dir is not None else f"the rule cache ({cache_dir_source()})"
-    if cache.root.exists() and not cache.root.is_dir():
-        raise UsageError(f"{where} {cache.root}: not a folder")
     try:
         cache.check_usable()
     except OSError as error:
-        reason = error.strerror or str(error)
-        raise UsageError(f"{where} {cache.root}: cannot be used: {reason} "
+        raise UsageError(f"{where} {_short_path(cache.root)}: cannot be used: {_reason(error)} "
                          "(give --cache-dir DIR or --no-cache)") from None  # fmt: skip
+    return cache
+
+
+def _open_cache(cache_dir: str | None):
+    """The rule cache at ``cache_dir`` or the default folder, whose root is
+    a folder or nothing yet: a ``UsageError`` (one line) for one that cannot
+    be named (``~nouser``), looked up (a name too long) or is a file."""
+    from drake_push.control.rule_cache import CacheDirError, RuleCache, cache_dir_source
+
+    if cache_dir is not None and not cache_dir.strip():
+        raise UsageError("--cache-dir must name a folder, got an empty string")
+    where = "--cache-dir" if cache_dir is not None else f"the rule cache ({cache_dir_source()})"
+    try:
+        cache = RuleCache(cache_dir)
+        if cache.root.exists() and not cache.root.is_dir():
+            raise UsageError(f"{where} {_short_path(cache.root)}: not a folder")
+    except CacheDirError as error:
+        raise UsageError(str(error)) from None
+    except OSError as error:
+        shown = _short_path(cache_dir if cache_dir is not None else "")
+        raise UsageError(f"{where} {shown}: cannot be used: {_reason(error)}") from None
     return cache
 
 
@@ -515,18 +580,15 @@ def _quiet_on_broken_pipe(listing: Callable[[], int]) -> int:
 
 
 def _command_rules_cache(args) -> int:
-    from drake_push.control.rule_cache import RuleCache
-
-    if args.cache_dir is not None and not args.cache_dir.strip():
-        raise UsageError("--cache-dir must name a folder, got an empty string")
-    cache = RuleCache(args.cache_dir)
-    if cache.root.exists() and not cache.root.is_dir():
-        raise UsageError(f"rule cache {cache.root}: not a folder")
-    if args.clear_cache:
-        removed = cache.clear()
-        print(f"rule cache {cache.rules_dir}: removed {removed} rules")
-        return EXIT_OK
-    entries = cache.entries()
+    cache = _open_cache(args.cache_dir)
+    try:
+        if args.clear_cache:
+            removed = cache.clear()
+            print(f"rule cache {cache.rules_dir}: removed {removed} rules")
+            return EXIT_OK
+        entries = cache.entries()
+    except OSError as error:
+        raise UsageError(f"rule cache {_short_path(cache.root)}: {_reason(error)}") from None
     total = sum(len(e.rules) for e in entries)
     print(f"rule cache {cache.rules_dir}: {total} context rules for {len(entries)} "
           "parts and physics")  # fmt: skip
@@ -696,14 +758,13 @@ def _add_report_parser(commands) -> None:
 def _report(args) -> int:
     import warnings
 
+    from drake_push.evaluation import report as reporting
     from drake_push.evaluation.report import ResultsError, load_results_files, write_report
 
     results_paths = [Path(p) for p in args.results]
-    out = Path(args.out) if args.out else results_paths[0].parent
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: not a folder")
-    if not out.exists() and not out.resolve().parent.is_dir():
-        raise UsageError(f"--out {out}: the folder {out.resolve().parent} does not exist")
+    out = Path(args.out) if args.out is not None else results_paths[0].parent
+    check_folder(args.out if args.out is not None else out, "--out", reporting.REPORT_FILES,
+                 (reporting.PLAYBACK_FOLDER,))  # fmt: skip
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -716,9 +777,17 @@ def _report(args) -> int:
         raise UsageError(f"{', '.join(map(str, results_paths))}: no records")
     progress = None if args.quiet else (lambda line: print(f"[report] {line}", file=sys.stderr))
     source = results_paths[0] if len(results_paths) == 1 else results_paths
-    report = write_report(results, out, source=source, playbacks=args.playbacks, progress=progress)
-    if not args.quiet:
-        print(f"wrote {report} ({len(results)} episodes)", file=sys.stderr)
+    try:
+        report = write_report(results, out, source=source, playbacks=args.playbacks,
+                              progress=progress)  # fmt: skip
+    except OSError as error:
+        print(f"drake-push report: error: could not write the report in {_short_path(out)}: "
+              f"{_reason(error)}", file=sys.stderr)  # fmt: skip
+        return EXIT_OUTPUT_FAILED
+    rates = ", ".join(f"{r['controller']} {r['successes']}/{r['measured']}"
+                      for r in reporting.controller_rows(results))  # fmt: skip
+    print(f"report: wrote {report} and its figures and tables: {len(results)} episodes; "
+          f"reached the goal: {rates or 'none measured'}")  # fmt: skip
     return EXIT_OK
 
 
@@ -805,17 +874,14 @@ def _tune(args) -> int:
                 check(value)
             except tune.TuneError as error:
                 raise UsageError(f"{option}: {error}") from None
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be at least 1, got {args.seeds}")
+    check_count(args.seeds, "--seeds", "tune.seeds")
     if not (args.budget > 0 and args.budget < float("inf")):
         raise UsageError(f"--budget must be a positive number of seconds, got {args.budget}")
-    if args.confirm < 1:
-        raise UsageError(f"--confirm must be at least 1, got {args.confirm}")
-    out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: not a folder")
-    if out is not None and not out.exists():
-        check_writable(out, "--out")
+    check_count(args.confirm, "--confirm", "tune.confirm")
+    check_count(len(points) * len(directions) * len(lengths), "--k x --l x --d", "tune.candidates")
+    out = Path(args.out) if args.out is not None else None
+    if out is not None:
+        check_folder(args.out, "--out", tune.REPORT_FILES)
     names = args.scenarios or list(tune.DEFAULT_SCENARIOS)
     scenarios = [load_scenario(resolve_scenario(name)) for name in names]
 
@@ -836,8 +902,13 @@ def _tune(args) -> int:
     command = "drake-push " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["tune"] else None
     print(tune.to_markdown(result, command), end="")
     if out is not None:
-        for path in tune.write_reports(result, out, command):
-            progress(f"wrote {path}")
+        try:
+            for path in tune.write_reports(result, out, command):
+                progress(f"wrote {path}")
+        except OSError as error:
+            print(f"drake-push tune: error: could not write the tables in {_short_path(out)}: "
+                  f"{_reason(error)} (they are on stdout above)", file=sys.stderr)  # fmt: skip
+            return EXIT_OUTPUT_FAILED
     return EXIT_OK
 
 
@@ -894,16 +965,22 @@ def _add_bench_parser(commands) -> None:
 
 
 def _bench(args) -> int:
-    from drake_push.evaluation.sweep import SweepError, run_sweep
+    from drake_push.evaluation.sweep import (
+        LIBRARIES_FOLDER,
+        RESULTS_FILE,
+        SweepError,
+        SweepOutputError,
+        run_sweep,
+    )
 
     if args.max_pushes is not None and args.max_pushes < 1:
         raise UsageError(f"--max-pushes must be at least 1, got {args.max_pushes}")
     if args.max_sim_time is not None and not args.max_sim_time > 0:
         raise UsageError(f"--max-sim-time must be positive, got {args.max_sim_time}")
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be at least 1, got {args.seeds}")
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers must be >= 0, got {args.workers}")
+    check_count(args.seeds, "--seeds", "bench.seeds")
+    if args.workers is not None:
+        cores = os.cpu_count() or 1
+        check_count(args.workers, "--workers", "bench.workers", WORKERS_PER_CORE * cores)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
         raise UsageError("--controllers names no controller")
@@ -912,6 +989,7 @@ def _bench(args) -> int:
         raise UsageError(
             f"--controllers: unknown controller {unknown[0]!r}; known: {', '.join(CONTROLLER_NAMES)}"
         )
+    check_folder(args.out, "--out", [RESULTS_FILE], [LIBRARIES_FOLDER])
     paths = [a if Path(a).is_dir() else resolve_scenario(a) for a in args.suite]
     # The short flags first, so an explicit --set has the last word (as in `run`).
     overrides = [f"run.max_pushes={args.max_pushes}"] if args.max_pushes is not None else []
@@ -934,6 +1012,9 @@ def _bench(args) -> int:
             overrides=overrides,
             progress=progress,
         )
+    except SweepOutputError as error:  # the records before it are kept: a resume continues
+        print(f"drake-push bench: error: {error}", file=sys.stderr)
+        return EXIT_OUTPUT_FAILED
     except SweepError as error:
         raise UsageError(str(error)) from None
     print(
@@ -970,13 +1051,22 @@ def _add_suite_parser(commands) -> None:
 def _suite(args) -> int:
     from drake_push.evaluation import suite
 
-    folder = Path(args.out) if args.out else suite.SUITE_DIR
-    if folder.exists() and not folder.is_dir():
-        raise UsageError(f"--out {folder}: not a folder")
-    if args.check and not folder.is_dir():
-        raise UsageError(f"--check: {folder}: no such folder to check")
-    if not args.check and not folder.resolve().parent.is_dir():
-        raise UsageError(f"--out {folder}: the folder {folder.resolve().parent} does not exist")
+    folder = Path(args.out) if args.out is not None else suite.SUITE_DIR
+    if args.check:
+        try:
+            is_folder = folder.is_dir()
+        except (OSError, ValueError):  # a name too long, a NUL byte
+            is_folder = False
+        if not is_folder:
+            raise UsageError(f"--check: {_short_path(folder)}: no such folder to check")
+    else:
+        # All of it before the generator's minutes of planning.
+        check_folder(args.out if args.out is not None else folder, "--out",
+                     [*suite.suite_file_names(), suite.INDEX_NAME])  # fmt: skip
+        try:
+            suite.check_suite_folder(folder, suite.suite_file_names())
+        except suite.SuiteFolderError as error:
+            raise UsageError(f"--out: {error}") from None
 
     def progress(line: str) -> None:
         if not args.quiet:
@@ -993,8 +1083,12 @@ def _suite(args) -> int:
     files = suite.generate(progress=progress)
     try:
         removed = suite.write_suite(folder, files)
+    except suite.SuiteFolderError as error:  # the folder changed while the suite was made
+        raise UsageError(f"--out: {error}") from None
     except OSError as error:
-        raise UsageError(f"--out {folder}: cannot write: {error.strerror or error}") from None
+        print(f"drake-push suite: error: could not write {_short_path(folder)}: {_reason(error)}",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_OUTPUT_FAILED
     index = json.loads(files[suite.INDEX_NAME])
     infeasible = [e["name"] for e in index["scenarios"] if not e["feasible"]]
     changed = sum(bool(e["changes"]) for e in index["scenarios"])
@@ -1027,13 +1121,37 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
     return errors + ((context.RuleFileError,) if context is not None else ())
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Python raises ``KeyboardInterrupt`` for SIGINT,
+    so that a terminated command unwinds as an interrupted one does: its
+    ``finally`` blocks end its workers and remove its scratch folders."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    # Only in place of the default (which ends the process on the spot,
+    # leaving its children and scratch behind), and only where Python can.
+    handle = (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    )
+    if handle:
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return _main(argv)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
         # Outputs are only written whole at the end, so there is nothing to undo.
-        print("drake-push: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        terminated = isinstance(interrupt, Terminated)
+        print(f"drake-push: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
+    finally:
+        if handle:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _main(argv: list[str] | None) -> int:

@@ -21,7 +21,7 @@ import os
 import re
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 #: A temporary older than this (s) was left by a writer that was killed.
@@ -183,3 +183,82 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
         return os.path.samefile(a, b)
     except OSError:
         return False
+
+
+def check_output_folder(
+    path: str | os.PathLike, files: Iterable[str] = (), folders: Iterable[str] = ()
+) -> Path:
+    """Checks, before any work, that a command can write into the folder
+    ``path``: it is a folder or can be made one (nothing on the way is a
+    file), a file can be created in it (a probe, removed at once, which is
+    what catches ``/proc``, a read-only mount or a name too long), and each
+    of ``files`` it will write there is not a folder or a read-only file,
+    and each of ``folders`` not a file. Folders made for the probe are
+    removed again: a check leaves no trace.
+
+    Returns:
+        The folder, absolute.
+
+    Raises:
+        OutputPathError: why it cannot be written, in a few words.
+    """
+    if not os.fspath(path).strip():
+        raise OutputPathError("an empty folder name (give a folder, or . for this one)")
+    if "\0" in os.fspath(path):
+        raise OutputPathError("a NUL byte in the name")
+    folder = Path(os.path.abspath(path))
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise OutputPathError("not a folder")
+        missing = []
+        existing = folder
+        while not existing.exists():
+            missing.append(existing)
+            existing = existing.parent
+        if not existing.is_dir():
+            raise OutputPathError(f"{existing} is a file, not a folder")
+        try:
+            _probe(folder, missing)
+        except OSError as error:
+            if error.errno == errno.ENAMETOOLONG:
+                raise
+            raise OutputPathError(
+                f"cannot {'make it' if missing else 'create a file in it'}: "
+                f"{error.strerror or error}"
+            ) from None
+        for name in files:
+            target = folder / name
+            if target.is_dir():
+                raise OutputPathError(f"{name} in it is a folder, where a file is to be written")
+            if target.exists() and not target.is_file():
+                raise OutputPathError(f"{name} in it is not a regular file")
+            if target.exists() and not os.access(target, os.W_OK):
+                raise OutputPathError(f"{name} in it is read-only")
+        for name in folders:
+            target = folder / name
+            if target.exists() and not target.is_dir():
+                raise OutputPathError(f"{name} in it is a file, where a folder is to be made")
+    except OSError as error:
+        if error.errno == errno.ENAMETOOLONG:
+            raise OutputPathError("the name is too long") from None
+        raise OutputPathError(error.strerror or str(error)) from None
+    return folder
+
+
+def _probe(folder: Path, missing: list[Path]) -> None:
+    """Makes the ``missing`` folders (outermost last in the list), creates
+    and removes a file in ``folder``, and removes the folders made."""
+    made = []
+    try:
+        for path in reversed(missing):
+            path.mkdir()
+            made.append(path)
+        handle, probe = tempfile.mkstemp(dir=folder, prefix=".write-check.")
+        os.close(handle)
+        os.unlink(probe)
+    finally:
+        for path in reversed(made):
+            try:
+                path.rmdir()
+            except OSError:
+                pass

@@ -188,8 +188,14 @@ def test_the_suite_shapes_are_valid_centred_parts_4_to_16_cm_across(index):
 
 def test_write_suite_replaces_stale_files_and_differences_name_each_file(tmp_path):
     files = {"a__x.yaml": "one\n", suite.INDEX_NAME: "{}\n"}
+    # Stale: written by the suite before (its index lists it); a user's file is left.
     (tmp_path / "old__y.yaml").write_text("stale\n")
+    (tmp_path / "mine__z.yaml").write_text("the user's\n")
+    (tmp_path / suite.INDEX_NAME).write_text(json.dumps(
+        {"generator": suite.GENERATOR, "scenarios": [{"file": "old__y.yaml"}]}))  # fmt: skip
     assert suite.write_suite(tmp_path, files) == ["old__y.yaml"]
+    assert (tmp_path / "mine__z.yaml").read_text() == "the user's\n"
+    (tmp_path / "mine__z.yaml").unlink()
     assert suite.differences(tmp_path, files) == []
     (tmp_path / "a__x.yaml").write_text("edited\n")
     (tmp_path / "extra.yaml").write_text("\n")

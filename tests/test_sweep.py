@@ -275,8 +275,8 @@ def test_the_suite_index_gives_the_suite_field(tmp_path):
     "arguments, message",
     [
         (["--controllers", "learned,psychic"], "unknown controller 'psychic'"),
-        (["--seeds", "0"], "--seeds must be at least 1"),
-        (["--workers", "-1"], "--workers must be >= 0"),
+        (["--seeds", "0"], "--seeds must be from 1 to 10000"),
+        (["--workers", "-1"], "--workers must be from 0 to"),
         (["--scheduler", "tcp://127.0.0.1:1"], "cannot reach the Dask scheduler"),
         (["--scheduler", "not an address"], "cannot reach the Dask scheduler"),
     ],
@@ -309,7 +309,7 @@ def test_no_scenarios_and_a_broken_named_file_are_bad_input(tmp_path, capsys):
     broken.write_text("name: broken\n")
     assert main(["bench", str(broken), "--out", str(tmp_path / "out")]) == 2
     assert "broken.yaml" in capsys.readouterr().err
-    with pytest.raises(SweepError, match="seeds must be at least 1"):
+    with pytest.raises(SweepError, match="seeds must be from 1 to 10000"):
         run_sweep([empty], ["learned"], 0, tmp_path / "out", workers=0)
 
 

@@ -185,7 +185,7 @@ def test_the_command_writes_the_tables(short_task, tmp_path, capsys):
         (["--d", "-0.02"], "got -0.02"),
         (["--d", "nan"], "got nan"),
         (["--d", "0.02,"], "give comma-separated numbers"),
-        (["--seeds", "0"], "--seeds must be at least 1"),
+        (["--seeds", "0"], "--seeds must be from 1 to 10000"),
         (["--budget", "0"], "--budget must be a positive number of seconds"),
         (["no_such_task"], "no_such_task: no such scenario file or built-in scenario"),
         (["no_path"], "no path to tune on"),

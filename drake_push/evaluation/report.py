@@ -35,6 +35,7 @@ import io
 import json
 import math
 import os
+import shlex
 import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -43,6 +44,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from drake_push.evaluation.playback import episode_name
+from drake_push.evaluation.sweep import record_problem
 from drake_push.files import write_atomically, write_text_atomically
 from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES
 
@@ -157,11 +159,12 @@ def load_results(path: str | os.PathLike) -> list[dict]:
                 )
                 continue
             raise ResultsError(f"{path}:{number}: not a JSON record: {error.msg}") from None
-        if not isinstance(record, dict) or not isinstance(record.get("key"), dict):
-            raise ResultsError(f"{path}:{number}: a record must be a JSON object with a 'key'")
-        for field in ("scenario", "controller", "seed"):
-            if field not in record["key"]:
-                raise ResultsError(f"{path}:{number}: the record's key has no {field!r}")
+        except (RecursionError, ValueError) as error:  # ValueError: an int of 4300+ digits
+            why = "nested too deeply" if isinstance(error, RecursionError) else str(error)
+            raise ResultsError(f"{path}:{number}: not a readable record: {why}") from None
+        problem = record_problem(record)
+        if problem is not None:
+            raise ResultsError(f"{path}:{number}: {problem}")
         record[RESULTS_DIR_FIELD] = str(path.resolve().parent)
         records[_key_id(record["key"])] = record
     return list(records.values())
@@ -189,7 +192,11 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
     denominator = 1 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denominator
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # At 0/n and n/n the bound is 0 or 1 exactly; rounding leaves it 1e-17
+    # off, which puts the rate outside its own interval.
+    low = 0.0 if successes <= 0 else max(0.0, centre - half)
+    high = 1.0 if successes >= trials else min(1.0, centre + half)
+    return (min(low, p), max(high, p))
 
 
 def controller_order(results: Iterable[dict]) -> list[str]:
@@ -558,9 +565,11 @@ def playback_command(record: dict, out_dir: str | os.PathLike = "playback") -> s
     key = record["key"]
     scenario = key.get("scenario_file") or key["scenario"]
     html = Path(out_dir) / f"{episode_name(record)}.html"
+    # ``run`` writes into a folder that exists (it checks its outputs
+    # before any work), so the command makes it first.
     return (
-        f"drake-push run {scenario} --controller {key['controller']} --seed {key['seed']} "
-        f"--html {html}"
+        f"mkdir -p {shlex.quote(str(html.parent))} && drake-push run {shlex.quote(str(scenario))} "
+        f"--controller {key['controller']} --seed {key['seed']} --html {shlex.quote(str(html))}"
     )
 
 
@@ -801,8 +810,11 @@ def success_figure(rows: Sequence[dict]) -> Figure:
     high = np.array([r["success_ci_high"] for r in rows], dtype=float)
     x = np.arange(len(rows))
     ax.bar(x, np.nan_to_num(rates), color="#4c72b0")
-    ax.errorbar(x, np.nan_to_num(rates), yerr=[np.nan_to_num(rates - low), np.nan_to_num(high - rates)],
-                fmt="none", ecolor="black", capsize=4)  # fmt: skip
+    # matplotlib refuses a negative error bar: a bound a rounding off the
+    # rate would be one.
+    below = np.clip(np.nan_to_num(rates - low), 0.0, None)
+    above = np.clip(np.nan_to_num(high - rates), 0.0, None)
+    ax.errorbar(x, np.nan_to_num(rates), yerr=[below, above], fmt="none", ecolor="black", capsize=4)
     for i, r in enumerate(rows):
         ax.annotate(f"{r['successes']}/{r['measured']}", (i, 0.02), ha="center", color="white")
     ax.set_xticks(x, names)
@@ -825,8 +837,8 @@ def heatmap_figure(rows: Sequence[dict], by: str) -> Figure:
         i, j = groups.index(r[by]), controllers.index(r["controller"])
         rates[i, j] = r["success_rate"]
         labels[i][j] = f"{r['successes']}/{r['measured']}"
-    figure = Figure(figsize=(1.6 + 1.3 * len(controllers), 1.2 + 0.45 * len(groups)),
-                    layout="constrained")  # fmt: skip
+    title = f"Success by {by.replace('_', ' ')} and controller"
+    figure = Figure(figsize=_heatmap_size(title, groups, controllers), layout="constrained")
     ax = figure.add_subplot()
     ax.set_facecolor("#d9d9d9")
     image = ax.imshow(np.ma.masked_invalid(rates), cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
@@ -835,9 +847,26 @@ def heatmap_figure(rows: Sequence[dict], by: str) -> Figure:
             ax.text(j, i, labels[i][j] or "n/a", ha="center", va="center", fontsize=8)
     ax.set_xticks(range(len(controllers)), controllers)
     ax.set_yticks(range(len(groups)), groups)
-    ax.set_title(f"Success by {by.replace('_', ' ')} and controller")
+    ax.set_title(title)
     figure.colorbar(image, ax=ax, label="success rate")
     return figure
+
+
+#: Inches a character takes at the default font size (10 pt), title (12 pt)
+#: and cell labels, roughly: enough to size a figure by what it must show.
+_CHARACTER_IN = 0.085
+
+
+def _heatmap_size(title: str, groups: Sequence[str], controllers: Sequence[str]) -> tuple:
+    """A heatmap's (width, height), in inches, from what it shows: the cells,
+    the longest group name beside them, the colour bar, and a title that
+    must fit above (with one controller a figure sized by cells alone
+    clips its own title)."""
+    labels = max((len(str(g)) for g in groups), default=0) * _CHARACTER_IN
+    columns = max((len(c) for c in controllers), default=0) * _CHARACTER_IN
+    cells = len(controllers) * max(1.3, columns + 0.3)
+    width = max(labels + cells + 1.6, len(title) * _CHARACTER_IN * 1.2 + 0.6)
+    return (width, max(2.4, 1.2 + 0.45 * len(groups)))
 
 
 def rules_figure(rows: Sequence[dict]) -> Figure:
@@ -1098,6 +1127,23 @@ def _cost_section(cost: list[dict], projection: list[dict], results: Sequence[di
     return md
 
 
+#: The tables, each written as ``NAME.csv``.
+TABLE_NAMES = ("controllers", "by_task_class", "by_shape", "by_scenario", "rules",
+               "learning_curve", "cost", "projection", "gallery", "claims")  # fmt: skip
+#: The files a report writes whatever its results (the gallery's trails aside),
+#: and the folder of its playbacks: what the CLI checks before any work.
+REPORT_FILES = ("report.md", *(f"{name}.csv" for name in TABLE_NAMES), "success.png",
+                "heatmap_task_class.png", "heatmap_shape.png", "rules.png", "learning_curve.png")  # fmt: skip
+PLAYBACK_FOLDER = "playback"
+
+#: Why a table can have no rows (the report says so in place of its CSV).
+EMPTY_TABLE_REASONS = {
+    "rules": "no context-controller episodes with a rule library",
+    "learning_curve": "no context-controller episodes with a rule library",
+    "gallery": "no done episodes to draw",
+}
+
+
 def write_report(
     results: Sequence[dict],
     out_dir: str | os.PathLike,
@@ -1145,8 +1191,15 @@ def write_report(
         for g in gallery
     ]
     tables["claims"] = verdicts
+    unwritten = []
     for name, rows in tables.items():
-        write_text_atomically(out / f"{name}.csv", rows_to_csv(rows))
+        if rows:
+            write_text_atomically(out / f"{name}.csv", rows_to_csv(rows))
+            continue
+        # A table with no rows has no columns to write either: no file, and
+        # not an earlier report's, which would describe other results.
+        unwritten.append(f"`{name}.csv` ({EMPTY_TABLE_REASONS.get(name, 'no rows')})")
+        (out / f"{name}.csv").unlink(missing_ok=True)
 
     figures = {
         "success.png": success_figure(tables["controllers"]),
@@ -1175,6 +1228,8 @@ def write_report(
     md += ["", "Rates are over the `done` episodes of feasible tasks; crashed and failed "
            "episodes are counted in their own columns. Intervals are 95 % Wilson score "
            "intervals. Every file here has its CSV twin (`*.csv`).", ""]  # fmt: skip
+    if unwritten:
+        md += ["Not written, having no rows: " + ", ".join(unwritten) + ".", ""]
     md += ["## The paper's claims", ""]
     for c in verdicts:
         md.append(f"{c['number']}. {c['claim']} **{c['verdict']}**: {c['evidence']}.")

@@ -56,6 +56,8 @@ SEED = 12
 #: The committed suite, beside the package.
 SUITE_DIR = Path(__file__).resolve().parent.parent.parent / "scenarios" / "suite"
 INDEX_NAME = "index.json"
+#: The ``generator`` of the index this module writes: how it knows its own.
+GENERATOR = "drake_push.evaluation.suite"
 #: Obstacle bars are this thick (m), as in the hand-written scenarios.
 WALL = 0.02
 #: Free room (m) kept around a part's bounding circle at a free start or goal.
@@ -720,7 +722,7 @@ def index_document(entries: Sequence[SuiteEntry]) -> dict:
 
     return {
         "version": 1,
-        "generator": "drake_push.evaluation.suite",
+        "generator": GENERATOR,
         "seed": SEED,
         "tasks": [
             {"task": t.name, "task_class": t.task_class, "difficulty": t.difficulty} for t in TASKS
@@ -781,19 +783,86 @@ def generate(
     return files
 
 
+class SuiteFolderError(ValueError):
+    """A folder the suite may not be written into (it would overwrite or
+    remove files it did not write); the message says which and why."""
+
+
+def files_written_before(folder: str | Path) -> set[str]:
+    """The scenario files the suite wrote in ``folder`` before: those its
+    ``index.json`` lists (none when there is no index).
+
+    Raises:
+        SuiteFolderError: the folder holds an ``index.json`` the suite did
+            not write (not JSON, or of another generator): replacing it
+            would lose the user's file.
+    """
+    index = Path(folder) / INDEX_NAME
+    if not index.exists():
+        return set()
+    try:
+        data = json.loads(index.read_text())
+    except (OSError, ValueError, RecursionError):
+        data = None
+    if not isinstance(data, dict) or data.get("generator") != GENERATOR:
+        raise SuiteFolderError(
+            f"{index}: not an index the suite wrote; the suite goes in an empty folder or one "
+            "it wrote before"
+        )
+    entries = data.get("scenarios")
+    files = (
+        [e.get("file") for e in entries if isinstance(e, dict)] if isinstance(entries, list) else []
+    )
+    # Only plain names in the folder itself: an index cannot point elsewhere.
+    return {f for f in files if isinstance(f, str) and f and f == Path(f).name and f != INDEX_NAME}
+
+
+def suite_file_names(
+    tasks: Sequence[Task] = TASKS, shapes: Sequence[SuiteShape] = SUITE_SHAPES
+) -> list[str]:
+    """The scenario files :func:`generate` writes (known before it runs)."""
+    return [f"{task.name}__{shape.name}.yaml" for task in tasks for shape in shapes]
+
+
+def check_suite_folder(folder: str | Path, names: Iterable[str]) -> None:
+    """Checks that writing the suite's ``names`` into ``folder`` replaces
+    only files the suite wrote there before.
+
+    Raises:
+        SuiteFolderError: naming the first file that is not the suite's.
+    """
+    folder = Path(folder)
+    written = files_written_before(folder)
+    theirs = [n for n in names if n != INDEX_NAME and n not in written and (folder / n).exists()]
+    if theirs:
+        more = f" (and {len(theirs) - 1} more)" if len(theirs) > 1 else ""
+        raise SuiteFolderError(
+            f"{folder / theirs[0]}{more}: not a file the suite wrote (its index.json does not "
+            "list it), and the suite would overwrite it; move it away or use another folder"
+        )
+
+
 def write_suite(folder: str | Path, files: dict[str, str]) -> list[str]:
     """Writes ``files`` into ``folder`` (created if missing), each whole,
-    the index last, and removes the suite files there that ``files`` lacks.
+    the index last, and removes the scenario files the suite wrote there
+    before (listed in the folder's old index) that ``files`` lacks. No
+    other file is touched.
 
     Returns:
         The names of the files removed.
+
+    Raises:
+        SuiteFolderError: before anything is written, when it would
+            overwrite a file the suite did not write (:func:`check_suite_folder`).
     """
     folder = Path(folder)
+    check_suite_folder(folder, files)
+    written = files_written_before(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         if name != INDEX_NAME:
             write_text_atomically(folder / name, text)
-    stale = sorted(p.name for p in folder.glob("*__*.yaml") if p.name not in files)
+    stale = sorted(n for n in written - set(files) if (folder / n).is_file())
     for name in stale:
         (folder / name).unlink()
     write_text_atomically(folder / INDEX_NAME, files[INDEX_NAME])

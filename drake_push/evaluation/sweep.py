@@ -74,6 +74,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import struct
 import subprocess
@@ -86,7 +87,7 @@ from pathlib import Path
 from typing import Any
 
 from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES, check_controller
-from drake_push.scenario import Scenario, ScenarioError, load_scenario
+from drake_push.scenario import RANGES, Scenario, ScenarioError, load_scenario, shown_value
 
 #: The results file in the output folder.
 RESULTS_FILE = "results.jsonl"
@@ -112,6 +113,134 @@ TIMING_FIELDS = (
 class SweepError(ValueError):
     """Bad input to a sweep (an unknown controller, no scenarios, an
     unreachable scheduler...): one message, exit status 2 from the CLI."""
+
+
+class SweepOutputError(Exception):
+    """The sweep could not write its results after all (a full disk, say):
+    one message, exit status 3 from the CLI; the records before are kept,
+    so the same command resumes."""
+
+
+# -- what a results line must hold -----------------------------------------------
+
+#: The statuses a record may have.
+STATUSES = ("done", "failed", "crashed")
+#: Record fields read as counts or seconds: when present, a finite number
+#: of at most this size (a 400-digit integer is no count of pushes).
+NUMBER_FIELDS = ("pushes", "wall_time_s", "sim_time_s", "build_time_s", "chatter_pushes",
+                 "traps_met", "traps_escaped", "limit_cycles", "replans")  # fmt: skip
+LARGEST_NUMBER = 1e12
+#: Fields read as yes or no.
+FLAG_FIELDS = ("success", "limit_cycle", "chatter")
+#: Fields read as text.
+TEXT_FIELDS = ("status", "error", "stop_reason")
+#: Fields read as mappings.
+MAPPING_FIELDS = ("suite", "context_rules", "rule_library", "world_changes", "final_error")
+
+
+def _is_number(value: Any) -> bool:
+    return (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and (not isinstance(value, int) or abs(value) <= LARGEST_NUMBER)
+        and math.isfinite(value)
+        and abs(value) <= LARGEST_NUMBER
+    )
+
+
+def _is_rows(value: Any, width: int) -> bool:
+    """A list of rows of at least ``width`` numbers (a trajectory, a path)."""
+    return isinstance(value, list) and all(
+        isinstance(row, list) and len(row) >= width and all(_is_number(v) for v in row)
+        for row in value
+    )
+
+
+def record_problem(record: Any) -> str | None:
+    """What is wrong with a results line's record, in a few words, or
+    ``None`` when the sweep and the report can read it: a mapping with a
+    ``key`` of ``scenario`` and ``controller`` (text) and ``seed`` (an
+    integer >= 0), and every field they read of the type they read it as.
+    Fields they do not read are not looked at."""
+    if not isinstance(record, dict):
+        return "a record must be a JSON object"
+    key = record.get("key")
+    if not isinstance(key, dict):
+        return "a record must have a 'key' object"
+    for name in ("scenario", "controller"):
+        if not isinstance(key.get(name), str):
+            return f"the key's {name!r} must be text"
+    seed = key.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        return "the key's 'seed' must be an integer >= 0"
+    for name in ("scenario_file", "code_version"):
+        if key.get(name) is not None and not isinstance(key[name], str):
+            return f"the key's {name!r} must be text"
+    if record.get("status", "done") not in STATUSES:
+        return f"'status' must be one of {', '.join(STATUSES)}"
+    for name in TEXT_FIELDS:
+        if record.get(name) is not None and not isinstance(record[name], str):
+            return f"{name!r} must be text"
+    for name in NUMBER_FIELDS:
+        if record.get(name) is not None and not _is_number(record[name]):
+            return f"{name!r} must be a number of at most {LARGEST_NUMBER:g}"
+    for name in FLAG_FIELDS:
+        if record.get(name) is not None and not isinstance(record[name], bool):
+            return f"{name!r} must be true or false"
+    for name in MAPPING_FIELDS:
+        if record.get(name) is not None and not isinstance(record[name], dict):
+            return f"{name!r} must be an object"
+    return _nested_problem(record)
+
+
+def _nested_problem(record: dict) -> str | None:
+    """:func:`record_problem`'s checks of the fields inside fields."""
+    if record.get("trajectory") is not None and not _is_rows(record["trajectory"], 4):
+        return "'trajectory' must be a list of [t, x, y, theta] rows"
+    plan = record.get("plan")
+    if plan is not None and (not isinstance(plan, dict) or
+                             not _is_rows(plan.get("path") or [], 2)):  # fmt: skip
+        return "'plan' must be an object whose 'path' is a list of [x, y, ...] rows"
+    if record.get("final_plan") is not None and not _is_rows(record["final_plan"], 2):
+        return "'final_plan' must be a list of [x, y, ...] rows"
+    final = record.get("final_pose")
+    if final is not None and not (_is_rows([final], 3) and len(final) == 3):
+        return "'final_pose' must be [x, y, theta]"
+    if record.get("contexts_met") is not None and not isinstance(
+        record["contexts_met"], (dict, list)
+    ):
+        return "'contexts_met' must be an object or a list"
+    rules = record.get("context_rules") or {}
+    for name in ("known_at_start", "trials", "learnt", "learning_time_s"):
+        if rules.get(name) is not None and not _is_number(rules[name]):
+            return f"'context_rules.{name}' must be a number"
+    learnt = rules.get("learnt_rules")
+    if learnt is not None and not (
+        isinstance(learnt, list) and all(isinstance(k, str) for k in learnt)
+    ):
+        return "'context_rules.learnt_rules' must be a list of text"
+    order = (record.get("rule_library") or {}).get("order")
+    if order is not None and not (_is_number(order) and float(order).is_integer()):
+        return "'rule_library.order' must be an integer"
+    made = (record.get("world_changes") or {}).get("made")
+    if made is not None and not (isinstance(made, list) and all(
+            isinstance(m, list) and len(m) == 3 and _is_number(m[0]) and isinstance(m[2], str)
+            for m in made)):  # fmt: skip
+        return "'world_changes.made' must be a list of [time, pushes, text]"
+    return None
+
+
+def parse_record(line: bytes | str) -> tuple[dict | None, str | None]:
+    """A results line as ``(record, None)``, or ``(None, why not)``: not
+    JSON, nested too deeply to read, or not a record (:func:`record_problem`)."""
+    try:
+        record = json.loads(line)
+    except RecursionError:
+        return None, "nested too deeply to read"
+    except ValueError as error:  # JSONDecodeError, or an integer of over 4300 digits
+        return None, f"not JSON ({getattr(error, 'msg', None) or error})"
+    problem = record_problem(record)
+    return (None, problem) if problem else (record, None)
 
 
 @dataclass(frozen=True)
@@ -343,35 +472,49 @@ def key_digest(key: dict) -> str:
 
 def read_results(path: str | os.PathLike, *, repair: bool = False) -> list[dict]:
     """The records of a results file. Each record is written with its
-    newline in one call, so what follows the last newline is a line cut
-    short by a kill: it is left out, and with ``repair`` cut off the file,
-    so that the next line appended starts a line of its own.
+    newline in one call, so what follows the last newline is either a
+    whole record whose newline was lost (it is kept, as the report keeps
+    it) or a line cut short by a kill (it is left out). With ``repair``,
+    the file is mended so that the next line appended starts a line of its
+    own: the newline is added after a whole record, a cut line is cut off.
 
     Raises:
-        SweepError: a complete line that is not a results record.
+        SweepError: a line that is not a results record (naming it), or a
+            file that cannot be read.
     """
     path = Path(path)
-    if not path.exists():
-        return []
-    data = path.read_bytes()
+    try:
+        if not path.exists():
+            return []
+        data = path.read_bytes()
+    except OSError as error:
+        raise SweepError(f"{path}: cannot read it: {error.strerror or error}") from None
     end = data.rfind(b"\n") + 1
     records = []
     for number, line in enumerate(data[:end].split(b"\n")[:-1], start=1):
         if not line.strip():
             continue
-        try:
-            record = json.loads(line)
-        except ValueError:
-            record = None
-        if not isinstance(record, dict) or not isinstance(record.get("key"), dict):
+        record, problem = parse_record(line)
+        if record is None:
             raise SweepError(
-                f"{path}: line {number} is not a results record; move the file away or "
-                "remove the line"
+                f"{path}: line {number} is not a results record ({problem}); move the file "
+                "away or remove the line"
             )
         records.append(record)
+    tail = data[end:]
+    whole = parse_record(tail)[0] if tail.strip() else None
+    if whole is not None:
+        records.append(whole)
     if repair and end < len(data):
-        with open(path, "r+b") as stream:
-            stream.truncate(end)
+        try:
+            with open(path, "r+b") as stream:
+                if whole is not None:
+                    stream.seek(0, os.SEEK_END)
+                    stream.write(b"\n")
+                else:
+                    stream.truncate(end)
+        except OSError as error:
+            raise SweepOutputError(f"{path}: cannot mend its last line: {_reason(error)}") from None
     return records
 
 
@@ -385,7 +528,11 @@ class ResultsWriter:
     """
 
     def __init__(self, path: Path):
-        self._stream = open(path, "a", encoding="utf-8")
+        self.path, self.written = path, 0
+        try:
+            self._stream = open(path, "a", encoding="utf-8")
+        except OSError as error:
+            raise SweepOutputError(f"{path}: cannot open it to append: {_reason(error)}") from None
         try:
             import fcntl
 
@@ -399,12 +546,33 @@ class ResultsWriter:
             ) from None
 
     def append(self, record: dict) -> None:
-        self._stream.write(json.dumps(record, separators=(",", ":")) + "\n")
-        self._stream.flush()
-        os.fsync(self._stream.fileno())
+        """Appends ``record``'s line.
+
+        Raises:
+            SweepOutputError: it could not be written (a full disk, say);
+                a part written is a cut line, which a resume cuts off.
+        """
+        try:
+            self._stream.write(json.dumps(record, separators=(",", ":")) + "\n")
+            self._stream.flush()
+            os.fsync(self._stream.fileno())
+        except OSError as error:
+            raise SweepOutputError(
+                f"{self.path}: could not append a record: {_reason(error)}; the "
+                f"{self.written} records appended before it are kept, and the same command "
+                "resumes the sweep"
+            ) from None
+        self.written += 1
 
     def close(self) -> None:
-        self._stream.close()
+        try:
+            self._stream.close()
+        except OSError:  # the flush of a line that failed already: reported then
+            pass
+
+
+def _reason(error: OSError) -> str:
+    return error.strerror or str(error) or type(error).__name__
 
 
 # -- running episodes, in this process or isolated in a child ---------------
@@ -440,19 +608,59 @@ def _read_frame(stream) -> bytes | None:
     return payload if len(payload) == length else None
 
 
+#: How often an episode process checks that its parent is alive (s).
+ORPHAN_CHECK_S = 0.5
+
+
+def _ignore_interrupts() -> None:
+    """Leaves SIGINT to the sweep's own process: a Ctrl-C at a terminal goes
+    to every process of its group, and a worker or episode process that
+    took it would print its own traceback, where the sweep prints one line
+    and ends them itself."""
+    import signal
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _end_when_orphaned(parent: int) -> None:
+    """Ends this process, at once and quietly, when its parent has gone (a
+    killed or ended Dask worker): an orphaned episode would run on for
+    minutes and then fail to write its outcome to nobody."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(ORPHAN_CHECK_S)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="drake-push-orphan-watch", daemon=True).start()
+
+
 def child_main() -> None:
     """The loop of an episode process (:class:`EpisodeProcess`): reads a
     pickled ``(episode, task, library)`` from stdin, writes the outcome to
     stdout, until stdin closes. Stray prints go to stderr, so they cannot
-    corrupt the channel."""
+    corrupt the channel. It ignores SIGINT and ends itself when its parent
+    goes (:func:`_ignore_interrupts`, :func:`_end_when_orphaned`)."""
+    _ignore_interrupts()
+    _end_when_orphaned(os.getppid())
     import cloudpickle
 
     channel = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     requests = sys.stdin.buffer
-    while (request := _read_frame(requests)) is not None:
-        episode, task, library = cloudpickle.loads(request)
-        _write_frame(channel, cloudpickle.dumps(run_inline(episode, task, library)))
+    try:
+        while (request := _read_frame(requests)) is not None:
+            episode, task, library = cloudpickle.loads(request)
+            _write_frame(channel, cloudpickle.dumps(run_inline(episode, task, library)))
+    except (BrokenPipeError, KeyboardInterrupt):  # the worker went: nobody to tell
+        os._exit(0)
+
+
+def dask_setup(worker) -> None:
+    """Run by each LocalCluster worker as it starts (a Dask preload of this
+    module, given by :func:`connect`): see :func:`_ignore_interrupts`."""
+    _ignore_interrupts()
 
 
 def _death(code: int) -> str:
@@ -668,22 +876,57 @@ def connect(
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
-        except (OSError, TimeoutError, ValueError) as error:
-            raise SweepError(
-                f"cannot reach the Dask scheduler at {scheduler} within "
-                f"{SCHEDULER_TIMEOUT_S:g} s: {error}"
-            ) from None
-        return _DaskEngine(client, episode)
+        return _DaskEngine(_client_within(scheduler, SCHEDULER_TIMEOUT_S), episode)
     cluster = LocalCluster(
         n_workers=workers or os.cpu_count() or 1,
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0",  # a free port: two sweeps at once do not clash
         silence_logs=logging.ERROR,
+        preload=[__name__],  # dask_setup: the workers leave SIGINT to this process
     )
     return _DaskEngine(Client(cluster), episode, cluster)
+
+
+def _client_within(scheduler: str, timeout_s: float):
+    """A Dask client of the scheduler at ``scheduler``, connected and shaken
+    hands with within ``timeout_s`` in all. ``Client``'s own ``timeout``
+    bounds only the TCP connect: a server that accepts but is not Dask (an
+    HTTP server, a silent port) hangs the handshake for ever. So the client
+    is made in a thread of its own, and one not done in time is given up
+    (the thread is a daemon: it ends with the process).
+
+    Raises:
+        SweepError: not reached, refused, or no Dask answer in time.
+    """
+    box: dict[str, Any] = {}
+
+    def attempt() -> None:
+        from distributed import Client
+
+        try:
+            box["client"] = Client(scheduler, timeout=timeout_s)
+        except BaseException as error:  # reported by the caller's thread
+            box["error"] = error
+
+    thread = threading.Thread(target=attempt, name="drake-push-connect", daemon=True)
+    thread.start()
+    thread.join(timeout_s + 1.0)
+    if thread.is_alive():
+        raise SweepError(
+            f"the server at {scheduler} took the connection but gave no Dask scheduler's "
+            f"answer within {timeout_s:g} s (is it a Dask scheduler?)"
+        )
+    error = box.get("error")
+    if isinstance(error, MemoryError):  # it read the first bytes of an answer as a length
+        raise SweepError(f"the server at {scheduler} answered, but not as a Dask scheduler")
+    if error is not None:
+        reason = " ".join(str(error).split()) or type(error).__name__
+        raise SweepError(
+            f"cannot reach the Dask scheduler at {scheduler} within {timeout_s:g} s: "
+            f"{reason if len(reason) <= 200 else reason[:197] + '...'}"
+        )
+    return box["client"]
 
 
 # -- the sweep ------------------------------------------------------------------
@@ -748,13 +991,16 @@ def _duration(seconds: float) -> str:
 
 
 def _seed_list(seeds: int | Sequence[int]) -> list[int]:
+    most = int(RANGES["bench.seeds"].high)
     if isinstance(seeds, int):
-        if seeds < 1:
-            raise SweepError(f"seeds must be at least 1, got {seeds}")
+        if not 1 <= seeds <= most:
+            raise SweepError(f"seeds must be from 1 to {most}, got {shown_value(seeds)}")
         return list(range(seeds))
     listed = [int(s) for s in seeds]
-    if not listed or min(listed) < 0:
-        raise SweepError(f"seeds must be a non-empty list of seeds >= 0, got {listed}")
+    if not listed or min(listed) < 0 or len(listed) > most:
+        raise SweepError(
+            f"seeds must be a list of 1 to {most} seeds >= 0, got {shown_value(listed)}"
+        )
     return listed
 
 
@@ -814,6 +1060,11 @@ def run_sweep(
             + (f": none of the {len(broken)} files loaded" if broken else "")
             + "".join(f"\n  {b.path}: {b.error}" for b in broken)
         )
+    planned = len(scenarios) * len(controllers) * len(seed_list)
+    most = RANGES["bench.episodes"]
+    if planned > most.high:
+        raise SweepError(f"{planned} episodes are more than {most.high:g} ({most.why}); "
+                         "split the suite or give fewer seeds")  # fmt: skip
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out}: not a folder (the output folder)")
@@ -856,12 +1107,25 @@ def run_sweep(
     meter = _Progress(progress, total, skipped)
     if not independent and not pending_chains and not new_broken:
         return _finish(summary, meter, started)
+    # Said at once, before a LocalCluster's seconds of starting; after a
+    # scheduler is reached (or refused: then the refusal is the only line).
+    said = False
+    if progress is not None and scheduler is None:
+        progress(_plan_line(total, skipped, workers, scheduler))
+        said = True
     # Reached (or refused) before anything is written: bad input leaves no trace.
     engine = connect(workers, scheduler, episode) if independent or pending_chains else None
+    if progress is not None and not said:
+        progress(_plan_line(total, skipped, workers, scheduler))
     writer = None
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / LIBRARIES_FOLDER).mkdir(exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / LIBRARIES_FOLDER).mkdir(exist_ok=True)
+        except OSError as error:
+            raise SweepOutputError(
+                f"{out}: cannot make the output folder: {_reason(error)}"
+            ) from None
         writer = ResultsWriter(results_path)  # locked first: the repair is ours alone
         read_results(results_path, repair=True)  # cut off a line a kill cut short
         for record in new_broken:
@@ -885,11 +1149,7 @@ def run_sweep(
             key, scenario, _ = chain.positions[chain.next]
             record = _record(key, scenario, outcome, chain)
             if outcome["status"] == "done" and outcome["library"] is not None:
-                # Saved before its line: a recorded episode's library is on disk.
-                # One writer per file, and a snapshot: replaced, not merged.
-                outcome["library"].save(
-                    out / LIBRARIES_FOLDER / f"{key_digest(key)}.npz", merge=False
-                )
+                _keep_library(outcome["library"], out, key, progress)
                 chain.library = outcome["library"]
             if key_text(key) not in recorded:  # else: re-run only to rebuild its library
                 _append(writer, summary, meter, record)
@@ -903,6 +1163,38 @@ def run_sweep(
         if engine is not None:
             engine.close()
     return _finish(summary, meter, started)
+
+
+def _keep_library(library, out: Path, key: dict, progress) -> None:
+    """Saves the library a chain's episode ended with, before its line, so a
+    recorded episode's library is on disk (one writer per file, and a
+    snapshot: replaced, not merged). One that cannot be saved (a folder in
+    its place, a full disk) costs the chain nothing now: it goes on with the
+    library in memory, and a resumed sweep runs that episode again."""
+    path = out / LIBRARIES_FOLDER / f"{key_digest(key)}.npz"
+    try:
+        library.save(path, merge=False)
+    except (OSError, ValueError) as error:  # RuleFileError is a ValueError
+        reason = _reason(error) if isinstance(error, OSError) else str(error)
+        if progress is not None:
+            progress(f"could not keep the rule library {path} ({reason}); a resumed sweep "
+                     "runs its episode again")  # fmt: skip
+
+
+def _plan_line(total: int, skipped: int, workers: int | None, scheduler: str | None) -> str:
+    return (
+        f"{total} episodes ({total - skipped} to run, {skipped} done) on "
+        f"{_engine_name(workers, scheduler)}"
+    )
+
+
+def _engine_name(workers: int | None, scheduler: str | None) -> str:
+    if workers == 0:
+        return "this process (no Dask)"
+    if scheduler is not None:
+        return f"the Dask scheduler at {scheduler}"
+    count = workers or os.cpu_count() or 1
+    return f"{count} worker{'s' if count != 1 else ''} (a Dask LocalCluster)"
 
 
 def _priority(rank: dict[str, int], scenario: SuiteScenario, chain: bool = False) -> int:
@@ -928,7 +1220,7 @@ def _advance(chain: _Chain, recorded: dict[str, dict], out: Path) -> bool:
         record = recorded.get(key_text(key))
         if record is None:
             return True
-        if record["status"] == "done":
+        if record.get("status", "done") == "done":
             saved = out / LIBRARIES_FOLDER / f"{key_digest(key)}.npz"
             if not saved.is_file():
                 return True  # its library is lost: run it again to rebuild it

@@ -710,6 +710,10 @@ def to_markdown(result: TuneResult, command: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The files :func:`write_reports` writes in its folder.
+REPORT_FILES = ("tune.md", "tune.csv", "tune_episodes.csv")
+
+
 def write_reports(result: TuneResult, folder: Path, command: str | None = None) -> list[Path]:
     """Writes ``tune.md``, ``tune.csv`` (the tables) and
     ``tune_episodes.csv`` (every episode) into ``folder``, each whole or not

@@ -1,0 +1,325 @@
+"""Bad input, odd counts and interrupts on ``bench``, ``report``, ``tune``,
+``suite`` and the caches: one line and the documented exit status, never a
+traceback, a hang or a lost file. One parametrised test per class of fault."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from drake_push.cli import main
+from drake_push.evaluation import suite
+from drake_push.evaluation.report import (
+    controller_rows,
+    heatmap_figure,
+    load_results,
+    playback_command,
+    success_figure,
+    wilson_interval,
+    write_report,
+)
+
+from .conftest import ROOT
+
+SMALL = ROOT / "tests" / "data" / "results_small.jsonl"
+FREE = ROOT / "tests" / "data" / "scenarios" / "short_free.yaml"
+
+
+def _record(scenario: str, controller: str, seed: int, success: bool) -> dict:
+    """A minimal done record of a free-space episode."""
+    return {
+        "key": {"scenario": scenario, "controller": controller, "seed": seed},
+        "status": "done",
+        "success": success,
+        "stop_reason": "success" if success else "budget",
+        "pushes": 3,
+        "wall_time_s": 1.0,
+        "sim_time_s": 2.0,
+        "trajectory": [[0.0, 0.1, 0.1, 0.0], [1.0, 0.2, 0.1, 0.0]],
+    }
+
+
+# -- 1. rates at 0 % and 100 % ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("successes, trials", [(0, 3), (0, 6), (10, 10), (13, 13), (0, 2400),
+                                               (2400, 2400), (1, 1), (0, 1)])  # fmt: skip
+def test_the_wilson_interval_holds_its_rate_exactly_at_0_and_100_percent(successes, trials):
+    low, high = wilson_interval(successes, trials)
+    rate = successes / trials
+    assert low <= rate <= high
+    assert (low == 0.0) == (successes == 0) and (high == 1.0) == (successes == trials)
+
+
+@pytest.mark.parametrize("successes, trials", [(0, 3), (0, 6), (10, 10), (13, 13)])
+def test_the_report_is_written_at_0_and_100_percent(tmp_path, successes, trials):
+    records = [_record("t", "handcoded", seed, seed < successes) for seed in range(trials)]
+    success_figure(controller_rows(records))  # raised on a negative error bar
+    assert write_report(records, tmp_path).is_file()
+
+
+# -- the report with one controller, and what it says -----------------------------------
+
+
+def _one_controller(tmp_path: Path) -> Path:
+    lines = [line for line in SMALL.read_text().splitlines(keepends=True)
+             if json.loads(line)["key"]["controller"] == "handcoded"]  # fmt: skip
+    path = tmp_path / "results.jsonl"
+    path.write_text("".join(lines))
+    return path
+
+
+def test_the_report_says_on_stdout_where_it_wrote_and_how_it_went(tmp_path, capsys):
+    results = _one_controller(tmp_path)
+    assert main(["report", str(results), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1 and str(tmp_path / "r" / "report.md") in out[0]
+    assert "handcoded" in out[0] and "episodes" in out[0]
+
+
+def test_a_table_with_nothing_to_say_is_not_written_and_the_report_says_why(tmp_path):
+    results = _one_controller(tmp_path)
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "rules.csv").write_text("an earlier report's\n")
+    assert main(["report", str(results), "--out", str(out), "--quiet"]) == 0
+    assert all(p.stat().st_size > 0 for p in out.glob("*.csv"))
+    assert not (out / "rules.csv").exists() and not (out / "learning_curve.csv").exists()
+    text = (out / "report.md").read_text()
+    assert "`rules.csv` (no context-controller episodes" in text
+
+
+@pytest.mark.parametrize("groups", [["L", "rectangle", "square"], ["a_much_longer_shape_name"]])
+def test_a_heatmap_of_one_controller_is_wide_enough_for_its_title(groups):
+    rows = [{"shape": g, "controller": "handcoded", "success_rate": 0.5, "successes": 1,
+             "measured": 2} for g in groups]  # fmt: skip
+    figure = heatmap_figure(rows, "shape")
+    title = figure.axes[0].title
+    figure.canvas.draw()
+    box = title.get_window_extent()
+    width = figure.get_figwidth() * figure.dpi
+    assert box.x0 >= 0 and box.x1 <= width
+
+
+def test_the_playback_command_runs_where_no_playback_folder_is(tmp_path):
+    record = {"key": {"scenario": str(FREE), "scenario_file": "scenarios/short_free.yaml",
+                      "controller": "handcoded", "seed": 0}}  # fmt: skip
+    command = playback_command(record)
+    # The run itself is not made here: its first part must make the folder the
+    # run checks for (drake-push checks its outputs before any work).
+    making = command.split(" && ")[0]
+    subprocess.run(making, shell=True, cwd=tmp_path, check=True)
+    html = shlex.split(command.split(" && ")[1])[-1]
+    assert (tmp_path / html).parent.is_dir()
+
+
+# -- 3. every output folder checked before any work --------------------------------------
+
+
+def _bad_folders(tmp_path: Path) -> dict[str, str]:
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    return {
+        "under /proc": "/proc/drake-push-out",
+        "under a file": str(a_file / "out"),
+        "a file": str(a_file),
+        "empty": "",
+        "a name too long": str(tmp_path / ("x" * 300)),
+    }
+
+
+BAD_FOLDERS = ["under /proc", "under a file", "a file", "empty", "a name too long"]
+
+
+@pytest.mark.parametrize("case", BAD_FOLDERS)
+@pytest.mark.parametrize("command", ["report", "tune", "suite", "bench"])
+def test_an_output_folder_that_cannot_be_written_is_refused_before_any_work(
+    tmp_path, capsys, monkeypatch, command, case
+):
+    out = _bad_folders(tmp_path)[case]
+    # Work that would start is made to fail loudly: the refusal must come first.
+    monkeypatch.setattr(suite, "generate", lambda **_: pytest.fail("the suite was generated"))
+    argv = {
+        "report": ["report", str(SMALL), "--out", out],
+        "tune": ["tune", str(FREE), "--k", "2", "--l", "3", "--d", "0.02", "--seeds", "1",
+                 "--out", out],
+        "suite": ["suite", "--out", out],
+        "bench": ["bench", str(FREE), "--workers", "0",
+                  "--controllers", "handcoded", "--out", out],
+    }[command]  # fmt: skip
+    assert main([*argv, "--quiet"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "--out" in error[0] and "Traceback" not in error[0]
+
+
+@pytest.mark.parametrize("inside", ["report.md", "controllers.csv", "success.png"])
+def test_a_folder_where_the_report_writes_a_file_is_refused(tmp_path, capsys, inside):
+    (tmp_path / "r" / inside).mkdir(parents=True)
+    assert main(["report", str(SMALL), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert f"{inside} in it is a folder" in capsys.readouterr().err
+
+
+# -- 4. nothing lost: the suite removes only what it wrote -----------------------------
+
+
+@pytest.mark.parametrize("theirs", ["free_short__rect1.yaml", "mine__notes.yaml", "index.json"])
+def test_the_suite_touches_no_file_it_did_not_write(tmp_path, capsys, monkeypatch, theirs):
+    index = json.dumps(
+        {
+            "generator": suite.GENERATOR,
+            "scenarios": [{"file": "a__x.yaml", "name": "a__x", "feasible": True, "changes": []}],
+        }
+    )
+    monkeypatch.setattr(suite, "generate", lambda **_: {"a__x.yaml": "one\n", "index.json": index})
+    (tmp_path / theirs).write_text("the user's own\n")
+    code = main(["suite", "--out", str(tmp_path), "--quiet"])
+    if theirs == "mine__notes.yaml":  # not a name the suite writes: written beside it
+        assert code == 0 and (tmp_path / "a__x.yaml").is_file()
+    else:  # one the suite writes: refused before the suite is made
+        assert code == 2 and "not" in capsys.readouterr().err
+        assert not (tmp_path / "a__x.yaml").exists()
+    assert (tmp_path / theirs).read_text() == "the user's own\n"
+
+
+# -- 2. YAML alias bombs, in a file and in --set; bounded messages ----------------------
+
+
+def _laughs(levels: int = 9) -> str:
+    """A YAML value of 9^levels strings in a few hundred bytes."""
+    lines = ['l0: &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for i in range(1, levels):
+        lines.append(f"l{i}: &l{i} [" + ", ".join([f"*l{i - 1}"] * 9) + "]")
+    return "\n".join(lines)
+
+
+SHORT_FREE = FREE.read_text()
+
+
+@pytest.mark.parametrize("key", ["name", "bounds", "start", "object.shape", "physics.foot_radius",
+                                 "planner.replan", "changes"])  # fmt: skip
+def test_an_alias_bomb_in_a_scenario_file_is_refused_at_once(tmp_path, capsys, key):
+    import yaml
+
+    top, _, inner = key.partition(".")
+    text = yaml.safe_dump({k: v for k, v in yaml.safe_load(SHORT_FREE).items() if k != top})
+    holder = f"{top}:\n  {inner}: *l8\n" if inner else f"{top}: *l8\n"
+    path = tmp_path / "bomb.yaml"
+    path.write_text(_laughs() + "\n" + text + holder)
+    assert main(["plan", str(path), "--quiet"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and len(error[0]) < 400 and "aliases" in error[0]
+
+
+@pytest.mark.parametrize("value", [
+    "&a [*a]",
+    "&a [1, 2, 3, 4, 5, 6, 7, 8, 9]",  # fine on its own: refused for the key, not for size
+    "[" * 30_000 + "]" * 30_000,
+    "1" * 5000,
+])  # fmt: skip
+def test_a_set_value_too_large_deep_or_long_is_one_line(capsys, value):
+    bomb = "{" + _laughs().replace("\n", ", ").replace(": &", ": &") + "}"
+    for text in (value, bomb):
+        code = main(["plan", str(FREE), "--set", f"name={text}", "--quiet"])
+        error = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(error) == 1 and len(error[0]) < 500
+
+
+def test_a_changes_list_past_its_count_is_refused_in_one_line(tmp_path, capsys):
+    changes = "changes:\n" + "".join("  - {at: 1.0, remove: nothing}\n" for _ in range(1001))
+    path = tmp_path / "many.yaml"
+    path.write_text(SHORT_FREE + "\n" + changes)
+    assert main(["plan", str(path), "--quiet"]) == 2
+    assert "1001 changes are more than 1000" in capsys.readouterr().err
+
+
+# -- 4, 9. results lines: the last one kept, every one checked -------------------------
+
+
+def _results_with(tmp_path: Path, last: str, newline: bool = True) -> Path:
+    lines = SMALL.read_text().splitlines()[:2]
+    path = tmp_path / "results.jsonl"
+    path.write_text("\n".join([*lines, last]) + ("\n" if newline else ""))
+    return path
+
+
+def test_bench_resume_keeps_a_whole_last_record_without_its_newline(tmp_path):
+    from drake_push.evaluation.sweep import read_results
+
+    last = SMALL.read_text().splitlines()[2]
+    path = _results_with(tmp_path, last, newline=False)
+    assert len(read_results(path)) == 3 == len(load_results(path))
+    assert len(read_results(path, repair=True)) == 3
+    assert path.read_text().endswith(last + "\n")
+    # A line cut short is still cut off.
+    cut = _results_with(tmp_path, last[: len(last) // 2], newline=False)
+    assert len(read_results(cut, repair=True)) == 2 and cut.read_text().endswith("}\n")
+
+
+def _bad_record(kind: str) -> str:
+    record = json.loads(SMALL.read_text().splitlines()[0])
+    if kind == "deep":
+        deep = "[" * 100_000 + "]" * 100_000
+        return '{"key": {"scenario": "a", "controller": "b", "seed": 0}, "x": ' + deep + "}"
+    if kind == "no status, context":
+        record["key"]["controller"] = "context"
+        record.pop("status")
+        return json.dumps(record)
+    field, value = {
+        "pushes text": ("pushes", "many"),
+        "pushes 400 digits": ("pushes", "1" * 400),
+        "trajectory text": ("trajectory", "notalist"),
+        "success text": ("success", "yes"),
+        "status unknown": ("status", "finished"),
+        "suite list": ("suite", [1]),
+        "seed text": ("key", {**record["key"], "seed": "0"}),
+        "final pose short": ("final_pose", [0.1]),
+    }[kind]
+    record[field] = value
+    text = json.dumps(record)
+    return text.replace('"' + "1" * 400 + '"', "1" * 400)
+
+
+BAD_RECORDS = ["deep", "pushes text", "pushes 400 digits", "trajectory text", "success text",
+               "status unknown", "suite list", "seed text", "final pose short"]  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", BAD_RECORDS)
+@pytest.mark.parametrize("command", ["report", "bench"])
+def test_a_results_line_of_the_wrong_shape_is_one_line_naming_it(tmp_path, capsys, kind, command):
+    path = _results_with(tmp_path, _bad_record(kind))
+    path.write_text(path.read_text() + SMALL.read_text().splitlines()[3] + "\n")  # not the last
+    argv = {"report": ["report", str(path), "--out", str(tmp_path / "r")],
+            "bench": ["bench", str(FREE), "--workers", "0",
+                      "--controllers", "handcoded", "--out", str(tmp_path)]}[command]  # fmt: skip
+    assert main([*argv, "--quiet"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and ":3" in error[0].replace("line 3", ":3")
+
+
+def test_a_context_record_without_status_is_read_as_done_by_both(tmp_path):
+    from drake_push.evaluation.sweep import read_results
+
+    path = _results_with(tmp_path, _bad_record("no status, context"))
+    assert len(read_results(path)) == 3 == len(load_results(path))
+
+
+# -- 5. every count bounded ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("argv", [
+    ["bench", str(FREE), "--seeds", "1000000000", "--workers", "0"],
+    ["bench", str(FREE), "--seeds", "0", "--workers", "0"],
+    ["bench", str(FREE), "--workers", "1000"],
+    ["bench", str(FREE), "--workers", "-1"],
+    ["tune", str(FREE), "--seeds", "1000000000"],
+    ["tune", str(FREE), "--confirm", "1000000000"],
+    ["tune", str(FREE), "--k", ",".join(["2"] * 200), "--l", ",".join(["3"] * 200)],
+])  # fmt: skip
+def test_a_count_past_its_bound_is_refused_in_one_line(tmp_path, capsys, argv):
+    assert main([*argv, "--quiet", "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "must be from" in error[0]
