@@ -323,3 +323,133 @@ def test_a_count_past_its_bound_is_refused_in_one_line(tmp_path, capsys, argv):
     assert main([*argv, "--quiet", "--out", str(tmp_path / "out")]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "must be from" in error[0]
+
+
+# -- 8. the caches: their folders, their files, and only their own deleted -------------
+
+
+def _cache_dirs(tmp_path: Path) -> dict[str, str]:
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    return {
+        "~nouser": "~no_such_user_drake_push/cache",
+        "too long": str(tmp_path / ("c" * 300)),
+        "a file": str(a_file),
+        "under a file": str(a_file / "cache"),
+    }
+
+
+CACHE_CASES = ["~nouser", "too long", "a file", "under a file"]
+
+
+@pytest.mark.parametrize("case", CACHE_CASES)
+@pytest.mark.parametrize("how", ["--cache-dir", "variable"])
+@pytest.mark.parametrize("command", ["run", "rules"])
+def test_a_cache_folder_that_cannot_be_used_is_one_line(tmp_path, capsys, monkeypatch, case, how,
+                                                        command):  # fmt: skip
+    folder = _cache_dirs(tmp_path)[case]
+    argv = {"run": ["run", str(FREE), "--controller", "context", "--quiet"],
+            "rules": ["rules", "--cache"]}[command]  # fmt: skip
+    if how == "--cache-dir":
+        argv += ["--cache-dir", folder]
+    else:
+        monkeypatch.setenv("DRAKE_PUSH_CACHE_DIR", folder)
+    # Refused before any work: a run that started would fail the test here.
+    import drake_push.sim.episode as episode
+
+    monkeypatch.setattr(episode, "run_episode", lambda *a, **k: pytest.fail("the run started"))
+    code = main(argv)
+    error = capsys.readouterr().err.strip().splitlines()
+    if command == "rules" and case in ("too long", "under a file"):
+        assert code in (0, 2)  # a listing of a cache that is not there yet may be empty
+    else:
+        assert code == 2
+    assert len(error) <= 1 and not any("Traceback" in line for line in error)
+
+
+@pytest.mark.parametrize("case", CACHE_CASES)
+def test_the_table_cache_under_a_folder_that_cannot_be_used_is_skipped(tmp_path, monkeypatch,
+                                                                       capsys, case):  # fmt: skip
+    from drake_push.control import factory
+
+    monkeypatch.setenv("DRAKE_PUSH_CACHE_DIR", _cache_dirs(tmp_path)[case])
+    factory._warn_once.cache_clear()
+    path = factory._table_file("0" * 24)
+    if path is not None:  # named: reading and writing it must fail softly
+        from drake_push.scenario import load_scenario
+
+        scenario = load_scenario(FREE)
+        actions = factory.generate_actions(scenario.part)
+        assert factory._read_table(path, actions) is None
+        factory._write_table(path, factory.build_forward_table(
+            scenario.part, actions, factory.sample_three_point_supports(
+                scenario.part, 2, __import__("numpy").random.default_rng(0))))  # fmt: skip
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_table_file_that_would_inflate_past_its_action_set_is_not_read(tmp_path, monkeypatch):
+    import numpy as np
+
+    from drake_push.control import factory
+    from drake_push.scenario import load_scenario
+
+    scenario = load_scenario(FREE)
+    actions = factory.generate_actions(scenario.part)
+    path = tmp_path / "table.npz"
+    np.savez_compressed(path, samples=np.zeros((len(actions) * 20, 100, 3)))  # 20 times too big
+    assert path.stat().st_size < 1 << 20
+    monkeypatch.setattr(factory.ForwardTable, "load", lambda p: pytest.fail("it was inflated"))
+    assert factory._read_table(path, actions) is None
+
+
+@pytest.mark.parametrize("physics", ['[1, 2]', '{"pusher": {"radius": "wide"}}', '"text"',
+                                     '{"physics": [1], "pusher": 3}', '[' * 5000])  # fmt: skip
+def test_a_physics_json_of_any_shape_lists_without_a_traceback(tmp_path, capsys, physics):
+    from drake_push.control.rule_cache import RuleCache
+
+    from .test_rule_cache import PEG, make_rule
+
+    cache = RuleCache(tmp_path)
+    cache.store(PEG, [make_rule(3)])
+    (cache.folder(PEG) / "physics.json").write_text(physics)
+    assert main(["rules", "--cache", "--cache-dir", str(tmp_path)]) == 0
+    assert "1 context rules" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("theirs", ["rules/notes.txt", "rules/mine/keep.npz",
+                                    "rules/{key}/notes.txt", "rules/{key}/keep.npz"])  # fmt: skip
+def test_clearing_the_cache_removes_only_what_it_wrote(tmp_path, capsys, theirs):
+    from drake_push.control.rule_cache import RuleCache, physics_key
+
+    from .test_rule_cache import PEG, make_rule
+
+    cache = RuleCache(tmp_path)
+    cache.store(PEG, [make_rule(3), make_rule(5)])
+    mine = tmp_path / theirs.format(key=physics_key(PEG))
+    mine.parent.mkdir(parents=True, exist_ok=True)
+    mine.write_text("the user's own\n")
+    assert main(["rules", "--clear-cache", "--cache-dir", str(tmp_path)]) == 0
+    assert "removed 2 rules" in capsys.readouterr().out
+    assert mine.read_text() == "the user's own\n"
+    assert len(cache.load(PEG)) == 0
+
+
+def test_a_rule_cache_that_cannot_be_written_after_the_run_is_exit_3(tmp_path, monkeypatch,
+                                                                     capsys):  # fmt: skip
+    from drake_push import cli
+    from drake_push.control.rule_cache import RuleCache
+
+    from .test_rule_cache import PEG, make_rule
+
+    cache = RuleCache(tmp_path)
+    folder = cache.folder(PEG)
+    folder.mkdir(parents=True)
+    from drake_push.control.rule_cache import rule_file_name
+
+    (folder / rule_file_name(make_rule(3).key)).mkdir()  # a folder where the rule goes
+    with pytest.raises(OSError, match="1 of 1 rules not written"):
+        cache.store(PEG, [make_rule(3)])
+    code = cli.write_outputs("run", [("the rule cache", lambda: cache.store(PEG, [make_rule(3)]))],
+                             lambda line: None)  # fmt: skip
+    assert code == cli.EXIT_OUTPUT_FAILED
+    assert "could not write the rule cache" in capsys.readouterr().err

@@ -208,8 +208,9 @@ def test_a_failing_write_leaves_no_file_nor_temporary_and_keeps_the_old_rule(tmp
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(np, "savez_compressed", failing)
-    assert cache.store(PEG, [make_rule(5, seed=1), make_rule(9)]) == 0
-    assert len(warnings) == 2 and all("No space left" in w for w in warnings)
+    # Told to the caller (drake-push run: exit 3), not only warned of.
+    with pytest.raises(OSError, match="2 of 2 rules not written.*No space left"):
+        cache.store(PEG, [make_rule(5, seed=1), make_rule(9)])
     names = {p.name for p in folder.iterdir()}
     assert names == {"physics.json", rule_file_name(make_rule(5).key)}
     assert (folder / rule_file_name(make_rule(5).key)).read_bytes() == before

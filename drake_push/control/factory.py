@@ -101,12 +101,29 @@ def table_key(
 def _table_file(key: str) -> Path | None:
     """Where the table of ``key`` is cached (in the user cache beside the
     context rules, :mod:`drake_push.control.rule_cache`), or ``None`` when
-    ``DRAKE_PUSH_TABLE_CACHE=0``."""
+    ``DRAKE_PUSH_TABLE_CACHE=0``, or when the cache's folder is one that
+    cannot be used (``~nouser``, a name too long): the table is then built,
+    as with no cache, after a one-line warning."""
     if os.environ.get("DRAKE_PUSH_TABLE_CACHE", "1") == "0":
         return None
-    from drake_push.control.rule_cache import default_cache_dir
+    from drake_push.control.rule_cache import CacheDirError, default_cache_dir
 
-    return default_cache_dir() / "tables" / f"{key}.npz"
+    try:
+        return default_cache_dir() / "tables" / f"{key}.npz"
+    except CacheDirError as error:
+        _warn_once(f"not caching the forward table: {error}")
+        return None
+
+
+@functools.cache
+def _warn_once(message: str) -> None:
+    print(f"drake-push: warning: {message}", file=sys.stderr)
+
+
+#: A cached table's arrays may take at most this many times the bytes its
+#: samples should (plus a little for the action set): a 4 MB file of
+#: zeros inflates to gigabytes, and is refused before it is read.
+TABLE_SIZE_SLACK = 2
 
 
 @functools.lru_cache(maxsize=16)
@@ -153,11 +170,14 @@ def learned_table(
 
 
 def _read_table(path: Path, actions) -> ForwardTable | None:
-    if not path.is_file():
-        return None
+    """The cached table at ``path`` if it is the one for ``actions``, else
+    ``None`` (missing, damaged, too large for its action set, or not
+    readable at all: it is built again)."""
     try:
+        if not path.is_file() or not _sized_for(path, len(actions)):
+            return None
         table = ForwardTable.load(path)
-    except Exception:  # a damaged file of the cache's: built again
+    except Exception:  # a damaged file of the cache's (or an unusable path): built again
         return None
     same = (
         table.samples.shape == (len(actions), TABLE_DISTRIBUTIONS, 3)
@@ -168,13 +188,25 @@ def _read_table(path: Path, actions) -> ForwardTable | None:
     return table if same else None
 
 
+def _sized_for(path: Path, actions: int) -> bool:
+    """Whether the arrays in the archive at ``path`` take no more than
+    :data:`TABLE_SIZE_SLACK` times what a table of ``actions`` actions
+    holds, read from the archive's directory, before anything is inflated."""
+    import zipfile
+
+    expected = actions * (TABLE_DISTRIBUTIONS * 3 + 2 + 2 + 1 + 1) * 8
+    with zipfile.ZipFile(path) as archive:
+        inflated = sum(info.file_size for info in archive.infolist())
+    return inflated <= TABLE_SIZE_SLACK * expected + (1 << 16)
+
+
 def _write_table(path: Path, table: ForwardTable) -> None:
     from drake_push.files import write_atomically
 
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomically(path, lambda target: table.save(target))
-    except OSError as error:  # a read-only or full cache costs only the rebuild
+    except (OSError, ValueError) as error:  # a read-only or full cache costs only the rebuild
         print(f"drake-push: warning: could not cache the forward table: {error}", file=sys.stderr)
 
 

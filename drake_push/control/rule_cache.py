@@ -53,8 +53,9 @@ import functools
 import hashlib
 import inspect
 import json
+import math
 import os
-import shutil
+import re
 import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -113,6 +114,28 @@ def _warn_to_stderr(message: str) -> None:
     print(f"drake-push: warning: {message}", file=sys.stderr, flush=True)
 
 
+class CacheDirError(ValueError):
+    """A cache folder that cannot even be named (``~nouser``, a NUL byte):
+    the message says which and why."""
+
+
+def _expanded(text: str, where: str) -> Path:
+    """``text`` as a folder, ``~`` and ``~user`` expanded.
+
+    Raises:
+        CacheDirError: a ``~user`` of no such user, or a NUL byte.
+    """
+    if "\0" in text:
+        raise CacheDirError(f"{where}: a NUL byte in the folder's name")
+    try:
+        return Path(text).expanduser()
+    except RuntimeError:  # pathlib: "Could not determine home directory"
+        user = text.split(os.sep, 1)[0]
+        raise CacheDirError(
+            f"{where} {text[:80]}: {user} names no user with a home folder"
+        ) from None
+
+
 def default_cache_dir(environ: os._Environ | dict | None = None) -> Path:
     """The cache's root: ``$DRAKE_PUSH_CACHE_DIR``, else
     ``$XDG_CACHE_HOME/drake_push``, else ``~/.cache/drake_push``.
@@ -125,11 +148,11 @@ def default_cache_dir(environ: os._Environ | dict | None = None) -> Path:
     environ = os.environ if environ is None else environ
     explicit = environ.get(CACHE_DIR_VARIABLE, "")
     if explicit:
-        return Path(explicit).expanduser()
+        return _expanded(explicit, f"${CACHE_DIR_VARIABLE}")
     xdg = environ.get("XDG_CACHE_HOME", "")
     if xdg and os.path.isabs(xdg):  # XDG: a relative path is to be ignored
         return Path(xdg) / "drake_push"
-    return Path.home() / ".cache" / "drake_push"
+    return _expanded("~", "the home folder") / ".cache" / "drake_push"
 
 
 def cache_dir_source(environ: os._Environ | dict | None = None) -> str:
@@ -217,6 +240,58 @@ def rule_file_name(key: ContextKey) -> str:
     return f"{key.part}-{key.neighbourhood}-{int(key.code)}-{int(key.sector)}.npz"
 
 
+#: The file in each physics key's folder that says what the key hashes.
+PHYSICS_FILE = "physics.json"
+#: The names the cache writes in a key's folder: rule files
+#: (:func:`rule_file_name`), ``physics.json``, and their temporaries
+#: (:func:`drake_push.files.write_atomically`).
+_RULE_FILE = re.compile(r"[0-9a-f]+-[a-z_]+-\d+-\d+\.npz")
+_TEMPORARY = re.compile(
+    r"\.(?:[0-9a-f]+-[a-z_]+-\d+-\d+\.npz|physics\.json)\.[a-z0-9_]{8}\.(?:npz|json)"
+)
+
+
+def _written_by_cache(name: str) -> bool:
+    return name == PHYSICS_FILE or bool(_RULE_FILE.fullmatch(name) or _TEMPORARY.fullmatch(name))
+
+
+def _is_key_folder(path: Path) -> bool:
+    """A physics key's folder: :data:`KEY_LENGTH` hex digits, a real folder."""
+    return (
+        len(path.name) == KEY_LENGTH
+        and all(c in "0123456789abcdef" for c in path.name)
+        and path.is_dir()
+        and not path.is_symlink()
+    )
+
+
+def _read_description(path: Path) -> dict:
+    """A key's ``physics.json``, with only the parts a listing shows and of
+    the types it shows them as (a file edited by hand, or damaged, shows
+    less, never fails): ``pusher.radius`` and ``physics.friction.pusher_part``."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return {}
+
+    def number(value: Any) -> float | None:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        return float(value) if ok and math.isfinite(value) and abs(value) < 1e12 else None
+
+    def mapping(value: Any) -> dict:
+        return value if isinstance(value, dict) else {}
+
+    data = mapping(data)
+    described: dict = {}
+    radius = number(mapping(data.get("pusher")).get("radius"))
+    if radius is not None:
+        described["pusher"] = {"radius": radius}
+    friction = number(mapping(mapping(data.get("physics")).get("friction")).get("pusher_part"))
+    if friction is not None:
+        described["physics"] = {"friction": {"pusher_part": friction}}
+    return described
+
+
 @dataclass(frozen=True)
 class CacheEntry:
     """One physics key's folder of the cache (for listings).
@@ -243,10 +318,15 @@ class RuleCache:
         root: the cache's root folder (default :func:`default_cache_dir`).
         warn: called with a one-line message for each file refused or not
             written (default: a line on stderr).
+
+    Raises:
+        CacheDirError: ``root`` (or the default) cannot be named.
     """
 
     def __init__(self, root: str | os.PathLike | None = None, warn: Warn | None = None):
-        self.root = Path(root).expanduser() if root is not None else default_cache_dir()
+        self.root = (
+            _expanded(os.fspath(root), "--cache-dir") if root is not None else default_cache_dir()
+        )
         self.warn = warn or _warn_to_stderr
 
     @property
@@ -298,31 +378,38 @@ class RuleCache:
         already there for the same key is replaced).
 
         Returns:
-            the number of rules written (a rule that cannot be written is
-            warned of and not counted).
+            the number of rules written.
+
+        Raises:
+            OSError: the folder, or some of the rules, could not be written
+                (the others are; the message counts both).
         """
         rules = tuple(rules.rules if isinstance(rules, RuleLibrary) else rules)
         if not rules:
             return 0
         folder = self.folder(scenario)
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            description = folder / "physics.json"
-            if not description.exists():
-                text = json.dumps(physics_description(scenario), indent=1, sort_keys=True)
-                write_text_atomically(description, text + "\n")
-        except OSError as error:
-            self.warn(f"rule cache: cannot write to {folder}: {error}")
-            return 0
-        stored = 0
+        folder.mkdir(parents=True, exist_ok=True)
+        description = folder / PHYSICS_FILE
+        if not description.exists():
+            text = json.dumps(physics_description(scenario), indent=1, sort_keys=True)
+            write_text_atomically(description, text + "\n")
+        stored, failed = 0, []
         for rule in rules:
             path = folder / rule_file_name(rule.key)
             try:
                 RuleLibrary((rule,)).save(path, merge=False)  # one rule a file: replaced
-            except OSError as error:
-                self.warn(f"rule cache: cannot write {path}: {error}")
+            except (OSError, ValueError) as error:  # RuleFileError is a ValueError
+                failed.append((path, error))
                 continue
             stored += 1
+        if failed:
+            path, error = failed[0]
+            reason = getattr(error, "strerror", None) or str(error)
+            raise OSError(
+                getattr(error, "errno", None) or 0,
+                f"{len(failed)} of {len(rules)} rules not written ({path.name}: {reason}); "
+                f"{stored} written",
+            )
         return stored
 
     def entries(self) -> list[CacheEntry]:
@@ -332,29 +419,42 @@ class RuleCache:
         entries = []
         for folder in sorted(p for p in self.rules_dir.iterdir() if p.is_dir()):
             rules, refused = self._load_folder(folder)
-            try:
-                description = json.loads((folder / "physics.json").read_text())
-            except (OSError, ValueError):
-                description = {}
+            description = _read_description(folder / PHYSICS_FILE)
             entries.append(CacheEntry(folder.name, folder, rules, refused, description))
         return entries
 
     def clear(self, scenario: Scenario | None = None) -> int:
         """Removes the cached rules of ``scenario``'s physics key, or all of
-        them. Returns the number of rule files removed."""
+        them: only what the cache writes (a physics key's folder, its
+        ``physics.json``, its rule files and their temporaries), never
+        another file. A key's folder is removed once empty; one holding a
+        file of the user's is left, with that file.
+
+        Returns:
+            The number of rule files removed.
+        """
         folders = [self.folder(scenario)] if scenario is not None else (
-            [p for p in self.rules_dir.iterdir() if p.is_dir()] if self.rules_dir.is_dir() else []
+            [p for p in self.rules_dir.iterdir() if _is_key_folder(p)]
+            if self.rules_dir.is_dir() else []
         )  # fmt: skip
         removed = 0
         for folder in folders:
-            if folder.is_dir():
-                removed += sum(1 for p in folder.glob("*.npz") if not p.name.startswith("."))
-                shutil.rmtree(folder)
+            if not _is_key_folder(folder):
+                continue
+            for path in folder.iterdir():
+                if path.is_file() and not path.is_symlink() and _written_by_cache(path.name):
+                    path.unlink()
+                    removed += path.suffix == ".npz" and not path.name.startswith(".")
+            try:
+                folder.rmdir()
+            except OSError:  # not empty: the user's files are in it
+                pass
         return removed
 
 
 __all__ = [
     "CACHE_DIR_VARIABLE",
+    "CacheDirError",
     "EXCLUDED_FIELDS",
     "INCLUDED_FIELDS",
     "TRIAL_MODEL_VERSION",
