@@ -92,6 +92,10 @@ from drake_push.scenario import (
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
 #: The work was done, but an output could not be written (the others were).
 EXIT_OUTPUT_FAILED = 3
+#: Drake failed before the work began: Meshcat could not start, or the world
+#: could not be built (a failure while simulating is the episode's
+#: ``simulation_failed``, exit 1).
+EXIT_DRAKE_FAILED = 4
 #: Interrupted by SIGINT (Ctrl-C): 128 + the signal's number, as shells report it.
 EXIT_INTERRUPTED = 130
 #: Ended by SIGTERM (``kill``), the same way: 128 + 15.
@@ -403,7 +407,10 @@ def command_run(args) -> int:
 
     meshcat = None
     if args.meshcat or html_out is not None:
-        meshcat = Meshcat()
+        try:
+            meshcat = Meshcat()
+        except RuntimeError as error:  # no free port, no network: Drake's message
+            raise DrakeFailure(f"Meshcat could not start: {_drake_message(error)}") from None
         if args.meshcat:
             progress(f"Meshcat at {meshcat.web_url()}")
     progress(f"building the world and planning ({args.controller} controller, seed {args.seed})")
@@ -411,15 +418,23 @@ def command_run(args) -> int:
         # The recording goes to a scratch file first and to --html with the
         # other outputs, so that failing to write it loses none of them.
         recording = Path(scratch) / "recording.html" if html_out is not None else None
-        result = run_episode(
-            scenario,
-            args.controller,
-            args.seed,
-            meshcat=meshcat,
-            html=recording,
-            progress=progress,
-            library=library,
-        )
+        try:
+            result = run_episode(
+                scenario,
+                args.controller,
+                args.seed,
+                meshcat=meshcat,
+                html=recording,
+                progress=progress,
+                library=library,
+            )
+        except RuntimeError as error:
+            # A failure while simulating ends the episode as simulation_failed
+            # (run_episode): one here is Drake refusing to build the world.
+            raise DrakeFailure(f"Drake could not build the world: {_drake_message(error)}") from None
+        except KeyboardInterrupt as interrupt:  # SIGINT or SIGTERM
+            _keep_learnt_rules(interrupt, scenario, library, cache, rules_path, progress)
+            raise
         return _finish_run(args, path, scenario, result, progress, rules_path, json_out,
                            html_out, recording, cache, library, from_cache)  # fmt: skip
 
@@ -486,6 +501,43 @@ def _finish_run(args, path, scenario, result, progress, rules_path, json_out, ht
     if failed is not None:
         return failed
     return EXIT_OK if result.success else EXIT_NO_PATH
+
+
+def _keep_learnt_rules(interrupt, scenario, library, cache, rules_path, progress) -> None:
+    """Stores the rules an interrupted run had learnt (``run_episode`` puts
+    its library on the interrupt) in the cache or the ``--rules`` file, so
+    that the next run starts from them. A failure to write them is one
+    warning line: the interrupt is what ends the command."""
+    so_far = getattr(interrupt, "rule_library", None)
+    if so_far is None or (cache is None and rules_path is None):
+        return
+    known = library.find_control if library is not None else (lambda key: None)
+    new = [r for r in so_far.rules if known(r.key) is not r]
+    if not new:
+        return
+    try:
+        if cache is not None:
+            stored = cache.store(scenario, new)
+            where = f"the rule cache {cache.folder(scenario)}"
+        else:
+            so_far.save(rules_path)
+            stored, where = len(new), f"--rules {rules_path}"
+    except (OSError, ValueError) as error:
+        print(f"drake-push run: warning: the {len(new)} rules learnt before the interrupt "
+              f"could not be kept: {_reason(error)}", file=sys.stderr)  # fmt: skip
+        return
+    progress(f"kept the {stored} rules learnt before the interrupt in {where}")
+
+
+class DrakeFailure(Exception):
+    """Drake refused before the work began (Meshcat could not start, the
+    world could not be built): one line, exit :data:`EXIT_DRAKE_FAILED`."""
+
+
+def _drake_message(error: BaseException, limit: int = 300) -> str:
+    """Drake's message on one line, at most ``limit`` characters."""
+    text = " ".join(str(error).split()) or type(error).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _load_library(path: Path):
@@ -777,9 +829,10 @@ def _report(args) -> int:
         raise UsageError(f"{', '.join(map(str, results_paths))}: no records")
     progress = None if args.quiet else (lambda line: print(f"[report] {line}", file=sys.stderr))
     source = results_paths[0] if len(results_paths) == 1 else results_paths
+    failures: list[str] = []
     try:
         report = write_report(results, out, source=source, playbacks=args.playbacks,
-                              progress=progress)  # fmt: skip
+                              progress=progress, playback_failures=failures)  # fmt: skip
     except OSError as error:
         print(f"drake-push report: error: could not write the report in {_short_path(out)}: "
               f"{_reason(error)}", file=sys.stderr)  # fmt: skip
@@ -788,6 +841,10 @@ def _report(args) -> int:
                       for r in reporting.controller_rows(results))  # fmt: skip
     print(f"report: wrote {report} and its figures and tables: {len(results)} episodes; "
           f"reached the goal: {rates or 'none measured'}")  # fmt: skip
+    if failures:  # the report is whole; the playbacks asked for are not
+        print(f"drake-push report: error: could not make {len(failures)} of the playbacks "
+              f"({failures[0]}); report.md says so in their place", file=sys.stderr)  # fmt: skip
+        return EXIT_OUTPUT_FAILED
     return EXIT_OK
 
 
@@ -1166,6 +1223,9 @@ def _main(argv: list[str] | None) -> int:
     except _bad_input_errors() as error:
         print(f"drake-push {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except DrakeFailure as error:
+        print(f"drake-push {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_DRAKE_FAILED
 
 
 if __name__ == "__main__":

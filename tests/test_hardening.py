@@ -5,6 +5,7 @@ traceback, a hang or a lost file. One parametrised test per class of fault."""
 from __future__ import annotations
 
 import json
+import os
 import shlex
 import subprocess
 from pathlib import Path
@@ -453,3 +454,261 @@ def test_a_rule_cache_that_cannot_be_written_after_the_run_is_exit_3(tmp_path, m
                              lambda line: None)  # fmt: skip
     assert code == cli.EXIT_OUTPUT_FAILED
     assert "could not write the rule cache" in capsys.readouterr().err
+
+
+# -- 10. Drake failing while the world is built: one line, exit 4 or 3 -----------------
+
+
+def _failing(*args, **kwargs):
+    raise RuntimeError("Meshcat: failed to listen on any port in [7000, 7099]\nat meshcat.cc:1")
+
+
+@pytest.mark.parametrize("where", ["Meshcat in run", "Meshcat in the episode", "the diagram"])
+def test_drake_failing_while_the_world_is_built_is_one_line(tmp_path, capsys, monkeypatch, where):
+    import pydrake.geometry
+
+    import drake_push.sim.episode as episode
+    from drake_push.cli import EXIT_DRAKE_FAILED
+
+    target = {"Meshcat in run": (pydrake.geometry, "Meshcat"),
+              "Meshcat in the episode": (episode, "Meshcat"),
+              "the diagram": (episode, "make_diagram")}[where]  # fmt: skip
+    monkeypatch.setattr(*target, _failing)
+    if where == "Meshcat in the episode":  # the CLI's own Meshcat is not made
+        monkeypatch.setattr(pydrake.geometry, "Meshcat", lambda: None)
+    html = tmp_path / "out.html"
+    assert main(["run", str(FREE), "--html", str(html), "--quiet"]) == EXIT_DRAKE_FAILED
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "Traceback" not in error[0] and "failed to listen" in error[0]
+    assert not html.exists()
+
+
+def test_drake_failing_in_a_playback_is_one_line_and_the_report_is_whole(tmp_path, capsys,
+                                                                         monkeypatch):  # fmt: skip
+    import drake_push.sim.episode as episode
+    from drake_push.cli import EXIT_OUTPUT_FAILED
+
+    monkeypatch.setattr(episode, "Meshcat", _failing)
+    out = tmp_path / "r"
+    assert main(["report", str(SMALL), "--out", str(out), "--playbacks", "--quiet"]) == (
+        EXIT_OUTPUT_FAILED
+    )
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "playbacks" in error[0] and "failed to listen" in error[0]
+    assert "Not replayed: Drake failed" in (out / "report.md").read_text()
+
+
+# -- 8. exit 3 from run when the rule cache cannot be written --------------------------
+
+
+def _fake_result(library):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(
+        final_error={"position": 0.0, "angle": 0.0}, success=True, stop_reason="success",
+        controller="context", seed=0, pushes=1, sim_time_s=1.0, wall_time_s=1.0, replans=0,
+        limit_cycle=False, chatter=False, traps_met=0, traps_escaped=0, stop_message="",
+        context_rules={}, rule_library=library, to_dict=lambda: {"success": True},
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("fault", ["a folder where the rule goes", "disk full", "a file for the key"])
+def test_run_exits_3_when_the_rule_cache_cannot_be_written(tmp_path, capsys, monkeypatch, fault):
+    import errno
+
+    import numpy as np
+
+    import drake_push.sim.episode as episode
+    from drake_push.cli import EXIT_OUTPUT_FAILED
+    from drake_push.control.context import RuleLibrary
+    from drake_push.control.rule_cache import RuleCache, rule_file_name
+    from drake_push.scenario import load_scenario
+
+    from .test_rule_cache import make_rule
+
+    rule = make_rule(3)
+    monkeypatch.setattr(episode, "run_episode",
+                        lambda *a, **k: _fake_result(RuleLibrary((rule,))))  # fmt: skip
+    cache = RuleCache(tmp_path / "cache")
+    folder = cache.folder(load_scenario(FREE))
+    if fault == "a folder where the rule goes":
+        (folder / rule_file_name(rule.key)).mkdir(parents=True)
+    elif fault == "a file for the key":
+        folder.parent.mkdir(parents=True)
+        folder.write_text("")
+    else:
+
+        def full(*args, **kwargs):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr(np, "savez_compressed", full)
+    json_out = tmp_path / "out.json"
+    code = main(["run", str(FREE), "--controller", "context", "--cache-dir", str(cache.root),
+                 "--json", str(json_out), "--quiet"])  # fmt: skip
+    err = capsys.readouterr().err
+    error = [line for line in err.splitlines() if "error:" in line]  # a load may warn besides
+    assert code == EXIT_OUTPUT_FAILED and "Traceback" not in err
+    assert len(error) == 1 and "could not write the rule cache" in error[0]
+    assert "the other 1 output written" in error[0] and json_out.is_file()
+
+
+# -- 5. every count has an upper bound in the range table --------------------------------
+
+
+COUNTS = {
+    "bench.seeds": ["bench", str(FREE), "--workers", "0", "--seeds", "{n}"],
+    "bench.workers": ["bench", str(FREE), "--workers", "{n}"],
+    "tune.seeds": ["tune", str(FREE), "--seeds", "{n}"],
+    "tune.confirm": ["tune", str(FREE), "--confirm", "{n}"],
+    "tune.candidates": ["tune", str(FREE), "--k", "{k}", "--l", "{k}", "--d", "0.02"],
+    "changes.count": None,
+    "bench.episodes": None,
+}
+
+
+@pytest.mark.parametrize("key", sorted(COUNTS))
+def test_every_count_is_bounded_in_the_range_table_and_refused_past_it(tmp_path, capsys, key):
+    import math
+
+    from drake_push.scenario import RANGES
+
+    bound = RANGES[key].high
+    assert math.isfinite(bound) and bound <= 1_000_000, f"{key}: no stated upper bound"
+    if COUNTS[key] is None:  # refused by the loader or the sweep: tested above and below
+        return
+    past = int(bound) + 1
+    k = ",".join(str(2 + i % 10) for i in range(math.isqrt(past) + 1))
+    argv = [a.format(n=past, k=k) for a in COUNTS[key]]
+    assert main([*argv, "--quiet", "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "must be from" in error[0] and "got" in error[0]
+
+
+def test_a_sweep_past_its_episode_bound_is_refused_before_it_starts(tmp_path, capsys):
+    from drake_push.scenario import RANGES
+
+    seeds = RANGES["bench.seeds"].high  # with the 4 controllers, over enough copies of one file
+    folder = tmp_path / "many"
+    folder.mkdir()
+    text = FREE.read_text()
+    copies = int(RANGES["bench.episodes"].high // (seeds * 4)) + 1
+    for i in range(copies):
+        (folder / f"s{i:03d}.yaml").write_text(text.replace("name: short_free", f"name: s{i}"))
+    code = main(["bench", str(folder), "--seeds", str(int(seeds)), "--workers", "0",
+                 "--out", str(tmp_path / "out"), "--quiet"])  # fmt: skip
+    error = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(error) == 1 and "episodes" in error[0]
+    assert not (tmp_path / "out").exists()
+
+
+# -- 7, 4. SIGINT and SIGTERM on run and bench: one line, no orphan, no scratch, nothing lost -
+
+
+WALL = ROOT / "tests" / "data" / "scenarios" / "short_wall.yaml"
+
+
+def _live_processes(group: int) -> list[str]:
+    """The processes of session/group ``group`` still running (a zombie has
+    ended: only its parent's wait, here the sandbox's init, is left)."""
+    import psutil
+
+    alive = []
+    for process in psutil.process_iter(["pid", "status", "cmdline"]):
+        try:
+            if os.getpgid(process.pid) == group and process.status() != psutil.STATUS_ZOMBIE:
+                alive.append(" ".join(process.info["cmdline"] or [])[:120])
+        except (ProcessLookupError, psutil.Error):
+            continue
+    return alive
+
+
+def _interrupted(tmp_path: Path, argv: list[str], after: str, signum: int):
+    """Runs ``drake-push ARGV`` in a session of its own, sends ``signum`` once
+    it printed a line holding ``after``, and returns (status, the lines
+    after the signal, the scratch folder's contents, processes left)."""
+    import signal
+    import sys
+
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "TMPDIR": str(scratch),
+           "DRAKE_PUSH_CACHE_DIR": str(tmp_path / "cache")}  # fmt: skip
+    child = subprocess.Popen(
+        [sys.executable, "-m", "drake_push.cli", *argv], stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    before = []
+    try:
+        for line in child.stderr:
+            before.append(line)
+            if after in line:
+                break
+        else:
+            pytest.fail("the command ended before the signal: " + "".join(before))
+        child.send_signal(signum)
+        rest = child.stderr.read()
+        status = child.wait(timeout=120)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
+    return status, "".join(before), rest, sorted(p.name for p in scratch.iterdir()), \
+        _live_processes(child.pid)  # fmt: skip
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_context_run_is_one_line_and_keeps_the_rules_it_learnt(tmp_path, signame):
+    import signal
+
+    from drake_push.cli import EXIT_INTERRUPTED, EXIT_TERMINATED
+    from drake_push.control.rule_cache import RuleCache
+    from drake_push.scenario import load_scenario
+
+    signum = getattr(signal, signame)
+    json_out = tmp_path / "out.json"
+    status, before, rest, scratch, left = _interrupted(
+        tmp_path, ["run", str(WALL), "--controller", "context", "--json", str(json_out)],
+        "learnt the rule of context", signum,
+    )  # fmt: skip
+    code = EXIT_INTERRUPTED if signum == signal.SIGINT else EXIT_TERMINATED
+    assert status in (code, -signum), before + rest  # a shell's $? is 128 + N for both
+    assert "Traceback" not in before + rest
+    lines = rest.strip().splitlines()
+    assert lines[-1] == ("drake-push: interrupted" if code == EXIT_INTERRUPTED
+                         else "drake-push: terminated")  # fmt: skip
+    assert all(line.startswith("[short_wall]") for line in lines[:-1]), rest  # progress only
+    assert scratch == [] and left == []
+    assert not json_out.exists()  # written whole at the end, or not at all
+    # The rules learnt before the signal are in the cache for the next run.
+    learnt = before.count("learnt the rule of context")
+    assert learnt >= 1
+    assert len(RuleCache(tmp_path / "cache").load(load_scenario(WALL))) >= learnt
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_bench_on_a_local_cluster_is_one_line_and_loses_no_record(tmp_path,
+                                                                                signame):  # fmt: skip
+    import signal
+
+    from drake_push.cli import EXIT_INTERRUPTED, EXIT_TERMINATED
+    from drake_push.evaluation.sweep import read_results
+
+    signum = getattr(signal, signame)
+    out = tmp_path / "out"
+    status, before, rest, scratch, left = _interrupted(
+        tmp_path, ["bench", str(FREE), "--seeds", "4", "--workers", "2",
+                   "--controllers", "handcoded", "--out", str(out)],
+        "1/4 episodes", signum,
+    )  # fmt: skip
+    code = EXIT_INTERRUPTED if signum == signal.SIGINT else EXIT_TERMINATED
+    assert status in (code, -signum), before + rest
+    assert "Traceback" not in before + rest and "Error" not in rest  # no process printed one
+    assert rest.strip().splitlines() == [
+        "drake-push: interrupted" if code == EXIT_INTERRUPTED else "drake-push: terminated"
+    ]
+    assert scratch == [] and left == []  # Dask's scratch and every worker and episode gone
+    # The episode said done is recorded, whole.
+    lines = (out / "results.jsonl").read_text().splitlines(keepends=True)
+    assert lines and all(line.endswith("\n") for line in lines)
+    assert 1 <= len(read_results(out / "results.jsonl")) == len(lines) <= 4

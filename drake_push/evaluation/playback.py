@@ -38,12 +38,15 @@ class Playback:
         matches: the replay reproduced the record (pushes, stop reason and
             final pose within :data:`SAME_POSE`); ``None`` when not replayed.
         note: what differed, or why nothing was replayed; empty when it matched.
+        failed: Drake failed (Meshcat could not start, the world could not
+            be built): the playback asked for could not be made.
     """
 
     episode: str
     html: Path | None
     matches: bool | None
     note: str = ""
+    failed: bool = False
 
 
 def episode_name(record: dict) -> str:
@@ -136,7 +139,11 @@ def replay(
     html = out / f"{name}.html"
     if progress is not None:
         progress(f"replaying {name} into {html}")
-    result = run_episode(scenario, key["controller"], key["seed"], html=html, library=library)
+    try:
+        result = run_episode(scenario, key["controller"], key["seed"], html=html, library=library)
+    except RuntimeError as error:  # Meshcat could not start, Drake refused the world
+        message = " ".join(str(error).split())[:300] or type(error).__name__
+        return Playback(name, None, None, f"Not replayed: Drake failed: {message}", failed=True)
     difference = compare(record, result.to_dict())
     return Playback(name, html, not difference, difference)
 

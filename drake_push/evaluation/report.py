@@ -573,9 +573,11 @@ def playback_command(record: dict, out_dir: str | os.PathLike = "playback") -> s
     )
 
 
-def _playbacks(gallery, results, source, search, out: Path, progress) -> dict[str, str]:
+def _playbacks(gallery, results, source, search, out: Path, progress,
+               failures: list[str] | None = None) -> dict[str, str]:  # fmt: skip
     """Replays the gallery's episodes into ``out/playback``: the report's line
-    for each (its link, or why there is none)."""
+    for each (its link, or why there is none). Each episode Drake failed to
+    replay is added to ``failures`` as ``episode: why``."""
     from drake_push.evaluation.playback import describe, replay
 
     default_dir = _sources(source)[0].resolve().parent if source else out
@@ -590,6 +592,8 @@ def _playbacks(gallery, results, source, search, out: Path, progress) -> dict[st
         played = replay(g["record"], results, results_dir, out / "playback", scenario_file,
                         progress)  # fmt: skip
         lines[g["episode"]] = describe(played, out)
+        if played.failed and failures is not None:
+            failures.append(f"{played.episode}: {played.note}")
     return lines
 
 
@@ -1152,6 +1156,7 @@ def write_report(
     roots: Sequence[str | os.PathLike] = (),
     playbacks: bool = False,
     progress=None,
+    playback_failures: list[str] | None = None,
 ) -> Path:
     """Writes ``report.md``, its PNG figures and CSV tables into ``out_dir``.
 
@@ -1165,6 +1170,8 @@ def write_report(
             (``playback/<episode>.html``, :mod:`drake_push.evaluation.playback`),
             checked against its record; this runs Drake, one episode each.
         progress: called with a line of text before each replay.
+        playback_failures: each playback Drake failed to make (``episode:
+            why``) is appended here; the report says why in its place.
 
     Returns:
         The path of ``report.md``. Every file is written whole or not at all.
@@ -1213,7 +1220,11 @@ def write_report(
         figures[f"trail_{g['episode']}.png"] = trail_figure(g["record"], search)
     for name, figure in figures.items():
         _save_figure(figure, out / name)
-    played = _playbacks(gallery, results, source, search, out, progress) if playbacks else {}
+    played = (
+        _playbacks(gallery, results, source, search, out, progress, playback_failures)
+        if playbacks
+        else {}
+    )
 
     md = ["# Evaluation report", ""]
     versions = sorted({str(r["key"].get("code_version", "?")) for r in results})

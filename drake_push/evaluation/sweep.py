@@ -76,9 +76,11 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -822,10 +824,11 @@ class _DaskEngine:
     """Runs the submitted episodes on a Dask cluster, each in an
     :class:`EpisodeProcess` of the worker thread it lands on."""
 
-    def __init__(self, client, episode: EpisodeFunction, cluster=None):
+    def __init__(self, client, episode: EpisodeFunction, cluster=None, scratch: str | None = None):
         from distributed import as_completed
 
         self.client, self._cluster, self._episode = client, cluster, episode
+        self._scratch = scratch  # the LocalCluster's own folder, removed at the end
         self._finished = as_completed()
         self._tokens: dict[str, Any] = {}
 
@@ -852,9 +855,60 @@ class _DaskEngine:
             return token, _outcome_error("failed", f"{type(error).__name__}: {error}")
 
     def close(self) -> None:
-        self.client.close()
-        if self._cluster is not None:
-            self._cluster.close()
+        # The cluster's processes (its workers and their episode processes)
+        # are named before it closes, and waited for after: the sweep ends
+        # when they have, leaving no orphan (an episode process would see
+        # its worker gone only within ORPHAN_CHECK_S).
+        processes = _cluster_processes(self._cluster)
+        try:
+            self.client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+        finally:
+            _reap(processes)
+            if self._scratch is not None:
+                shutil.rmtree(self._scratch, ignore_errors=True)
+
+
+def _cluster_processes(cluster) -> list:
+    """The processes of a LocalCluster's workers and all their children
+    (``psutil`` processes; none for a remote scheduler's cluster)."""
+    if cluster is None:
+        return []
+    import psutil
+
+    processes = []
+    for worker in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(getattr(worker, "process", None), "pid", None)
+        if pid is None:
+            continue
+        try:
+            process = psutil.Process(pid)
+            processes += [process, *process.children(recursive=True)]
+        except psutil.Error:  # gone already
+            continue
+    return processes
+
+
+#: How long the processes of a closed LocalCluster are given to end (s)
+#: before they are killed.
+REAP_TIMEOUT_S = 10.0
+
+
+def _reap(processes: list, timeout_s: float = REAP_TIMEOUT_S) -> None:
+    """Waits for ``processes`` to end, killing those still running after
+    ``timeout_s``."""
+    if not processes:
+        return
+    import psutil
+
+    _, alive = psutil.wait_procs(processes, timeout=timeout_s)
+    for process in alive:
+        try:
+            process.kill()
+        except psutil.Error:
+            pass
+    psutil.wait_procs(alive, timeout=timeout_s)
 
 
 def connect(
@@ -873,19 +927,38 @@ def connect(
         raise SweepError(f"workers must be >= 0, got {workers}")
     import logging
 
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
         return _DaskEngine(_client_within(scheduler, SCHEDULER_TIMEOUT_S), episode)
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port: two sweeps at once do not clash
-        silence_logs=logging.ERROR,
-        preload=[__name__],  # dask_setup: the workers leave SIGINT to this process
-    )
-    return _DaskEngine(Client(cluster), episode, cluster)
+    # The workers' scratch (Dask's dask-scratch-space) in a folder of ours,
+    # removed when the engine closes, interrupted or not.
+    scratch = tempfile.mkdtemp(prefix="drake-push-dask-")
+    cluster = None
+    try:
+        # The scheduler's own lock files (dask-scratch-space) go there too.
+        with dask.config.set({"temporary-directory": scratch}):
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",  # a free port: two sweeps at once do not clash
+                silence_logs=logging.ERROR,
+                preload=[__name__],  # dask_setup: the workers leave SIGINT to this process
+                local_directory=scratch,
+            )
+        return _DaskEngine(Client(cluster), episode, cluster, scratch)
+    except BaseException:  # interrupted while it starts: nothing of it is left
+        processes = _cluster_processes(cluster)
+        if cluster is not None:
+            try:
+                cluster.close()
+            except Exception:  # noqa: BLE001 - half-started: what is left is reaped
+                pass
+        _reap(processes)
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise
 
 
 def _client_within(scheduler: str, timeout_s: float):

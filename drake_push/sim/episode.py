@@ -292,6 +292,32 @@ def _stop_message(reason: str, failure: str, log: EpisodeLog) -> str:
     return PHYSICAL_STOPS.get(reason, "")
 
 
+def library_so_far(handles: PushingDiagram, context) -> RuleLibrary | None:
+    """The rules known at the start and those learnt until now, or ``None``
+    without a context controller. A rule the learner finished is in it even
+    when the interrupt came before the controller's state took it: the
+    library in ``context``, then the rules the controller and the learner
+    kept as they were made (a rule learnt again replaces the old one)."""
+    try:
+        switching = handles.switching_controller
+        if switching.context_controller is None:
+            return None
+    except Exception:  # noqa: BLE001 - no switching controller: no rules
+        return None
+    try:
+        library = switching.library(switching.GetMyContextFromRoot(context))
+    except Exception:  # noqa: BLE001 - a context left half-way: the lists still hold
+        library = switching.initial_library
+    learner = getattr(handles, "learner", None)
+    for rule in [*switching.learnt_rules, *getattr(learner, "learnt", ())]:
+        held = library.find_control(rule.key)
+        # The library's own is newer (refined by pushes) unless this one
+        # was learnt again after it.
+        if held is None or held.relearnt < rule.relearnt:
+            library = library.with_rule(rule)
+    return library
+
+
 def _context_rules(handles: PushingDiagram, context, made) -> tuple[RuleLibrary | None, dict]:
     """The rule library at the end, and what the result says of it."""
     switching = handles.switching_controller
@@ -508,6 +534,11 @@ def _run(scenario: Scenario, handles: PushingDiagram, meshcat: Meshcat | None, h
         failure = " ".join(str(error).split()) or type(error).__name__
         if progress is not None:
             progress(f"the simulation failed at t = {context.get_time():.3f} s: {failure}")
+    except KeyboardInterrupt as interrupt:  # SIGINT, or the CLI's SIGTERM (a subclass)
+        # The rules learnt so far cost the most to make again: the caller
+        # (drake-push run) stores them before it ends.
+        interrupt.rule_library = library_so_far(handles, context)
+        raise
     sim_wall = time.perf_counter() - sim_start
     # The planner's worker has nothing more to do for this run (a later run
     # on these handles searches what it needs itself).

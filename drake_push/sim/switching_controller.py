@@ -173,6 +173,10 @@ class SwitchingController(LeafSystem):
         self._seed = int(seed)
         self._period = float(period)
         self._learner = learner
+        #: Every rule a learner returned, in order, kept outside the context
+        #: too: an interrupt between two steps must not lose one
+        #: (:func:`drake_push.sim.episode.library_so_far`).
+        self.learnt_rules: list[ContextRule] = []
         self.estimated_pose_input = self.DeclareVectorInputPort("estimated_pose", 3)
         self.segment_input = self.DeclareAbstractInputPort(
             "segment", AbstractValue.Make(Segment((0.0,) * 3, (0.0,) * 3))
@@ -401,6 +405,7 @@ class SwitchingController(LeafSystem):
             state.get_mutable_abstract_state(self._learning_state).set_value(log)
         if self._context_controller.needs_rule(library, key):
             rule = learner(key, estimate)
+            self.learnt_rules.append(rule)
             state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
             state.get_mutable_abstract_state(self._learning_state).set_value(log.learnt(rule))
             return
@@ -413,6 +418,7 @@ class SwitchingController(LeafSystem):
         old = library.find_control(key)
         if old is not None and key not in log.relearnt and self._relearning.stale(old, estimate):
             rule = dataclasses.replace(learner(key, estimate), relearnt=old.relearnt + 1)
+            self.learnt_rules.append(rule)
             state.get_mutable_abstract_state(self._library_state).set_value(library.with_rule(rule))
             log = dataclasses.replace(log.learnt(rule), relearnt=log.relearnt + (key,))
         state.get_mutable_abstract_state(self._learning_state).set_value(log)

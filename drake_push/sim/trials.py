@@ -571,6 +571,9 @@ class TrialLearner:
                  seed: int, mu_contact: float, pusher_radius: float,
                  progress: Callable[[str], None] | None = None):  # fmt: skip
         self.progress = progress
+        #: The rules learnt, in order (kept as each is made, before it is
+        #: told: an interrupt after the line loses none).
+        self.learnt: list[ContextRule] = []
         self.world = world
         self.actions = actions
         self.pusher_path = pusher_path
@@ -611,6 +614,7 @@ class TrialLearner:
             key, subset_table(table, available), tuple(map(float, result.pose)),
             self.world.scenario.name, result.trials, time.perf_counter() - started,
         )  # fmt: skip
+        self.learnt.append(rule)
         if self.progress is not None:
             self.progress(f"learnt the rule of context {key} in {rule.learn_time_s:.1f} s")
         return rule
