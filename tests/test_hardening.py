@@ -202,7 +202,8 @@ SHORT_FREE = FREE.read_text()
 
 @pytest.mark.parametrize("key", ["name", "bounds", "start", "object.shape", "physics.foot_radius",
                                  "planner.replan", "changes"])  # fmt: skip
-def test_an_alias_bomb_in_a_scenario_file_is_refused_at_once(tmp_path, capsys, key):
+@pytest.mark.parametrize("command", ["plan", "run", "bench"])
+def test_an_alias_bomb_in_a_scenario_file_is_refused_at_once(tmp_path, capsys, key, command):
     import yaml
 
     top, _, inner = key.partition(".")
@@ -210,7 +211,8 @@ def test_an_alias_bomb_in_a_scenario_file_is_refused_at_once(tmp_path, capsys, k
     holder = f"{top}:\n  {inner}: *l8\n" if inner else f"{top}: *l8\n"
     path = tmp_path / "bomb.yaml"
     path.write_text(_laughs() + "\n" + text + holder)
-    assert main(["plan", str(path), "--quiet"]) == 2
+    extra = ["--workers", "0", "--out", str(tmp_path / "out")] if command == "bench" else []
+    assert main([command, str(path), *extra, "--quiet"]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and len(error[0]) < 400 and "aliases" in error[0]
 
@@ -712,3 +714,166 @@ def test_an_interrupted_bench_on_a_local_cluster_is_one_line_and_loses_no_record
     lines = (out / "results.jsonl").read_text().splitlines(keepends=True)
     assert lines and all(line.endswith("\n") for line in lines)
     assert 1 <= len(read_results(out / "results.jsonl")) == len(lines) <= 4
+
+
+# -- 6. a --scheduler that takes the connection but is not Dask ---------------------------
+
+
+@pytest.fixture(params=["http", "silent", "bytes"])
+def not_a_scheduler(request):
+    """A server on a free local port: an HTTP server's answer, none at all,
+    or random bytes, to whatever is sent."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    answer = {"http": b"HTTP/1.0 200 OK\r\nContent-Length: 2\r\n\r\nhi",
+              "silent": b"", "bytes": bytes(range(256)) * 4}[request.param]  # fmt: skip
+    held = []
+
+    def serve() -> None:
+        while True:
+            try:
+                connection, _ = server.accept()
+            except OSError:  # closed: the test is over
+                return
+            held.append(connection)
+            if answer:
+                try:
+                    connection.recv(4096)
+                    connection.sendall(answer)
+                except OSError:
+                    pass
+
+    threading.Thread(target=serve, daemon=True).start()
+    yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    server.close()
+    for connection in held:
+        connection.close()
+
+
+def test_a_scheduler_that_is_not_dask_is_refused_in_one_line_within_its_limit(tmp_path,
+                                                                             not_a_scheduler):  # fmt: skip
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = tmp_path / "out"
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "drake_push.cli", "bench", str(FREE), "--scheduler",
+             not_a_scheduler, "--controllers", "handcoded", "--out", str(out), "--quiet"],
+            capture_output=True, text=True, env=env, timeout=90,
+        )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"bench --scheduler {not_a_scheduler} hung")
+    error = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(error) == 1, done.stderr
+    assert "scheduler" in error[0] and "Traceback" not in done.stderr
+    assert not out.exists()  # refused before anything was written
+
+
+# -- 10. tune's candidates are what the scenario loader takes ----------------------------
+
+
+@pytest.mark.parametrize("option, key, value", [
+    ("--d", "actions.push_length", "1e-300"), ("--d", "actions.push_length", "0.001"),
+    ("--d", "actions.push_length", "0.002"), ("--d", "actions.push_length", "0.1"),
+    ("--d", "actions.push_length", "0.10001"), ("--d", "actions.push_length", "1e300"),
+    ("--k", "actions.points_per_edge", "20"), ("--k", "actions.points_per_edge", "21"),
+    ("--l", "actions.directions", "31"), ("--l", "actions.directions", "32"),
+])  # fmt: skip
+def test_tune_takes_a_candidate_exactly_when_the_scenario_loader_does(tmp_path, capsys,
+                                                                      monkeypatch, option, key,
+                                                                      value):  # fmt: skip
+    from drake_push.evaluation import tune
+    from drake_push.scenario import ScenarioError, load_scenario
+
+    try:
+        load_scenario(FREE, [f"{key}={value}"])
+        loads = True
+    except ScenarioError:
+        loads = False
+    class Taken(Exception):
+        pass
+
+    def taken(*args, **kwargs):
+        raise Taken
+
+    monkeypatch.setattr(tune, "tune", taken)  # reached only when the candidate is taken
+    argv = {"--k": "2", "--l": "3", "--d": "0.02"} | {option: value}
+    argv = ["tune", str(FREE), *[x for pair in argv.items() for x in pair], "--seeds", "1",
+            "--quiet", "--out", str(tmp_path / "out")]  # fmt: skip
+    if loads:
+        with pytest.raises(Taken):
+            main(argv)
+        return
+    assert main(argv) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and option in error[0]
+
+
+# -- 3. bench's outputs: checked first, and a write that fails later loses nothing -------
+
+
+@pytest.mark.parametrize("case", ["results.jsonl a folder", "libraries a file"])
+def test_a_bench_folder_whose_files_are_of_the_wrong_kind_is_refused_first(tmp_path, capsys,
+                                                                           case):  # fmt: skip
+    out = tmp_path / "out"
+    out.mkdir()
+    if case == "results.jsonl a folder":
+        (out / "results.jsonl").mkdir()
+    else:
+        (out / "libraries").write_text("the user's own\n")
+    assert main(["bench", str(FREE), "--workers", "0", "--controllers", "handcoded",
+                 "--out", str(out), "--quiet"]) == 2  # fmt: skip
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "--out" in error[0]
+    assert sorted(p.name for p in out.iterdir()) == [case.split()[0]]
+
+
+@pytest.mark.parametrize("fault", ["disk full on the second append", "a folder for the library"])
+def test_a_write_that_fails_during_a_sweep_keeps_every_record_before_it(tmp_path, capsys,
+                                                                        monkeypatch, fault):  # fmt: skip
+    import errno
+
+    from drake_push.evaluation import sweep
+    from drake_push.evaluation.sweep import read_results
+
+    out = tmp_path / "out"
+    controller = "handcoded"
+    if fault == "disk full on the second append":
+        real_init = sweep.ResultsWriter.__init__
+
+        class Full:  # the file's stream, full once a record is in it
+            def __init__(self, stream):
+                self.stream, self.lines = stream, 0
+
+            def write(self, text):
+                if self.lines == 1:
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                self.lines += 1
+                return self.stream.write(text)
+
+            def __getattr__(self, name):
+                return getattr(self.stream, name)
+
+        def init(self, path):
+            real_init(self, path)
+            self._stream = Full(self._stream)
+
+        monkeypatch.setattr(sweep.ResultsWriter, "__init__", init)
+    else:  # every chain's library lands on one path, a folder
+        controller = "context"
+        monkeypatch.setattr(sweep, "key_digest", lambda key: "one")
+        (out / "libraries" / "one.npz").mkdir(parents=True)
+    code = main(["bench", str(FREE), "--workers", "0", "--seeds", "2", "--controllers",
+                 controller, "--out", str(out), "--quiet"])  # fmt: skip
+    error = capsys.readouterr().err.strip().splitlines()
+    records = read_results(out / "results.jsonl")
+    if fault == "disk full on the second append":
+        assert code == 3 and len(error) == 1 and "No space left" in error[0]
+        assert len(records) == 1 and "1 records appended before it are kept" in error[0]
+    else:  # the sweep goes on: the episode is run again by a resume
+        assert code == 0 and error == [] and len(records) == 2

@@ -67,7 +67,7 @@ import numpy as np
 
 from drake_push.files import write_text_atomically
 from drake_push.planning.planner import Planner, PlanResult
-from drake_push.scenario import ActionSettings, Scenario
+from drake_push.scenario import RANGES, ActionSettings, Scenario
 
 # The controllers (drake_push.control) are imported where they are used:
 # the command line builds this command's parser from the defaults below on
@@ -91,9 +91,12 @@ DEFAULT_CONFIRM = 3
 #: The bounds a candidate must be within: more points or directions than
 #: these only repeat near-identical pushes, and a push longer than 10 cm is
 #: longer than the parts.
-MAX_POINTS_PER_EDGE = 20
-MAX_DIRECTIONS = 31
-MAX_PUSH_LENGTH = 0.1
+MAX_POINTS_PER_EDGE = int(RANGES["actions.points_per_edge"].high)
+MAX_DIRECTIONS = int(RANGES["actions.directions"].high)
+#: A candidate's push length, as the scenario loader allows it
+#: (``actions.push_length``): a candidate is a scenario's action set.
+MIN_PUSH_LENGTH = RANGES["actions.push_length"].low
+MAX_PUSH_LENGTH = RANGES["actions.push_length"].high
 
 #: The rollout's approach before each push (m), as
 #: :func:`drake_push.control.rollout.execute_push` drives it.
@@ -118,9 +121,10 @@ def check_candidate(points_per_edge: int, directions: int, push_length: float) -
         raise TuneError(
             f"l (push directions) must be an integer in 1..{MAX_DIRECTIONS}, got {directions!r}"
         )
-    if not (math.isfinite(push_length) and 0 < push_length <= MAX_PUSH_LENGTH):
+    if not (math.isfinite(push_length) and MIN_PUSH_LENGTH <= push_length <= MAX_PUSH_LENGTH):
         raise TuneError(
-            f"d (push length, m) must be in (0, {MAX_PUSH_LENGTH:g}], got {push_length!r}"
+            f"d (push length, m) must be in [{MIN_PUSH_LENGTH:g}, {MAX_PUSH_LENGTH:g}], "
+            f"got {push_length!r}"
         )
 
 
