@@ -70,6 +70,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from drake_push.entry import Terminated, on_sigterm
 from drake_push.files import (
     OutputPathError,
     check_output_folder,
@@ -1178,27 +1179,18 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
     return errors + ((context.RuleFileError,) if context is not None else ())
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where Python raises ``KeyboardInterrupt`` for SIGINT,
-    so that a terminated command unwinds as an interrupted one does: its
-    ``finally`` blocks end its workers and remove its scratch folders."""
-
-
-def _on_sigterm(signum, frame):
-    raise Terminated
-
-
 def main(argv: list[str] | None = None) -> int:
     import signal
 
     # Only in place of the default (which ends the process on the spot,
-    # leaving its children and scratch behind), and only where Python can.
+    # leaving its children and scratch behind), and only where Python can;
+    # the console script (drake_push.entry) has set it already.
     handle = (
         threading.current_thread() is threading.main_thread()
         and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
     )
     if handle:
-        signal.signal(signal.SIGTERM, _on_sigterm)
+        signal.signal(signal.SIGTERM, on_sigterm)
     try:
         return _main(argv)
     except KeyboardInterrupt as interrupt:

@@ -1,5 +1,5 @@
 """The ``drake-push`` command's entry point: :func:`drake_push.cli.main`,
-with Ctrl-C handled from the first instant.
+with Ctrl-C and SIGTERM handled from the first instant.
 
 :func:`drake_push.cli.main` turns a ``KeyboardInterrupt`` into one line and
 exit status 130, but only once ``drake_push.cli`` is imported; importing it
@@ -9,7 +9,11 @@ extension's import can come out as another exception: numpy reports it as
 an ``ImportError`` of its C core. So this module, which imports nothing of
 its own (the package loads lazily), notes that SIGINT arrived before it
 raises ``KeyboardInterrupt`` as Python's own handler does, and whatever
-then ends the command is reported as the interrupt it was.
+then ends the command is reported as the interrupt it was. SIGTERM is
+handled the same way, raising :class:`Terminated` (a ``KeyboardInterrupt``,
+so that the command unwinds as on Ctrl-C: its workers ended, its scratch
+removed): one line and exit status 143, not a silent death on the default
+action while the package loads.
 """
 
 from __future__ import annotations
@@ -19,8 +23,17 @@ import sys
 
 #: 128 + SIGINT, as shells report it (``drake_push.cli.EXIT_INTERRUPTED``).
 EXIT_INTERRUPTED = 130
+#: 128 + SIGTERM (``drake_push.cli.EXIT_TERMINATED``).
+EXIT_TERMINATED = 143
 
 _interrupted = False
+_terminated = False
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Python raises ``KeyboardInterrupt`` for SIGINT,
+    so that a terminated command unwinds as an interrupted one does: its
+    ``finally`` blocks end its workers and remove its scratch folders."""
 
 
 def _on_sigint(signum, frame):
@@ -29,20 +42,29 @@ def _on_sigint(signum, frame):
     raise KeyboardInterrupt
 
 
+def on_sigterm(signum, frame):
+    global _terminated
+    _terminated = True
+    raise Terminated
+
+
 def main() -> int:
     try:
         # Only in place of Python's own handler: a shell that started the
         # command in the background set SIGINT to be ignored, and it stays so.
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, _on_sigint)
+        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, on_sigterm)
         from drake_push.cli import main as cli_main
 
         return cli_main()
     except BaseException as error:
-        if not (_interrupted or isinstance(error, KeyboardInterrupt)):
+        if not (_interrupted or _terminated or isinstance(error, KeyboardInterrupt)):
             raise
-        print("drake-push: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        terminated = _terminated or isinstance(error, Terminated)
+        print(f"drake-push: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

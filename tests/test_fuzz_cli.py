@@ -31,11 +31,15 @@ def test_the_same_seed_makes_the_same_cases(tmp_path):
         (tmp_path / run).mkdir()
         rng = np.random.default_rng(5)
         cases = [fuzz_cli.make_case(rng, n, list(fuzz_cli.KINDS), tmp_path / run,
-                                    rules.read_bytes(), 2) for n in range(30)]  # fmt: skip
+                                    rules.read_bytes(), 2) for n in range(120)]  # fmt: skip
         made.append([(c.kind, c.mutation) for c in cases])
         files = sorted(p.relative_to(tmp_path / run) for p in (tmp_path / run).rglob("*"))
-        made.append([(str(f), (tmp_path / run / f).read_bytes()) for f in files if f.suffix])
-    assert made[0] == made[2] and made[1] == made[3]
+        made.append([(str(f), (tmp_path / run / f).read_bytes()) for f in files
+                     if f.suffix and (tmp_path / run / f).is_file()])  # fmt: skip
+    # The mutations name the case's folders (numbered, in each run's own folder).
+    assert [(k, m.replace("/a/", "/").replace("/b/", "/")) for k, m in made[0]] == [
+        (k, m.replace("/a/", "/").replace("/b/", "/")) for k, m in made[2]]
+    assert made[1] == made[3]
     assert {kind for kind, _ in made[0]} == set(fuzz_cli.KINDS)
 
 
@@ -77,3 +81,27 @@ def test_a_bounded_fuzz_of_every_kind_has_no_traceback_and_no_hang():
     summary = fuzz_cli.fuzz(200, seed=13, budget_s=60, timeouts={"run": 90, "run-rules": 90})
     assert len(summary.outcomes) >= 10
     assert not summary.failures, fuzz_cli.report(summary, 13, 3)
+
+
+@pytest.mark.parametrize("kind", ["bench", "report", "tune", "suite", "cache", "signal"])
+def test_each_of_issue_26s_kinds_runs_clean(kind):
+    """A few cases of each kind: none is a traceback, a hang, a blow-up, data
+    loss, an orphan or scratch left (the 1000-case run is in
+    docs/benchmarks.md)."""
+    summary = fuzz_cli.fuzz(3, seed=26, kinds=[kind])
+    assert len(summary.outcomes) == 3 and not summary.failures, fuzz_cli.report(summary, 26, 3)
+
+
+def test_data_loss_orphans_and_scratch_are_failures(tmp_path):
+    env = {"PYTHONPATH": str(ROOT)}
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    (scratch / "left.txt").write_text("")
+    case = fuzz_cli.Case(0, "report", "lost", ["plan", str(tmp_path / "x.yaml"), "--quiet"],
+                         check=lambda status, err: "results.jsonl changed", scratch=scratch)
+    outcome = fuzz_cli.run_case(case, 30, env)
+    assert outcome.status == 2 and outcome.loss == "results.jsonl changed" and outcome.scratch == 1
+    assert outcome.failed
+    summary = fuzz_cli.Summary([outcome], 1.0)
+    assert summary.data_loss == 1 and summary.scratch_left == 1
+    assert list(summary.by_class()) == ["report: data loss"]
