@@ -805,7 +805,11 @@ def signal_case(rng, folder: Path):
     delay = float(_pick(rng, [0.0, 0.05, 0.3, 1.0, 2.0]))
 
     def check(status, err):
-        if status in (130, 143, -2, -15):
+        # 130 or 143: the command's own line last. -2 or -15 (the signal
+        # itself, after the command's work and its line, as Python re-raises
+        # one that came too late to be handled): what was written is whole,
+        # as checked below.
+        if status in (130, 143):
             last = err.strip().splitlines()[-1] if err.strip() else ""
             if last not in ("drake-push: interrupted", "drake-push: terminated"):
                 return f"the last line is {last[:80]!r}"
@@ -1023,7 +1027,7 @@ def run_case(case: Case, timeout: float, env: dict[str, str]) -> Outcome:
 
 def fuzz(cases: int, seed: int, kinds: list[str] | None = None, max_pushes: int = 2,
          budget_s: float | None = None, timeouts: dict[str, float] | None = None,
-         progress=None, jobs: int = 1) -> Summary:  # fmt: skip
+         progress=None, jobs: int = 1, only: set[int] | None = None) -> Summary:  # fmt: skip
     """Runs ``cases`` cases (fewer if ``budget_s`` runs out: no case starts
     after it) drawn from ``seed``; the same seed gives the same cases.
     ``jobs`` cases run at once (each is drawn before any runs, in order)."""
@@ -1040,6 +1044,8 @@ def fuzz(cases: int, seed: int, kinds: list[str] | None = None, max_pushes: int 
                "DRAKE_PUSH_CACHE_DIR": str(folder / "cache")}  # fmt: skip
         rules = base_rule_file(folder).read_bytes()
         made = [make_case(rng, number, kinds, folder, rules, max_pushes) for number in range(cases)]
+        if only is not None:  # drawn all the same: the rest of the draw is as in the full run
+            made = [case for case in made if case.number in only]
 
         def one(case: Case) -> Outcome | None:
             if budget_s is not None and time.perf_counter() - started > budget_s:
@@ -1096,6 +1102,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--show", type=int, default=2, help="cases shown per failure class")
     parser.add_argument("--verbose", action="store_true", help="a line per case")
     parser.add_argument("--jobs", type=int, default=1, help="cases run at once")
+    parser.add_argument("--only", help="comma-separated case numbers: run only those (as drawn "
+                        "by the same --cases, --seed and --kinds)")  # fmt: skip
     args = parser.parse_args(argv)
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     unknown = [k for k in kinds if k not in KINDS]
@@ -1111,8 +1119,9 @@ def main(argv: list[str] | None = None) -> int:
                   + (f" scratch {o.scratch}" if o.scratch else ""), file=sys.stderr,
                   flush=True)  # fmt: skip
 
+    only = {int(n) for n in args.only.split(",")} if args.only else None
     summary = fuzz(args.cases, args.seed, kinds, args.max_pushes, args.budget, progress=progress,
-                   jobs=args.jobs)
+                   jobs=args.jobs, only=only)
     print(report(summary, args.seed, args.show))
     return 1 if summary.failures else 0
 

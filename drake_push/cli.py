@@ -45,9 +45,14 @@ Exit status: ``plan``: 0 when a path is found, 1 when there is none;
 budget spent, stuck); both: 2 for bad input (a scenario file that breaks
 the format, a bad option, an output that cannot be written), 3 when the work
 was done but an output could not be written after all (the others were
-written; one line names the failed one); every command: 130 when
-interrupted (Ctrl-C: one line, no traceback), 143 when terminated (SIGTERM:
-the same, its worker processes ended and its scratch folders removed).
+written; one line names the failed one); ``run``: 4 when Drake fails
+before the episode (Meshcat cannot start, the world cannot be built);
+every command: 130 when interrupted (Ctrl-C: one line, no traceback), 143
+when terminated (SIGTERM: the same, its worker processes ended and waited
+for, its scratch folders removed, and a context run's learnt rules stored).
+``bench``, ``report``, ``tune`` and ``suite`` follow the same rules for
+their ``--out`` folders and counts (the README's "Exit status, bounds and
+interrupts").
 
 Outputs (``--json``, ``--html``, ``--plot``, ``--rules``) are checked before
 any work: each must be a file (not a folder) in a writable folder, with a
