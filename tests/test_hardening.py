@@ -877,3 +877,27 @@ def test_a_write_that_fails_during_a_sweep_keeps_every_record_before_it(tmp_path
         assert len(records) == 1 and "1 records appended before it are kept" in error[0]
     else:  # the sweep goes on: the episode is run again by a resume
         assert code == 0 and error == [] and len(records) == 2
+
+
+# -- 9. a results line's names never name a file outside the report's folder -----------
+
+
+@pytest.mark.parametrize("scenario", ["../../escape", "a/b", "x" * 500, "nul\0byte", "ünï code",
+                                      "..", ".hidden"])  # fmt: skip
+def test_a_scenario_name_of_any_text_names_a_file_in_the_report_folder(tmp_path, capsys,
+                                                                       scenario):  # fmt: skip
+    from drake_push.evaluation.playback import MAX_EPISODE_NAME, episode_name
+
+    records = [json.loads(line) for line in SMALL.read_text().splitlines()[:3]]
+    for record in records:
+        record["key"]["scenario"] = scenario
+    path = tmp_path / "in" / "results.jsonl"
+    path.parent.mkdir()
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    out = tmp_path / "in" / "r"
+    assert main(["report", str(path), "--out", str(out), "--quiet"]) == 0
+    made = {p.relative_to(tmp_path) for p in tmp_path.rglob("*")}
+    assert all(str(p).startswith("in") for p in made)  # nothing beside the folders given
+    assert {p.parent for p in out.rglob("*.png")} == {out}
+    name = episode_name(records[0])
+    assert "/" not in name and "\0" not in name and len(name) <= MAX_EPISODE_NAME

@@ -15,6 +15,8 @@ a playback is known to show the episode that was measured, not a look-alike.
 
 from __future__ import annotations
 
+import hashlib
+
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -49,10 +51,27 @@ class Playback:
     failed: bool = False
 
 
+#: The longest episode name (a file name is at most 255 bytes; the report
+#: adds ``trail_`` and ``.png``).
+MAX_EPISODE_NAME = 120
+
+
 def episode_name(record: dict) -> str:
-    """A file-name-safe name of an episode: ``scenario__controller__seedN``."""
+    """A file-name-safe name of an episode: ``scenario__controller__seedN``,
+    each character that is not a letter, a digit, ``.``, ``_`` or ``-``
+    replaced by ``_`` (a results line's scenario name is text: ``../x`` must
+    not name a file outside the report's folder), and one longer than
+    :data:`MAX_EPISODE_NAME` cut short, with a digest of the whole to keep
+    names apart."""
     key = record["key"]
-    return f"{key['scenario']}__{key['controller']}__seed{key['seed']}"
+    name = f"{key['scenario']}__{key['controller']}__seed{key['seed']}"
+    safe = "".join(c if (c.isascii() and c.isalnum()) or c in "._-" else "_" for c in name)
+    if safe.startswith("."):
+        safe = "_" + safe[1:]
+    if safe == name and len(safe) <= MAX_EPISODE_NAME:
+        return safe
+    digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
+    return f"{safe[: MAX_EPISODE_NAME - 13]}-{digest}"
 
 
 def chain_library_path(record: dict, results: Sequence[dict], results_dir: Path) -> Path | None:
