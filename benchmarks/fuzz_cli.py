@@ -907,8 +907,8 @@ def exception_class(stderr: str) -> str:
 
 
 #: The console script (``drake-push = drake_push.entry:main``), saying when
-#: its entry is loaded.
-ENTRY = ("import sys; from drake_push.entry import main; "
+#: its entry is loaded and its handlers set (as main() sets them first).
+ENTRY = ("import sys; from drake_push.entry import _install, main; _install(); "
          "print('started', file=sys.stderr, flush=True); sys.exit(main())")
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 
 #: 128 + SIGINT, as shells report it (``drake_push.cli.EXIT_INTERRUPTED``).
 EXIT_INTERRUPTED = 130
@@ -48,14 +49,20 @@ def on_sigterm(signum, frame):
     raise Terminated
 
 
+def _install() -> None:
+    """The handlers, in place of Python's own only: a shell that started the
+    command in the background set SIGINT to be ignored, and it stays so."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_sigint)
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, on_sigterm)
+
+
 def main() -> int:
     try:
-        # Only in place of Python's own handler: a shell that started the
-        # command in the background set SIGINT to be ignored, and it stays so.
-        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            signal.signal(signal.SIGINT, _on_sigint)
-        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
-            signal.signal(signal.SIGTERM, on_sigterm)
+        _install()
         from drake_push.cli import main as cli_main
 
         return cli_main()

@@ -661,8 +661,14 @@ def child_main() -> None:
 
 def dask_setup(worker) -> None:
     """Run by each LocalCluster worker as it starts (a Dask preload of this
-    module, given by :func:`connect`): see :func:`_ignore_interrupts`."""
+    module, given by :func:`connect`): see :func:`_ignore_interrupts`; and
+    its Dask loggers say only what is CRITICAL (a worker whose sweep was
+    interrupted logged its closed streams' tracebacks)."""
+    import logging
+
     _ignore_interrupts()
+    for name in DASK_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def _death(code: int) -> str:
@@ -861,13 +867,38 @@ class _DaskEngine:
         # its worker gone only within ORPHAN_CHECK_S).
         processes = _cluster_processes(self._cluster)
         try:
-            self.client.close()
-            if self._cluster is not None:
-                self._cluster.close()
+            with _quiet_dask():  # a worker's stream closing as it goes is no news
+                self.client.close()
+                if self._cluster is not None:
+                    self._cluster.close()
         finally:
             _reap(processes)
             if self._scratch is not None:
                 shutil.rmtree(self._scratch, ignore_errors=True)
+
+
+#: The loggers Dask's shutdown speaks through (a closed comm, a cancelled
+#: task), kept quiet while a cluster closes and in a LocalCluster's workers:
+#: what an episode does wrong is in its record, not in the log.
+DASK_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+class _quiet_dask:
+    """Within it, :data:`DASK_LOGGERS` say only what is CRITICAL."""
+
+    def __enter__(self):
+        import logging
+
+        self._levels = {n: logging.getLogger(n).level for n in DASK_LOGGERS}
+        for name in DASK_LOGGERS:
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import logging
+
+        for name, level in self._levels.items():
+            logging.getLogger(name).setLevel(level)
 
 
 def _cluster_processes(cluster) -> list:
