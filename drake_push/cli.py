@@ -75,7 +75,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from drake_push.entry import Terminated, on_sigterm
+from drake_push.interrupts import Terminated, on_sigterm
 from drake_push.files import (
     OutputPathError,
     check_output_folder,

@@ -10,10 +10,12 @@ an ``ImportError`` of its C core. So this module, which imports nothing of
 its own (the package loads lazily), notes that SIGINT arrived before it
 raises ``KeyboardInterrupt`` as Python's own handler does, and whatever
 then ends the command is reported as the interrupt it was. SIGTERM is
-handled the same way, raising :class:`Terminated` (a ``KeyboardInterrupt``,
-so that the command unwinds as on Ctrl-C: its workers ended, its scratch
-removed): one line and exit status 143, not a silent death on the default
-action while the package loads.
+handled the same way, raising :class:`~drake_push.interrupts.Terminated`
+(a ``KeyboardInterrupt``, so that the command unwinds as on Ctrl-C: its
+workers ended, its scratch removed): one line and exit status 143, not a
+silent death on the default action while the package loads. Besides the
+lazy package, it imports only :mod:`drake_push.interrupts`, which imports
+nothing.
 """
 
 from __future__ import annotations
@@ -22,31 +24,21 @@ import signal
 import sys
 import threading
 
+from drake_push import interrupts
+from drake_push.interrupts import Terminated, on_sigterm
+
 #: 128 + SIGINT, as shells report it (``drake_push.cli.EXIT_INTERRUPTED``).
 EXIT_INTERRUPTED = 130
 #: 128 + SIGTERM (``drake_push.cli.EXIT_TERMINATED``).
 EXIT_TERMINATED = 143
 
 _interrupted = False
-_terminated = False
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where Python raises ``KeyboardInterrupt`` for SIGINT,
-    so that a terminated command unwinds as an interrupted one does: its
-    ``finally`` blocks end its workers and remove its scratch folders."""
 
 
 def _on_sigint(signum, frame):
     global _interrupted
     _interrupted = True
     raise KeyboardInterrupt
-
-
-def on_sigterm(signum, frame):
-    global _terminated
-    _terminated = True
-    raise Terminated
 
 
 def _install() -> None:
@@ -67,9 +59,9 @@ def main() -> int:
 
         return cli_main()
     except BaseException as error:
-        if not (_interrupted or _terminated or isinstance(error, KeyboardInterrupt)):
+        if not (_interrupted or interrupts.terminated or isinstance(error, KeyboardInterrupt)):
             raise
-        terminated = _terminated or isinstance(error, Terminated)
+        terminated = interrupts.terminated or isinstance(error, Terminated)
         print(f"drake-push: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
         return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
