@@ -912,6 +912,20 @@ ENTRY = ("import sys; from drake_push.entry import _install, main; _install(); "
          "print('started', file=sys.stderr, flush=True); sys.exit(main())")
 
 
+def _as_at_a_terminal() -> None:
+    """In the case's process before it starts: SIGINT as a terminal leaves
+    it. A fuzzer started in the background by a shell without job control
+    has SIGINT ignored, and its children would inherit that: every SIGINT
+    case would then test an ignored signal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+#: How long a process of a case's session may outlive the case before it is
+#: an orphan (s): multiprocessing's resource tracker ends once it reads the
+#: end of its pipe, which a loaded machine may take a moment to schedule.
+ORPHAN_GRACE_S = 3.0
+
+
 def _session(pid: int) -> list:
     """The live processes of session ``pid`` (a zombie has ended)."""
     import psutil
@@ -956,7 +970,7 @@ def run_case(case: Case, timeout: float, env: dict[str, str]) -> Outcome:
     child = subprocess.Popen(
         [sys.executable, *command],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, start_new_session=True,
-        cwd=case.cwd,
+        cwd=case.cwd, preexec_fn=_as_at_a_terminal,
     )  # fmt: skip
     lines: list[bytes] = []
     seen = threading.Event() if case.signal is not None else None
@@ -1007,6 +1021,10 @@ def run_case(case: Case, timeout: float, env: dict[str, str]) -> Outcome:
     reader.join(timeout=10)
     text = b"".join(lines).decode(errors="replace")
     left = _session(child.pid)
+    waited = time.perf_counter()
+    while left and time.perf_counter() - waited < ORPHAN_GRACE_S:
+        time.sleep(0.1)
+        left = _session(child.pid)
     for process in left:  # counted, then ended: the next case starts clean
         try:
             process.kill()

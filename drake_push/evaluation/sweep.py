@@ -966,30 +966,74 @@ def connect(
     # The workers' scratch (Dask's dask-scratch-space) in a folder of ours,
     # removed when the engine closes, interrupted or not.
     scratch = tempfile.mkdtemp(prefix="drake-push-dask-")
-    cluster = None
+    cluster = client = None
     try:
-        # The scheduler's own lock files (dask-scratch-space) go there too.
-        with dask.config.set({"temporary-directory": scratch}):
-            cluster = LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",  # a free port: two sweeps at once do not clash
-                silence_logs=logging.ERROR,
-                preload=[__name__],  # dask_setup: the workers leave SIGINT to this process
-                local_directory=scratch,
-            )
-        return _DaskEngine(Client(cluster), episode, cluster, scratch)
-    except BaseException:  # interrupted while it starts: nothing of it is left
+        # A cluster interrupted half-started printed its nannies' tracebacks
+        # and left their files: the interrupt waits until it has started
+        # (seconds), then closes it as any other.
+        with _deferred_interrupts():
+            # The scheduler's own lock files (dask-scratch-space) go there too.
+            with dask.config.set({"temporary-directory": scratch}):
+                cluster = LocalCluster(
+                    n_workers=workers or os.cpu_count() or 1,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",  # a free port: two sweeps at once do not clash
+                    silence_logs=logging.ERROR,
+                    preload=[__name__],  # dask_setup: the workers leave SIGINT to this process
+                    local_directory=scratch,
+                )
+            client = Client(cluster)
+        return _DaskEngine(client, episode, cluster, scratch)
+    except BaseException:  # interrupted, or failed to start: nothing of it is left
         processes = _cluster_processes(cluster)
-        if cluster is not None:
-            try:
-                cluster.close()
-            except Exception:  # noqa: BLE001 - half-started: what is left is reaped
-                pass
+        with _quiet_dask():
+            for part in (client, cluster):
+                if part is not None:
+                    try:
+                        part.close()
+                    except Exception:  # noqa: BLE001 - half-started: what is left is reaped
+                        pass
         _reap(processes)
         shutil.rmtree(scratch, ignore_errors=True)
         raise
+
+
+class _deferred_interrupts:
+    """Within it, SIGINT and SIGTERM are noted, not acted on; as it ends,
+    the first one noted is raised again with the handler it had (so a
+    KeyboardInterrupt, or drake-push's Terminated, comes out of the
+    ``with``). Only in the main thread, and only for a signal not ignored."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __enter__(self):
+        import signal
+
+        self._old: dict = {}
+        self._noted: int | None = None
+        if threading.current_thread() is not threading.main_thread():
+            return self
+
+        def note(signum, frame) -> None:
+            if self._noted is None:
+                self._noted = signum
+
+        for name in self.SIGNALS:
+            number = getattr(signal, name)
+            old = signal.getsignal(number)
+            if old is not signal.SIG_IGN and old is not None:
+                self._old[number] = old
+                signal.signal(number, note)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        for number, old in self._old.items():
+            signal.signal(number, old)
+        if self._noted is not None:
+            signal.raise_signal(self._noted)
 
 
 def _client_within(scheduler: str, timeout_s: float):
