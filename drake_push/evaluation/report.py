@@ -44,6 +44,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from drake_push.evaluation.playback import episode_name
+from drake_push.evaluation.sweep import record_problem
 from drake_push.files import write_atomically, write_text_atomically
 from drake_push.registry import CONTEXT_CONTROLLER, CONTROLLER_NAMES
 
@@ -158,11 +159,12 @@ def load_results(path: str | os.PathLike) -> list[dict]:
                 )
                 continue
             raise ResultsError(f"{path}:{number}: not a JSON record: {error.msg}") from None
-        if not isinstance(record, dict) or not isinstance(record.get("key"), dict):
-            raise ResultsError(f"{path}:{number}: a record must be a JSON object with a 'key'")
-        for field in ("scenario", "controller", "seed"):
-            if field not in record["key"]:
-                raise ResultsError(f"{path}:{number}: the record's key has no {field!r}")
+        except (RecursionError, ValueError) as error:  # ValueError: an int of 4300+ digits
+            why = "nested too deeply" if isinstance(error, RecursionError) else str(error)
+            raise ResultsError(f"{path}:{number}: not a readable record: {why}") from None
+        problem = record_problem(record)
+        if problem is not None:
+            raise ResultsError(f"{path}:{number}: {problem}")
         record[RESULTS_DIR_FIELD] = str(path.resolve().parent)
         records[_key_id(record["key"])] = record
     return list(records.values())
@@ -190,7 +192,11 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
     denominator = 1 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denominator
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # At 0/n and n/n the bound is 0 or 1 exactly; rounding leaves it 1e-17
+    # off, which puts the rate outside its own interval.
+    low = 0.0 if successes <= 0 else max(0.0, centre - half)
+    high = 1.0 if successes >= trials else min(1.0, centre + half)
+    return (min(low, p), max(high, p))
 
 
 def controller_order(results: Iterable[dict]) -> list[str]:
@@ -566,15 +572,19 @@ def playback_command(record: dict, out_dir: str | os.PathLike = "playback") -> s
     key = record["key"]
     scenario = key.get("scenario_file") or key["scenario"]
     html = Path(out_dir) / f"{episode_name(record)}.html"
+    # ``run`` writes into a folder that exists (it checks its outputs
+    # before any work), so the command makes it first.
     return (
-        f"mkdir -p {shlex.quote(str(out_dir))} && drake-push run {shlex.quote(str(scenario))} "
+        f"mkdir -p {shlex.quote(str(html.parent))} && drake-push run {shlex.quote(str(scenario))} "
         f"--controller {key['controller']} --seed {key['seed']} --html {shlex.quote(str(html))}"
     )
 
 
-def _playbacks(gallery, results, source, search, out: Path, progress) -> dict[str, str]:
+def _playbacks(gallery, results, source, search, out: Path, progress,
+               failures: list[str] | None = None) -> dict[str, str]:  # fmt: skip
     """Replays the gallery's episodes into ``out/playback``: the report's line
-    for each (its link, or why there is none)."""
+    for each (its link, or why there is none). Each episode Drake failed to
+    replay is added to ``failures`` as ``episode: why``."""
     from drake_push.evaluation.playback import describe, replay
 
     default_dir = _sources(source)[0].resolve().parent if source else out
@@ -589,6 +599,8 @@ def _playbacks(gallery, results, source, search, out: Path, progress) -> dict[st
         played = replay(g["record"], results, results_dir, out / "playback", scenario_file,
                         progress)  # fmt: skip
         lines[g["episode"]] = describe(played, out)
+        if played.failed and failures is not None:
+            failures.append(f"{played.episode}: {played.note}")
     return lines
 
 
@@ -809,8 +821,11 @@ def success_figure(rows: Sequence[dict]) -> Figure:
     high = np.array([r["success_ci_high"] for r in rows], dtype=float)
     x = np.arange(len(rows))
     ax.bar(x, np.nan_to_num(rates), color="#4c72b0")
-    ax.errorbar(x, np.nan_to_num(rates), yerr=[np.nan_to_num(rates - low), np.nan_to_num(high - rates)],
-                fmt="none", ecolor="black", capsize=4)  # fmt: skip
+    # matplotlib refuses a negative error bar: a bound a rounding off the
+    # rate would be one.
+    below = np.clip(np.nan_to_num(rates - low), 0.0, None)
+    above = np.clip(np.nan_to_num(high - rates), 0.0, None)
+    ax.errorbar(x, np.nan_to_num(rates), yerr=[below, above], fmt="none", ecolor="black", capsize=4)
     for i, r in enumerate(rows):
         ax.annotate(f"{r['successes']}/{r['measured']}", (i, 0.02), ha="center", color="white")
     ax.set_xticks(x, names)
@@ -833,10 +848,8 @@ def heatmap_figure(rows: Sequence[dict], by: str) -> Figure:
         i, j = groups.index(r[by]), controllers.index(r["controller"])
         rates[i, j] = r["success_rate"]
         labels[i][j] = f"{r['successes']}/{r['measured']}"
-    # At least wide enough for the title and the colour bar (one controller
-    # made a 2.9-inch figure that clipped them), and tall enough for 2 rows.
-    figure = Figure(figsize=(max(5.0, 1.6 + 1.3 * len(controllers)),
-                             max(2.4, 1.2 + 0.45 * len(groups))), layout="constrained")  # fmt: skip
+    title = f"Success by {by.replace('_', ' ')} and controller"
+    figure = Figure(figsize=_heatmap_size(title, groups, controllers), layout="constrained")
     ax = figure.add_subplot()
     ax.set_facecolor("#d9d9d9")
     image = ax.imshow(np.ma.masked_invalid(rates), cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
@@ -845,9 +858,26 @@ def heatmap_figure(rows: Sequence[dict], by: str) -> Figure:
             ax.text(j, i, labels[i][j] or "n/a", ha="center", va="center", fontsize=8)
     ax.set_xticks(range(len(controllers)), controllers)
     ax.set_yticks(range(len(groups)), groups)
-    ax.set_title(f"Success by {by.replace('_', ' ')} and controller")
+    ax.set_title(title)
     figure.colorbar(image, ax=ax, label="success rate")
     return figure
+
+
+#: Inches a character takes at the default font size (10 pt), title (12 pt)
+#: and cell labels, roughly: enough to size a figure by what it must show.
+_CHARACTER_IN = 0.085
+
+
+def _heatmap_size(title: str, groups: Sequence[str], controllers: Sequence[str]) -> tuple:
+    """A heatmap's (width, height), in inches, from what it shows: the cells,
+    the longest group name beside them, the colour bar, and a title that
+    must fit above (with one controller a figure sized by cells alone
+    clips its own title)."""
+    labels = max((len(str(g)) for g in groups), default=0) * _CHARACTER_IN
+    columns = max((len(c) for c in controllers), default=0) * _CHARACTER_IN
+    cells = len(controllers) * max(1.3, columns + 0.3)
+    width = max(labels + cells + 1.6, len(title) * _CHARACTER_IN * 1.2 + 0.6)
+    return (width, max(2.4, 1.2 + 0.45 * len(groups)))
 
 
 def rules_figure(rows: Sequence[dict]) -> Figure:
@@ -1123,6 +1153,23 @@ def _cost_section(cost: list[dict], projection: list[dict], results: Sequence[di
     return md
 
 
+#: The tables, each written as ``NAME.csv``.
+TABLE_NAMES = ("controllers", "by_task_class", "by_shape", "by_scenario", "rules",
+               "learning_curve", "cost", "projection", "gallery", "claims")  # fmt: skip
+#: The files a report writes whatever its results (the gallery's trails aside),
+#: and the folder of its playbacks: what the CLI checks before any work.
+REPORT_FILES = ("report.md", *(f"{name}.csv" for name in TABLE_NAMES), "success.png",
+                "heatmap_task_class.png", "heatmap_shape.png", "rules.png", "learning_curve.png")  # fmt: skip
+PLAYBACK_FOLDER = "playback"
+
+#: Why a table can have no rows (the report says so in place of its CSV).
+EMPTY_TABLE_REASONS = {
+    "rules": "no context-controller episodes with a rule library",
+    "learning_curve": "no context-controller episodes with a rule library",
+    "gallery": "no done episodes to draw",
+}
+
+
 def write_report(
     results: Sequence[dict],
     out_dir: str | os.PathLike,
@@ -1131,6 +1178,7 @@ def write_report(
     roots: Sequence[str | os.PathLike] = (),
     playbacks: bool = False,
     progress=None,
+    playback_failures: list[str] | None = None,
 ) -> Path:
     """Writes ``report.md``, its PNG figures and CSV tables into ``out_dir``.
 
@@ -1144,6 +1192,8 @@ def write_report(
             (``playback/<episode>.html``, :mod:`drake_push.evaluation.playback`),
             checked against its record; this runs Drake, one episode each.
         progress: called with a line of text before each replay.
+        playback_failures: each playback Drake failed to make (``episode:
+            why``) is appended here; the report says why in its place.
 
     Returns:
         The path of ``report.md``. Every file is written whole or not at all.
@@ -1170,8 +1220,17 @@ def write_report(
         for g in gallery
     ]
     tables["claims"] = verdicts
+    unwritten = []
     for name, rows in tables.items():
-        write_text_atomically(out / f"{name}.csv", rows_to_csv(rows, EMPTY_COLUMNS.get(name)))
+        if rows or name in EMPTY_COLUMNS:
+            # A table whose columns are known keeps its header with no rows
+            # (scripts read the same files whatever the results held).
+            write_text_atomically(out / f"{name}.csv", rows_to_csv(rows, EMPTY_COLUMNS.get(name)))
+            continue
+        # A table with no rows has no columns to write either: no file, and
+        # not an earlier report's, which would describe other results.
+        unwritten.append(f"`{name}.csv` ({EMPTY_TABLE_REASONS.get(name, 'no rows')})")
+        (out / f"{name}.csv").unlink(missing_ok=True)
 
     figures = {
         "success.png": success_figure(tables["controllers"]),
@@ -1185,7 +1244,11 @@ def write_report(
         figures[f"trail_{g['episode']}.png"] = trail_figure(g["record"], search)
     for name, figure in figures.items():
         _save_figure(figure, out / name)
-    played = _playbacks(gallery, results, source, search, out, progress) if playbacks else {}
+    played = (
+        _playbacks(gallery, results, source, search, out, progress, playback_failures)
+        if playbacks
+        else {}
+    )
 
     md = ["# Evaluation report", ""]
     versions = sorted({str(r["key"].get("code_version", "?")) for r in results})
@@ -1200,6 +1263,8 @@ def write_report(
     md += ["", "Rates are over the `done` episodes of feasible tasks; crashed and failed "
            "episodes are counted in their own columns. Intervals are 95 % Wilson score "
            "intervals. Every file here has its CSV twin (`*.csv`).", ""]  # fmt: skip
+    if unwritten:
+        md += ["Not written, having no rows: " + ", ".join(unwritten) + ".", ""]
     md += ["## The paper's claims", ""]
     for c in verdicts:
         md.append(f"{c['number']}. {c['claim']} **{c['verdict']}**: {c['evidence']}.")
