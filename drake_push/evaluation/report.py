@@ -877,7 +877,8 @@ def _heatmap_size(title: str, groups: Sequence[str], controllers: Sequence[str])
     columns = max((len(c) for c in controllers), default=0) * _CHARACTER_IN
     cells = len(controllers) * max(1.3, columns + 0.3)
     width = max(labels + cells + 1.6, len(title) * _CHARACTER_IN * 1.2 + 0.6)
-    return (width, max(2.4, 1.2 + 0.45 * len(groups)))
+    # At least 5 inches: a narrower figure clipped the colour bar's labels.
+    return (max(5.0, width), max(2.4, 1.2 + 0.45 * len(groups)))
 
 
 def rules_figure(rows: Sequence[dict]) -> Figure:
