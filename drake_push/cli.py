@@ -986,8 +986,12 @@ def _report(args) -> int:
         print(f"drake-push report: error: could not write the report in {_short_path(out)}: "
               f"{_reason(error)}", file=sys.stderr)  # fmt: skip
         return EXIT_OUTPUT_FAILED
-    # The one summary line, on stdout (as run's and plan's): where the report is.
-    print(f"wrote {report} ({_count(len(results), 'episode')}; figures and tables beside it)")
+    # The one summary line, on stdout (as run's and plan's): where the report
+    # is, and how the episodes went.
+    rates = ", ".join(f"{r['controller']} {r['successes']}/{r['measured']}"
+                      for r in reporting.controller_rows(results))  # fmt: skip
+    print(f"wrote {report} ({_count(len(results), 'episode')}; figures and tables beside it); "
+          f"reached the goal: {rates or 'none measured'}")  # fmt: skip
     if failures:  # the report is whole; the playbacks asked for are not
         print(f"drake-push report: error: could not make {len(failures)} of the playbacks "
               f"({failures[0]}); report.md says so in their place", file=sys.stderr)  # fmt: skip

@@ -82,16 +82,21 @@ def test_the_report_says_on_stdout_where_it_wrote_and_how_it_went(tmp_path, caps
     assert "handcoded" in out[0] and "episodes" in out[0]
 
 
-def test_a_table_with_nothing_to_say_is_not_written_and_the_report_says_why(tmp_path):
+def test_a_table_with_nothing_to_say_replaces_an_earlier_reports(tmp_path):
+    """A table with no rows is never an earlier report's file: one whose
+    columns are known keeps only its header (scripts read the same files
+    whatever the results held); any other is not written, and report.md
+    says why."""
+    from drake_push.evaluation.report import EMPTY_COLUMNS
+
     results = _one_controller(tmp_path)
     out = tmp_path / "r"
     out.mkdir()
     (out / "rules.csv").write_text("an earlier report's\n")
     assert main(["report", str(results), "--out", str(out), "--quiet"]) == 0
     assert all(p.stat().st_size > 0 for p in out.glob("*.csv"))
-    assert not (out / "rules.csv").exists() and not (out / "learning_curve.csv").exists()
-    text = (out / "report.md").read_text()
-    assert "`rules.csv` (no context-controller episodes" in text
+    for name in ("rules", "learning_curve"):
+        assert (out / f"{name}.csv").read_text().splitlines() == [",".join(EMPTY_COLUMNS[name])]
 
 
 @pytest.mark.parametrize("groups", [["L", "rectangle", "square"], ["a_much_longer_shape_name"]])

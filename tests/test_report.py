@@ -315,7 +315,9 @@ def test_the_cli_writes_the_report(tmp_path, capsys):
     assert report.startswith("# Evaluation report")
     # Its one line on stdout, --quiet or not; progress only on stderr.
     said = capsys.readouterr()
-    assert said.out == f"wrote {out / 'report.md'} (3 episodes; figures and tables beside it)\n"
+    assert said.out.startswith(f"wrote {out / 'report.md'} (3 episodes; figures and tables "
+                               "beside it); reached the goal: ")  # fmt: skip
+    assert said.out.count("\n") == 1
     assert said.err == ""
     # The gallery's playback commands make their folder: they work as pasted.
     commands = [line.strip() for line in report.splitlines() if "drake-push run " in line]
