@@ -168,6 +168,8 @@ def summarise(records: dict[str, list[dict]]) -> None:
     print(f"{len(both)} episodes run by both trees.")
     controllers = [c for c in CONTROLLERS if any(r["controller"] == c for r in base)]
     print("\n## Worker time per push, trials aside (both trees at once, same episodes)\n")
+    print("(Learning is timed by the wall clock, so CPU per push is given only where "
+          "nothing was learnt; a trial's CPU is estimated below.)\n")
     print("| controller | episodes | tree | worker s | of it learning | pushes "
           "| worker s per push, trials aside | CPU s per push, trials aside | ratio (baseline / new) |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -187,9 +189,36 @@ def summarise(records: dict[str, list[dict]]) -> None:
         for label in ("baseline", "new"):
             w, c, wall, learning, pushes, n = per[label]
             print(f"| {controller} | {n} | {label} | {wall:.0f} | {learning:.0f} | {pushes} "
-                  f"| {w:.3f} | {c:.3f} | {f'{ratio:.2f}' if label == 'new' else ''} |")  # fmt: skip
+                  f"| {w:.3f} | {f'{c:.3f}' if not learning else '-'} "
+                  f"| {f'{ratio:.2f}' if label == 'new' else ''} |")  # fmt: skip
     worker = {label: sum(r["wall_s"] for r in rows if not r["error"])
               for label, rows in (("baseline", base), ("new", new))}  # fmt: skip
+    cpu = {label: sum(r["cpu_s"] for r in rows if not r["error"])
+           for label, rows in (("baseline", base), ("new", new))}  # fmt: skip
+    if cpu["baseline"] and cpu["new"]:
+        # On a loaded machine the wall times carry the load of their moment;
+        # CPU time is each episode's own work (trials included: they run in
+        # the worker's process).
+        share = cpu["new"] / cpu["baseline"]
+        print(f"\nCPU time, all of it (learning included): baseline {cpu['baseline']:.0f} s, "
+              f"new {cpu['new']:.0f} s ({1 / share:.2f}x less). Projected whole sweep by CPU "
+              f"(one seed, 2400 episodes, CPU-bound on 2 cores): 10.5 h x {share:.2f} = "
+              f"**{10.5 * share:.1f} h**.")  # fmt: skip
+        trials = {label: sum(r["trials"] for r in rows if r["controller"] == "context")
+                  for label, rows in (("baseline", base), ("new", new))}  # fmt: skip
+        if trials["baseline"] and trials["new"]:
+            # A trial's CPU: the context episodes' CPU less their pushes' (at
+            # the other controllers' CPU per push), over their trials.
+            per_trial = {}
+            for label, rows in (("baseline", base), ("new", new)):
+                free = [r for r in rows if r["controller"] != "context" and not r["error"]]
+                per_push = sum(r["cpu_s"] for r in free) / max(sum(r["pushes"] for r in free), 1)
+                context = [r for r in rows if r["controller"] == "context" and not r["error"]]
+                learning = sum(r["cpu_s"] - per_push * r["pushes"] for r in context)
+                per_trial[label] = learning / trials[label]
+            print(f"A trial's CPU: baseline {1e3 * per_trial['baseline']:.0f} ms, new "
+                  f"{1e3 * per_trial['new']:.0f} ms "
+                  f"({per_trial['baseline'] / per_trial['new']:.2f}x cheaper).")  # fmt: skip
     if worker["baseline"] and worker["new"]:
         # The whole sweep (2400 episodes, the four controllers alike, as in
         # this sample) cost 10.5 h on 2 cores at 8c45f01 (docs/evaluation/full).
