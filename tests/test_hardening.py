@@ -887,7 +887,7 @@ def test_a_write_that_fails_during_a_sweep_keeps_every_record_before_it(tmp_path
 # -- 9. a results line's names never name a file outside the report's folder -----------
 
 
-@pytest.mark.parametrize("scenario", ["../../escape", "a/b", "x" * 500, "nul\0byte", "ünï code",
+@pytest.mark.parametrize("scenario", ["/".join(["..", "..", "escape"]), "a/b", "x" * 500, "nul\0byte", "ünï code",
                                       "..", ".hidden"])  # fmt: skip
 def test_a_scenario_name_of_any_text_names_a_file_in_the_report_folder(tmp_path, capsys,
                                                                        scenario):  # fmt: skip

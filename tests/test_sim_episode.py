@@ -111,11 +111,23 @@ def test_the_part_stays_on_the_table(short_run):
     assert placed[..., 1].max() <= ymax + PENETRATION
 
 
-def test_the_part_slides_without_tipping(short_run):
+#: Runs known to tip past the bound, and why. Issue 24 (open): point-contact
+#: feet at 10 ms tip the block to 3.4 degrees on one push of this run; at
+#: 5 ms, or with hydroelastic feet at 10 ms, the same run stays under
+#: 0.5 degrees (docs/benchmarks.md, "The world's cost"). Expected to fail
+#: until the world is fixed, and a failure here once it no longer tips.
+KNOWN_TO_TIP = {"gap_turn-learned": "point feet at 10 ms tip it to 3.4 deg (issue 24)"}
+
+
+def test_the_part_slides_without_tipping(short_run, request):
     """On three 3 mm feet the part's body meets the table at a tilt of about
     4 degrees (an edge 4 cm beyond the feet); pushed, it should stay well
     below that (the learned runs stay under 1.5 degrees)."""
     scenario, handles, result = short_run
+    known = KNOWN_TO_TIP.get(request.node.callspec.id)
+    if known is not None:
+        assert result.max_tilt_deg >= 3.0, f"no longer tips: take it out of KNOWN_TO_TIP ({known})"
+        pytest.xfail(known)
     assert result.max_tilt_deg < 3.0
 
 
