@@ -704,9 +704,12 @@ def test_an_interrupted_bench_on_a_local_cluster_is_one_line_and_loses_no_record
     signum = getattr(signal, signame)
     out = tmp_path / "out"
     status, before, rest, scratch, left = _interrupted(
-        tmp_path, ["bench", str(FREE), "--seeds", "4", "--workers", "2",
+        # Enough episodes that the first progress line (at most one per 5 s)
+        # comes while most are still to run, however idle the machine: 4
+        # episodes could all end before it.
+        tmp_path, ["bench", str(FREE), "--seeds", "40", "--workers", "2",
                    "--controllers", "handcoded", "--out", str(out)],
-        "1/4 episodes", signum,
+        "/40 episodes", signum,
     )  # fmt: skip
     code = EXIT_INTERRUPTED if signum == signal.SIGINT else EXIT_TERMINATED
     assert status in (code, -signum), before + rest
@@ -718,7 +721,7 @@ def test_an_interrupted_bench_on_a_local_cluster_is_one_line_and_loses_no_record
     # The episode said done is recorded, whole.
     lines = (out / "results.jsonl").read_text().splitlines(keepends=True)
     assert lines and all(line.endswith("\n") for line in lines)
-    assert 1 <= len(read_results(out / "results.jsonl")) == len(lines) <= 4
+    assert 1 <= len(read_results(out / "results.jsonl")) == len(lines) < 40
 
 
 # -- 6. a --scheduler that takes the connection but is not Dask ---------------------------
