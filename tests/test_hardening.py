@@ -279,6 +279,8 @@ def _bad_record(kind: str) -> str:
     field, value = {
         "pushes text": ("pushes", "many"),
         "pushes 400 digits": ("pushes", "1" * 400),
+        "pushes null": ("pushes", None),
+        "success null": ("success", None),
         "trajectory text": ("trajectory", "notalist"),
         "success text": ("success", "yes"),
         "status unknown": ("status", "finished"),
@@ -291,7 +293,8 @@ def _bad_record(kind: str) -> str:
     return text.replace('"' + "1" * 400 + '"', "1" * 400)
 
 
-BAD_RECORDS = ["deep", "pushes text", "pushes 400 digits", "trajectory text", "success text",
+BAD_RECORDS = ["deep", "pushes text", "pushes 400 digits", "pushes null", "success null",
+               "trajectory text", "success text",
                "status unknown", "suite list", "seed text", "final pose short"]  # fmt: skip
 
 

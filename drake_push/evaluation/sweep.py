@@ -183,11 +183,13 @@ def record_problem(record: Any) -> str | None:
     for name in TEXT_FIELDS:
         if record.get(name) is not None and not isinstance(record[name], str):
             return f"{name!r} must be text"
+    # Present means of its type: a null is no count (the readers take a
+    # missing field as 0 or false, not a null).
     for name in NUMBER_FIELDS:
-        if record.get(name) is not None and not _is_number(record[name]):
+        if name in record and not _is_number(record[name]):
             return f"{name!r} must be a number of at most {LARGEST_NUMBER:g}"
     for name in FLAG_FIELDS:
-        if record.get(name) is not None and not isinstance(record[name], bool):
+        if name in record and not isinstance(record[name], bool):
             return f"{name!r} must be true or false"
     for name in MAPPING_FIELDS:
         if record.get(name) is not None and not isinstance(record[name], dict):
