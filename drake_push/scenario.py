@@ -31,7 +31,7 @@ Optional keys added by this project (all with defaults):
     stiff feet at positions drawn from the episode's seed, the default) or
     ``uniform`` (the part's finely meshed bottom face on the table);
     ``foot_contact``: how the three feet meet the table, ``point`` (Drake's
-    point contact, the default: the paper's three-point support, a third of
+    point contact, the default: the paper's three-point support, about half
     the cost of a step) or ``hydroelastic`` (contact surfaces, as
     before); every other pair is hydroelastic either way;
     ``foot_radius`` (m);
@@ -1468,11 +1468,7 @@ def _physics_settings(r: _Reader, p: Any) -> PhysicsSettings:
             "physics.foot_contact",
             f"must be one of {', '.join(FOOT_CONTACTS)}; got {shown_value(foot_contact)}",
         )
-    if (
-        foot_contact == "point"
-        and supports == "three_point"
-        and plant.get("contact_model") == "hydroelastic"
-    ):
+    if foot_contact == "point" and supports == "three_point" and strict:
         r.fail(
             "physics.plant.contact_model",
             "hydroelastic (strict) refuses the point-contact feet of physics.foot_contact: "
